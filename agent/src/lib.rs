@@ -1,0 +1,1 @@
+//! MATE agent (being built).

@@ -1,0 +1,1 @@
+//! CoBEV-Sim (being built).
