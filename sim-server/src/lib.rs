@@ -1,1 +1,36 @@
-//! CoBEV-Sim (being built).
+//! CoBEV-Sim, the Collaborative Bird's-Eye-View simulator of the paper (Dataset section):
+//! scenario families with collision-free ground truth, egocentric sensing, collision scoring.
+//!
+//! # Layout
+//! - [`scenario`]: the YAML schema of `scenarios/*.yaml`, its defaults and validation.
+//! - [`footprint`]: oriented boxes (overlap, ray entry) shared by everything below.
+//! - [`profile`]: randomised straight-line speed profiles.
+//! - [`groundtruth`]: collision-free ground truth by re-drawing profiles; the `gt.json` schema.
+//! - [`lidar`], [`raster`], [`segmentation`]: the three egocentric views, combined per agent
+//!   and instant by [`sensors`].
+//! - [`collision`]: candidate-trajectory scoring against ground-truth footprints.
+//! - [`criticality`]: how often an ego meets a vehicle it cannot see but a peer can.
+//! - [`export`]: forecaster training tensors (.npy via [`npy`]), built with `mate_wire::history`.
+//! - [`render`]: a PNG of one frame, to check the simulator by eye.
+//!
+//! The `sim-server` binary (`src/main.rs`, `src/cli.rs`) only parses arguments and calls these.
+
+pub mod collision;
+pub mod criticality;
+pub mod export;
+pub mod footprint;
+pub mod groundtruth;
+pub mod lidar;
+pub mod npy;
+pub mod profile;
+pub mod raster;
+pub mod render;
+pub mod scenario;
+pub mod segmentation;
+pub mod sensors;
+
+pub use collision::{CollisionScorer, candidate_collides};
+pub use groundtruth::{Agent, GenerateError, GroundTruth, GroundTruthError};
+pub use scenario::{AgentKind, Scenario, ScenarioError};
+pub use segmentation::{future_segmentation, future_segmentation_of};
+pub use sensors::{Observation, Sensors, render_observation};

@@ -1,0 +1,25 @@
+# CrissCross (paper, "Communication-Critical Simulator"): 20 vehicles whose straight routes
+# cross chaotically in open space. Starts are uniform on a circle of radius 50 m, goals
+# across it (opposite bearing ± 45°), so routes pass within ~19 m of the centre and meet
+# there at closing speeds up to 28 m/s: within the 2.5 s horizon a vehicle arrives from
+# well outside the 20 m lidar range, and only a peer nearer to it can see it coming.
+# A random subset of n_com vehicles communicates; the rest are silent.
+name: crisscross
+description: 20 vehicles crossing an open square on straight lines; n_com of them communicate.
+seed: 0
+timing:
+  duration: 24.0
+communication:
+  radio_range: 60.0
+  n_com: [1, 5, 10, 15]
+map:
+  extent: {min: [-60, -60], max: [60, 60]}
+groups:
+  - name: traffic
+    kind: car
+    count: 20
+    speed: [6.0, 14.0]
+    speed_change_every: 3.0
+    delay: [0.0, 5.0]
+    start: {circle: {center: [0, 0], radius: 50}}
+    goal: {across: {center: [0, 0], radius: 50, spread_deg: 90}}

@@ -1,0 +1,225 @@
+//! The `sim-server` commands. The serving half (lockstep stepping over Zenoh) comes later;
+//! these are the offline ones: ground truth, training export, a picture, calibration figures.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use mate_sim::criticality::{self, Criticality};
+use mate_sim::export::{ExportOptions, export};
+use mate_sim::render::render_png;
+use mate_sim::{GroundTruth, Scenario};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "sim-server",
+    version,
+    about = "CoBEV-Sim: collision-free scenarios, egocentric sensing, collision scoring"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Write the whole ground truth of one scenario instance as JSON.
+    Generate(GenerateArgs),
+    /// Write forecaster training tensors (X.npy, Y.npy, meta.json) for many episodes.
+    Export(ExportArgs),
+    /// Draw one frame: the world, every footprint, one agent's lidar, raster and segmentation.
+    Render(RenderArgs),
+    /// Measure how communication-critical a scenario family is over many seeds.
+    Criticality(CriticalityArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Scenario file (YAML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Seed; defaults to the scenario file's `seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output JSON file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// Scenario file(s); give several to mix families in one directory.
+    #[arg(long, required = true, num_args = 1..)]
+    pub scenario: Vec<PathBuf>,
+    /// Episodes per scenario; episode e uses seed S + e.
+    #[arg(long)]
+    pub episodes: usize,
+    /// First seed S.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Keep every K-th eligible frame of each vehicle.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Keep at most M samples per episode (a seeded random subset).
+    #[arg(long)]
+    pub max_per_episode: Option<usize>,
+    /// Also keep frames after a vehicle parked at its goal.
+    #[arg(long)]
+    pub include_arrived: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Scenario file (YAML) to generate from.
+    #[arg(long, conflicts_with = "gt", required_unless_present = "gt")]
+    pub scenario: Option<PathBuf>,
+    /// Or a ground truth written by `generate`.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Seed; defaults to the scenario file's `seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Perception frame to draw.
+    #[arg(long, default_value_t = 0)]
+    pub frame: usize,
+    /// Agent whose sensors are drawn; defaults to the first of the communicating order.
+    #[arg(long)]
+    pub agent: Option<usize>,
+    /// Output PNG file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct CriticalityArgs {
+    /// Scenario file(s).
+    #[arg(long, required = true, num_args = 1..)]
+    pub scenario: Vec<PathBuf>,
+    /// Seeds per scenario, from --seed on.
+    #[arg(long, default_value_t = 20)]
+    pub seeds: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A threat's footprint comes within this many metres of the ego's within the horizon.
+    #[arg(long, default_value_t = 5.0)]
+    pub radius: f64,
+    /// Communicating agents; defaults to the largest of the scenario's n_com sweep.
+    #[arg(long)]
+    pub n_com: Option<usize>,
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Generate(a) => generate(a),
+        Command::Export(a) => export_cmd(a),
+        Command::Render(a) => render(a),
+        Command::Criticality(a) => criticality_cmd(a),
+    }
+}
+
+fn generate(a: GenerateArgs) -> Result<()> {
+    let sc = Scenario::load(&a.scenario)?;
+    let seed = a.seed.unwrap_or(sc.seed);
+    let gt = GroundTruth::generate(&sc, seed).with_context(|| a.scenario.display().to_string())?;
+    gt.save(&a.out)?;
+    eprintln!(
+        "{}: {} agents, {} steps of {} s, {} frames -> {}",
+        sc.name,
+        gt.agents.len(),
+        gt.steps(),
+        gt.dt,
+        gt.frames(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn export_cmd(a: ExportArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes: expected at least 1");
+    }
+    if a.stride == 0 {
+        bail!("--stride: expected at least 1");
+    }
+    let scenarios = a
+        .scenario
+        .iter()
+        .map(|p| Ok((p.display().to_string(), Scenario::load(p)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let opts = ExportOptions {
+        episodes: a.episodes,
+        seed: a.seed,
+        stride: a.stride,
+        max_per_episode: a.max_per_episode,
+        include_arrived: a.include_arrived,
+    };
+    let started = Instant::now();
+    let summary = export(&scenarios, &opts, &a.out, &mut |line| eprintln!("{line}"))?;
+    eprintln!(
+        "wrote {} samples to {} in {:.1} s",
+        summary.samples,
+        a.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn render(a: RenderArgs) -> Result<()> {
+    let gt = match (&a.scenario, &a.gt) {
+        (_, Some(path)) => GroundTruth::load(path)?,
+        (Some(path), None) => {
+            let sc = Scenario::load(path)?;
+            GroundTruth::generate(&sc, a.seed.unwrap_or(sc.seed))
+                .with_context(|| path.display().to_string())?
+        }
+        (None, None) => bail!("--scenario or --gt: expected one of them"),
+    };
+    let agent = a
+        .agent
+        .or_else(|| gt.communicating(1).first().copied())
+        .unwrap_or(0);
+    render_png(&gt, agent, a.frame, &a.out)?;
+    eprintln!(
+        "{}: frame {} of agent {} -> {}",
+        gt.scenario,
+        a.frame,
+        agent,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
+    println!(
+        "| scenario | n_com | egos | instances | threatened | hidden | hidden, seen by a peer |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for path in &a.scenario {
+        let sc = Scenario::load(path)?;
+        let n_com = a
+            .n_com
+            .unwrap_or_else(|| sc.communication.n_com.iter().copied().max().unwrap_or(1));
+        let (mut first, mut all) = (Criticality::default(), Criticality::default());
+        for s in 0..a.seeds as u64 {
+            let gt = GroundTruth::generate(&sc, a.seed + s)
+                .with_context(|| path.display().to_string())?;
+            let ego = gt.communicating(1);
+            first.add(&criticality::measure(&gt, n_com, Some(&ego), a.radius));
+            all.add(&criticality::measure(&gt, n_com, None, a.radius));
+        }
+        for (who, c) in [("rank 0", first), ("all communicating", all)] {
+            println!(
+                "| {} | {n_com} | {who} | {} | {:.1} % | {:.1} % | {:.1} % |",
+                sc.name,
+                c.instances,
+                100.0 * c.fraction(c.threatened),
+                100.0 * c.fraction(c.hidden),
+                100.0 * c.fraction(c.hidden_seen_by_peer)
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,405 @@
+//! Forecaster training data: for a mobile vehicle v at perception frame k, input X is
+//! `mate_wire::history::History` over frames k−T⁻+1..k (lidar rasters aligned to the pose at
+//! k, interleaved with v's own footprint), target Y the segmentation of frames k+1..k+T⁺ in
+//! the frame of v's pose at k. Both are stored as u8 (X holds only 0 and 1: cast to float32
+//! for the model), in `X.npy` [N, 2·T⁻, S, S] and `Y.npy` [N, T⁺, S, S], with `meta.json`.
+//!
+//! Seeds: episode e (0-based) of every scenario uses seed `seed + e`, so a held-out
+//! evaluation suite is any seed range the export did not cover. `--max-per-episode` draws its
+//! subset with the episode's seed, so the same command writes the same bytes.
+
+use crate::groundtruth::{GenerateError, GroundTruth};
+use crate::npy::NpyWriter;
+use crate::scenario::Scenario;
+use crate::segmentation::future_segmentation;
+use crate::sensors::{Observation, Sensors};
+use mate_wire::history::{History, input_channels};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+use std::path::Path;
+
+#[derive(Clone, Debug)]
+pub struct ExportOptions {
+    /// Episodes per scenario.
+    pub episodes: usize,
+    /// Episode e uses seed `seed + e`.
+    pub seed: u64,
+    /// Keep every `stride`-th eligible frame of each vehicle.
+    pub stride: usize,
+    /// Keep at most this many samples per episode (a seeded random subset).
+    pub max_per_episode: Option<usize>,
+    /// Also keep frames after the vehicle parked at its goal.
+    pub include_arrived: bool,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        Self {
+            episodes: 1,
+            seed: 0,
+            stride: 1,
+            max_per_episode: None,
+            include_arrived: false,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Generate(#[from] GenerateError),
+    #[error("{file}: {message}")]
+    Mismatch { file: String, message: String },
+}
+
+/// What an export wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExportSummary {
+    pub samples: usize,
+    /// (scenario name, samples) per scenario.
+    pub per_scenario: Vec<(String, usize)>,
+}
+
+/// One exported sample's provenance, stored in `meta.json`.
+struct SampleInfo {
+    family: usize,
+    episode: usize,
+    seed: u64,
+    agent: usize,
+    frame: usize,
+}
+
+/// Writes `X.npy`, `Y.npy` and `meta.json` into `out` for every scenario × episode.
+/// `scenarios` are (file, scenario); they must share raster size and T⁻/T⁺.
+pub fn export(
+    scenarios: &[(String, Scenario)],
+    opts: &ExportOptions,
+    out: &Path,
+    progress: &mut dyn FnMut(&str),
+) -> Result<ExportSummary, ExportError> {
+    let Some((first_file, first)) = scenarios.first() else {
+        return Err(ExportError::Mismatch {
+            file: "-".into(),
+            message: "no scenario to export".into(),
+        });
+    };
+    let (grid, t_past, t_future) = (
+        first.sensors.raster.grid(),
+        first.timing.t_past,
+        first.timing.t_future,
+    );
+    for (file, sc) in scenarios {
+        if sc.sensors.raster.grid() != grid
+            || sc.timing.t_past != t_past
+            || sc.timing.t_future != t_future
+        {
+            return Err(ExportError::Mismatch {
+                file: file.clone(),
+                message: format!(
+                    "raster {}x{} @ {} m and T⁻/T⁺ {}/{} differ from {first_file}'s; export them separately",
+                    sc.sensors.raster.size,
+                    sc.sensors.raster.size,
+                    sc.sensors.raster.resolution,
+                    sc.timing.t_past,
+                    sc.timing.t_future
+                ),
+            });
+        }
+    }
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| ExportError::Io {
+            path: path.clone(),
+            source,
+        }
+    };
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let (x_path, y_path) = (out.join("X.npy"), out.join("Y.npy"));
+    let s = grid.size;
+    let mut xw =
+        NpyWriter::create(&x_path, &[input_channels(t_past), s, s]).map_err(io(&x_path))?;
+    let mut yw = NpyWriter::create(&y_path, &[t_future, s, s]).map_err(io(&y_path))?;
+
+    let stride = opts.stride.max(1);
+    let cells = grid.cells();
+    let mut input = vec![0f32; input_channels(t_past) * cells];
+    let mut x_bytes = vec![0u8; input.len()];
+    let mut obs = Observation::default();
+    let mut samples: Vec<SampleInfo> = Vec::new();
+    let mut per_scenario = Vec::new();
+    for (family, (_, sc)) in scenarios.iter().enumerate() {
+        let before = samples.len();
+        let mut sensors = Sensors::new(&sc.sensors);
+        for episode in 0..opts.episodes {
+            let seed = opts.seed.wrapping_add(episode as u64);
+            let gt = GroundTruth::generate(sc, seed)?;
+            let chosen = choose_samples(&gt, opts, stride, seed);
+            for (agent, frames) in group_by_agent(&chosen) {
+                let a = &gt.agents[agent];
+                let mut history = History::new(grid, t_past, a.length, a.width);
+                let last = frames.last().copied().unwrap_or(0);
+                let mut next = frames.iter().peekable();
+                for k in 0..=last {
+                    sensors.observe(&gt, agent, k, &mut obs);
+                    history.push(obs.pose, &obs.hits);
+                    if next.peek() == Some(&&k) {
+                        next.next();
+                        history.write_input(&mut input);
+                        for (b, &v) in x_bytes.iter_mut().zip(&input) {
+                            *b = v as u8;
+                        }
+                        xw.push(&x_bytes).map_err(io(&x_path))?;
+                        yw.push(&future_segmentation(&gt, agent, k))
+                            .map_err(io(&y_path))?;
+                        samples.push(SampleInfo {
+                            family,
+                            episode,
+                            seed,
+                            agent,
+                            frame: k,
+                        });
+                    }
+                }
+            }
+            progress(&format!(
+                "{}: episode {}/{} (seed {seed}), {} samples in total",
+                sc.name,
+                episode + 1,
+                opts.episodes,
+                samples.len()
+            ));
+        }
+        per_scenario.push((sc.name.clone(), samples.len() - before));
+    }
+    let n = xw.finish().map_err(io(&x_path))?;
+    yw.finish().map_err(io(&y_path))?;
+
+    let meta = json!({
+        "format": "mate-sim export 1",
+        "x": {
+            "file": "X.npy",
+            "dtype": "uint8",
+            "shape": [n, input_channels(t_past), s, s],
+            "channels": "2k: lidar hits of past frame k (k = 0 oldest, k = T⁻−1 current), re-projected into the \
+                         current pose's grid; 2k+1: the vehicle's own footprint at frame k, same grid",
+            "values": "0 or 1; cast to float32 for the model (mate_wire::history::History::write_input)",
+        },
+        "y": {
+            "file": "Y.npy",
+            "dtype": "uint8",
+            "shape": [n, t_future, s, s],
+            "classes": {"0": "null", "1": "ego", "2": "allo"},
+            "times_s": (1..=t_future).map(|t| t as f64 * first.timing.frame_dt).collect::<Vec<_>>(),
+            "frame": "every target in the frame of the vehicle's pose at the input's current frame",
+        },
+        "grid": {"size": s, "resolution": grid.resolution, "layout": "row 0 = far front, col 0 = far left (mate_wire::BevGrid)"},
+        "t_past": t_past,
+        "t_future": t_future,
+        "frame_dt": first.timing.frame_dt,
+        "seed": opts.seed,
+        "episodes": opts.episodes,
+        "seed_rule": "episode e (0-based) of every scenario uses seed `seed + e`",
+        "stride": stride,
+        "max_per_episode": opts.max_per_episode,
+        "include_arrived": opts.include_arrived,
+        "scenarios": scenarios.iter().zip(&per_scenario).map(|((file, sc), (_, count))| json!({
+            "name": sc.name,
+            "file": file,
+            "samples": count,
+            "seeds": [opts.seed, opts.seed.wrapping_add(opts.episodes.saturating_sub(1) as u64)],
+        })).collect::<Vec<_>>(),
+        "samples": {
+            "family": samples.iter().map(|s| s.family).collect::<Vec<_>>(),
+            "episode": samples.iter().map(|s| s.episode).collect::<Vec<_>>(),
+            "seed": samples.iter().map(|s| s.seed).collect::<Vec<_>>(),
+            "agent": samples.iter().map(|s| s.agent).collect::<Vec<_>>(),
+            "frame": samples.iter().map(|s| s.frame).collect::<Vec<_>>(),
+        },
+    });
+    let meta_path = out.join("meta.json");
+    let text = serde_json::to_string_pretty(&meta).unwrap_or_default();
+    std::fs::write(&meta_path, text).map_err(io(&meta_path))?;
+    Ok(ExportSummary {
+        samples: n,
+        per_scenario,
+    })
+}
+
+/// Eligible (agent, frame) pairs of one episode, after stride and the per-episode cap,
+/// sorted by agent then frame.
+fn choose_samples(
+    gt: &GroundTruth,
+    opts: &ExportOptions,
+    stride: usize,
+    seed: u64,
+) -> Vec<(usize, usize)> {
+    let frames = gt.frames();
+    let first = gt.t_past - 1;
+    let mut chosen = Vec::new();
+    for (v, a) in gt.agents.iter().enumerate() {
+        if a.is_static {
+            continue;
+        }
+        for k in (first..frames.saturating_sub(gt.t_future)).step_by(stride) {
+            if opts.include_arrived || !a.arrived_by(gt.frame_time(k)) {
+                chosen.push((v, k));
+            }
+        }
+    }
+    if let Some(max) = opts.max_per_episode
+        && chosen.len() > max
+    {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        chosen.shuffle(&mut rng);
+        chosen.truncate(max);
+        chosen.sort_unstable();
+    }
+    chosen
+}
+
+fn group_by_agent(chosen: &[(usize, usize)]) -> Vec<(usize, Vec<usize>)> {
+    let mut out: Vec<(usize, Vec<usize>)> = Vec::new();
+    for &(v, k) in chosen {
+        match out.last_mut() {
+            Some((last, frames)) if *last == v => frames.push(k),
+            _ => out.push((v, vec![k])),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mate_wire::Class;
+
+    const TWO_CARS: &str = "
+timing: {duration: 10}
+groups:
+  - {name: a, kind: car, speed: [8, 8], start: {point: [-30, 0]}, goal: {point: [30, 0]}}
+  - {name: b, kind: car, speed: [8, 8], start: {point: [-30, 6]}, goal: {point: [30, 6]}}
+";
+
+    #[test]
+    fn export_writes_consistent_tensors_and_meta() {
+        let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
+        let dir = std::env::temp_dir().join(format!("mate-export-{}", std::process::id()));
+        let opts = ExportOptions {
+            episodes: 2,
+            seed: 40,
+            stride: 3,
+            ..ExportOptions::default()
+        };
+        let mut lines = Vec::new();
+        let summary = export(&[("two.yaml".into(), sc.clone())], &opts, &dir, &mut |l| {
+            lines.push(l.to_string())
+        })
+        .unwrap();
+        assert_eq!(lines.len(), 2);
+        // 21 frames, samples at k = 4, 7, 10, 13 (k + 5 <= 20); both cars arrive at 7.5 s (frame 15).
+        assert_eq!(summary.samples, 2 * 2 * 4);
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
+        assert_eq!(meta["x"]["shape"], json!([16, 10, 96, 96]));
+        assert_eq!(meta["y"]["shape"], json!([16, 5, 96, 96]));
+        assert_eq!(meta["samples"]["seed"][15], 41);
+        assert_eq!(meta["samples"]["frame"][1], 7);
+        let x = std::fs::read(dir.join("X.npy")).unwrap();
+        let y = std::fs::read(dir.join("Y.npy")).unwrap();
+        let cells = 96 * 96;
+        assert_eq!(x.len(), 128 + 16 * 10 * cells);
+        assert_eq!(y.len(), 128 + 16 * 5 * cells);
+
+        // Sample 0 is car a at frame 4: its input's last footprint channel is centred, its
+        // target's ego class moves forward 4 m per frame, car b stays 6 m to its left.
+        let gt = GroundTruth::generate(&sc, 40).unwrap();
+        let grid = sc.sensors.raster.grid();
+        let x0 = &x[128..128 + 10 * cells];
+        assert!(x0.iter().all(|&v| v <= 1));
+        let mut h = History::new(grid, 5, 4.5, 1.8);
+        let mut obs = Observation::default();
+        let mut sensors = Sensors::new(&sc.sensors);
+        for k in 0..=4 {
+            sensors.observe(&gt, 0, k, &mut obs);
+            h.push(obs.pose, &obs.hits);
+        }
+        let mut input = vec![0f32; 10 * cells];
+        h.write_input(&mut input);
+        assert!(
+            x0.iter().zip(&input).all(|(&b, &f)| b as f32 == f),
+            "X is History's tensor"
+        );
+        let y0 = &y[128..128 + 5 * cells];
+        let centroid = |plane: &[u8], class: Class| {
+            let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+            for (i, &v) in plane.iter().enumerate() {
+                if v == class as u8 {
+                    let (cx, cy) = grid.cell_center(i / 96, i % 96);
+                    sx += cx;
+                    sy += cy;
+                    n += 1.0;
+                }
+            }
+            (sx / n, sy / n)
+        };
+        for t in 0..5 {
+            let (ex, ey) = centroid(&y0[t * cells..(t + 1) * cells], Class::Ego);
+            assert!(
+                (ex - 4.0 * (t + 1) as f64).abs() < 0.3 && ey.abs() < 0.3,
+                "t {t}: ego at {ex}, {ey}"
+            );
+            let (ax, ay) = centroid(&y0[t * cells..(t + 1) * cells], Class::Allo);
+            assert!((ax - 4.0 * (t + 1) as f64).abs() < 0.3 && (ay - 6.0).abs() < 0.3);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn cap_and_parked_filter() {
+        let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
+        let gt = GroundTruth::generate(&sc, 1).unwrap();
+        let all = choose_samples(
+            &gt,
+            &ExportOptions {
+                include_arrived: true,
+                ..Default::default()
+            },
+            1,
+            1,
+        );
+        assert_eq!(all.len(), 2 * (21 - 5 - 4));
+        let moving = choose_samples(&gt, &ExportOptions::default(), 1, 1);
+        assert!(moving.iter().all(|&(_, k)| k < 15) && moving.len() < all.len());
+        let capped = choose_samples(
+            &gt,
+            &ExportOptions {
+                max_per_episode: Some(5),
+                ..Default::default()
+            },
+            1,
+            1,
+        );
+        assert_eq!(capped.len(), 5);
+        assert_eq!(
+            capped,
+            choose_samples(
+                &gt,
+                &ExportOptions {
+                    max_per_episode: Some(5),
+                    ..Default::default()
+                },
+                1,
+                1
+            )
+        );
+        assert!(capped.windows(2).all(|w| w[0] < w[1]));
+    }
+}

@@ -1,0 +1,267 @@
+//! Egocentric sensing of one agent at one instant: 2D lidar scan, BEV lidar raster and BEV
+//! semantic segmentation, all in the agent's own frame (+x forward, +y left; rasters on the
+//! `mate_wire::BevGrid`). The lidar sits at the footprint's centre and never sees its own box.
+
+use crate::footprint::Obb;
+use crate::groundtruth::GroundTruth;
+use crate::lidar::{Lidar, NO_HIT};
+use crate::raster::rasterize_hits;
+use crate::scenario::SensorConfig;
+use crate::segmentation::segment;
+use mate_wire::{BevGrid, Pose2};
+
+/// What one agent perceives at one instant.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Observation {
+    /// World pose the observation was taken at.
+    pub pose: Pose2,
+    /// Range per beam, metres; the range limit where nothing was hit.
+    pub scan: Vec<f32>,
+    /// BEV lidar raster, S·S cells, 1 where a return lands.
+    pub hits: Vec<u8>,
+    /// BEV segmentation, S·S cells of `mate_wire::Class` (null / ego / allo).
+    pub segmentation: Vec<u8>,
+    /// Ids of the other agents at least one beam returned from, ascending.
+    pub visible: Vec<usize>,
+}
+
+/// Reusable sensing state: beam table and scratch buffers, so the hot path does not allocate.
+#[derive(Clone, Debug)]
+pub struct Sensors {
+    lidar: Lidar,
+    grid: BevGrid,
+    ranges: Vec<f64>,
+    ids: Vec<u32>,
+    obstacles: Vec<(Obb, u32)>,
+    poses: Vec<Pose2>,
+    seen: Vec<bool>,
+}
+
+impl Sensors {
+    pub fn new(cfg: &SensorConfig) -> Self {
+        let lidar = Lidar::new(&cfg.lidar);
+        Self {
+            ranges: vec![0.0; lidar.beams],
+            ids: vec![NO_HIT; lidar.beams],
+            lidar,
+            grid: cfg.raster.grid(),
+            obstacles: Vec::new(),
+            poses: Vec::new(),
+            seen: Vec::new(),
+        }
+    }
+
+    pub fn lidar(&self) -> &Lidar {
+        &self.lidar
+    }
+
+    pub fn grid(&self) -> BevGrid {
+        self.grid
+    }
+
+    /// Observation of `agent` at perception frame `frame`.
+    pub fn observe(&mut self, gt: &GroundTruth, agent: usize, frame: usize, out: &mut Observation) {
+        let mut poses = std::mem::take(&mut self.poses);
+        poses.clear();
+        poses.extend((0..gt.agents.len()).map(|j| gt.pose_at_frame(j, frame)));
+        self.observe_poses(gt, agent, &poses, out);
+        self.poses = poses;
+    }
+
+    /// Observation of `agent` at time `t` seconds (poses interpolated between sim steps).
+    pub fn observe_at(&mut self, gt: &GroundTruth, agent: usize, t: f64, out: &mut Observation) {
+        let mut poses = std::mem::take(&mut self.poses);
+        poses.clear();
+        poses.extend((0..gt.agents.len()).map(|j| gt.pose_at(j, t)));
+        self.observe_poses(gt, agent, &poses, out);
+        self.poses = poses;
+    }
+
+    /// Observation of `agent` with every agent at the given world `poses`.
+    pub fn observe_poses(
+        &mut self,
+        gt: &GroundTruth,
+        agent: usize,
+        poses: &[Pose2],
+        out: &mut Observation,
+    ) {
+        let me = poses[agent];
+        let n = gt.agents.len();
+        // Obstacles in the sensor frame; those out of range are dropped by the lidar itself.
+        self.obstacles.clear();
+        for (j, a) in gt.agents.iter().enumerate() {
+            if j != agent {
+                self.obstacles
+                    .push((a.footprint(&poses[j]).relative_to(&me), j as u32));
+            }
+        }
+        for (b, building) in gt.buildings.iter().enumerate() {
+            let obb = Obb::new(&building.pose(), building.length, building.width);
+            self.obstacles.push((obb.relative_to(&me), (n + b) as u32));
+        }
+        self.lidar
+            .scan(&self.obstacles, &mut self.ranges, &mut self.ids);
+
+        out.pose = me;
+        out.scan.clear();
+        out.scan.extend(self.ranges.iter().map(|&r| r as f32));
+        out.hits.resize(self.grid.cells(), 0);
+        rasterize_hits(
+            &self.grid,
+            &self.lidar,
+            &self.ranges,
+            &self.ids,
+            &mut out.hits,
+        );
+        out.segmentation.resize(self.grid.cells(), 0);
+        segment(
+            gt,
+            &self.grid,
+            agent,
+            &me,
+            poses,
+            &|_| true,
+            &mut out.segmentation,
+        );
+
+        self.seen.clear();
+        self.seen.resize(n, false);
+        for &id in &self.ids {
+            if (id as usize) < n {
+                self.seen[id as usize] = true;
+            }
+        }
+        out.visible.clear();
+        out.visible.extend((0..n).filter(|&j| self.seen[j]));
+    }
+}
+
+/// Convenience: the observation of `agent` at perception frame `frame`.
+pub fn render_observation(gt: &GroundTruth, agent: usize, frame: usize) -> Observation {
+    let mut out = Observation::default();
+    Sensors::new(&gt.sensors).observe(gt, agent, frame, &mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use mate_wire::Class;
+
+    /// A hand-made world: ego at the origin facing +x, a car 8 m ahead, a truck hidden behind
+    /// it, a car hidden behind a building to the left, a pedestrian in plain view to the right.
+    fn world(heading: f64) -> GroundTruth {
+        let text = "
+timing: {duration: 5}
+map:
+  buildings: [{center: [0, 12], size: [6, 4]}]
+groups:
+  - {name: ego, kind: car, static: true, start: {point: [0, 0]}}
+  - {name: front, kind: car, static: true, start: {point: [8, 0]}}
+  - {name: hidden, kind: truck, static: true, start: {point: [15, 0]}}
+  - {name: behind_building, kind: car, static: true, heading_deg: 90, start: {point: [0, 18]}}
+  - {name: walker, kind: pedestrian, static: true, start: {point: [0, -6]}}
+";
+        let sc = Scenario::from_str(text, "occlusion.yaml").unwrap();
+        let mut gt = GroundTruth::generate(&sc, 0).unwrap();
+        // Rotate and shift the whole world: what the ego sees must not change.
+        let world = Pose2::new(-30.0, 7.0, heading);
+        for a in &mut gt.agents {
+            for p in &mut a.poses {
+                *p = world.compose(p);
+            }
+        }
+        for b in &mut gt.buildings {
+            let p = world.compose(&b.pose());
+            b.center = [p.x, p.y];
+            b.heading = p.theta;
+        }
+        gt
+    }
+
+    fn count(raster: &[u8], grid: &BevGrid, value: u8, near: (f64, f64), radius: f64) -> usize {
+        (0..grid.cells())
+            .filter(|&i| raster[i] == value)
+            .filter(|&i| {
+                let (x, y) = grid.cell_center(i / grid.size, i % grid.size);
+                (x - near.0).hypot(y - near.1) <= radius
+            })
+            .count()
+    }
+
+    #[test]
+    fn occluded_agents_are_absent_from_lidar_but_present_in_segmentation() {
+        for heading in [0.0, 0.9, -2.4] {
+            let gt = world(heading);
+            let obs = render_observation(&gt, 0, 0);
+            let grid = gt.sensors.raster.grid();
+            assert_eq!(obs.visible, vec![1, 4], "heading {heading}");
+            // Lidar returns: on the front car and the walker and the building, nothing behind.
+            assert!(count(&obs.hits, &grid, 1, (7.0, 0.0), 1.5) > 0);
+            assert!(count(&obs.hits, &grid, 1, (0.0, -6.0), 1.0) > 0);
+            assert!(
+                count(&obs.hits, &grid, 1, (0.0, 10.0), 3.5) > 0,
+                "building face"
+            );
+            assert_eq!(
+                count(&obs.hits, &grid, 1, (15.0, 0.0), 4.5),
+                0,
+                "truck is hidden"
+            );
+            assert_eq!(
+                count(&obs.hits, &grid, 1, (0.0, 18.0), 3.0),
+                0,
+                "car behind building"
+            );
+            // Segmentation: every agent, hidden or not; the building is not a class.
+            let allo = Class::Allo as u8;
+            assert!(count(&obs.segmentation, &grid, allo, (15.0, 0.0), 1.0) > 0);
+            assert!(count(&obs.segmentation, &grid, allo, (0.0, 18.0), 1.0) > 0);
+            assert!(count(&obs.segmentation, &grid, allo, (8.0, 0.0), 1.0) > 0);
+            assert!(count(&obs.segmentation, &grid, allo, (0.0, -6.0), 0.5) > 0);
+            assert_eq!(count(&obs.segmentation, &grid, allo, (0.0, 12.0), 1.5), 0);
+            assert!(count(&obs.segmentation, &grid, Class::Ego as u8, (0.0, 0.0), 1.0) > 0);
+            // The scan: ahead hits the front car's rear face at 8 − 2.25 m.
+            assert!((obs.scan[0] - 5.75).abs() < 1e-4, "{}", obs.scan[0]);
+            assert_eq!(obs.scan[135], 20.0);
+        }
+    }
+
+    #[test]
+    fn observation_frame_round_trips_to_world() {
+        let gt = world(0.7);
+        let obs = render_observation(&gt, 0, 0);
+        let grid = gt.sensors.raster.grid();
+        // Every Allo cell, taken back to the world, lies inside some other agent's footprint.
+        for i in 0..grid.cells() {
+            if obs.segmentation[i] != Class::Allo as u8 {
+                continue;
+            }
+            let (x, y) = grid.cell_center(i / grid.size, i % grid.size);
+            let (wx, wy) = obs.pose.transform_point(x, y);
+            let near = gt.agents[1..]
+                .iter()
+                .any(|a| a.footprint(&a.poses[0]).inflated(0.5).contains(wx, wy));
+            assert!(near, "cell {i} at world ({wx}, {wy})");
+        }
+        // And each beam's return point in the world lies on an obstacle's boundary.
+        let boxes: Vec<Obb> = gt.agents[1..]
+            .iter()
+            .map(|a| a.footprint(&a.poses[0]))
+            .chain(gt.building_boxes())
+            .collect();
+        let lidar = Lidar::new(&gt.sensors.lidar);
+        for (i, &r) in obs.scan.iter().enumerate() {
+            if r >= 20.0 {
+                continue;
+            }
+            let (dx, dy) = lidar.direction(i);
+            let (wx, wy) = obs.pose.transform_point(r as f64 * dx, r as f64 * dy);
+            assert!(
+                boxes.iter().any(|b| b.inflated(1e-3).contains(wx, wy)),
+                "beam {i}"
+            );
+        }
+    }
+}
