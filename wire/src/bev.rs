@@ -25,7 +25,10 @@ pub struct BevGrid {
 
 impl Default for BevGrid {
     fn default() -> Self {
-        Self { size: crate::defaults::RASTER_SIZE, resolution: crate::defaults::RASTER_RESOLUTION }
+        Self {
+            size: crate::defaults::RASTER_SIZE,
+            resolution: crate::defaults::RASTER_RESOLUTION,
+        }
     }
 }
 
@@ -42,7 +45,10 @@ impl BevGrid {
     /// Ego-frame centre of cell (r, c), metres.
     pub fn cell_center(&self, r: usize, c: usize) -> (f64, f64) {
         let h = self.size as f64 / 2.0;
-        ((h - r as f64 - 0.5) * self.resolution, (h - c as f64 - 0.5) * self.resolution)
+        (
+            (h - r as f64 - 0.5) * self.resolution,
+            (h - c as f64 - 0.5) * self.resolution,
+        )
     }
 
     /// Continuous (row, col) of an ego-frame point, with cell centres at whole numbers: the
@@ -142,7 +148,10 @@ mod tests {
         g.fill_box(&Pose2::new(3.0, -2.0, 0.4), 4.5, 1.8, 2, &mut out);
         let n = out.iter().filter(|&&v| v == 2).count() as f64;
         let expected = 4.5 * 1.8 / (g.resolution * g.resolution);
-        assert!((n - expected).abs() / expected < 0.25, "{n} cells for {expected}");
+        assert!(
+            (n - expected).abs() / expected < 0.25,
+            "{n} cells for {expected}"
+        );
         let mut tiny = vec![0u8; g.cells()];
         g.fill_box(&Pose2::new(0.1, 0.1, 0.0), 0.2, 0.2, 1, &mut tiny);
         assert_eq!(tiny.iter().filter(|&&v| v == 1).count(), 1);

@@ -29,7 +29,13 @@ pub struct History {
 impl History {
     /// `length` and `width` are the vehicle's own footprint in metres.
     pub fn new(grid: BevGrid, t_past: usize, length: f64, width: f64) -> Self {
-        Self { grid, t_past, length, width, frames: VecDeque::with_capacity(t_past + 1) }
+        Self {
+            grid,
+            t_past,
+            length,
+            width,
+            frames: VecDeque::with_capacity(t_past + 1),
+        }
     }
 
     pub fn clear(&mut self) {
@@ -51,7 +57,11 @@ impl History {
 
     /// Adds the newest frame: the world pose it was taken at and its lidar-hit raster.
     pub fn push(&mut self, pose: Pose2, hits: &[u8]) {
-        assert_eq!(hits.len(), self.grid.cells(), "raster size does not match the grid");
+        assert_eq!(
+            hits.len(),
+            self.grid.cells(),
+            "raster size does not match the grid"
+        );
         if self.frames.len() == self.t_past {
             self.frames.pop_front();
         }
@@ -68,7 +78,11 @@ impl History {
     /// oldest frame is repeated, as for a vehicle that stood still before the episode began.
     pub fn write_input(&self, out: &mut [f32]) {
         let cells = self.grid.cells();
-        assert_eq!(out.len(), input_channels(self.t_past) * cells, "input buffer has the wrong size");
+        assert_eq!(
+            out.len(),
+            input_channels(self.t_past) * cells,
+            "input buffer has the wrong size"
+        );
         let Some((current, _)) = self.frames.back() else {
             out.fill(0.0);
             return;
@@ -80,7 +94,13 @@ impl History {
             let (pose, hits) = &self.frames[k.saturating_sub(missing)];
             self.grid.align(hits, pose, current, &mut aligned);
             footprint.fill(0);
-            self.grid.fill_box(&pose.relative_to(current), self.length, self.width, 1, &mut footprint);
+            self.grid.fill_box(
+                &pose.relative_to(current),
+                self.length,
+                self.width,
+                1,
+                &mut footprint,
+            );
             let (a, b) = out[2 * k * cells..(2 * k + 2) * cells].split_at_mut(cells);
             for (o, &v) in a.iter_mut().zip(&aligned) {
                 *o = v as f32;
@@ -125,7 +145,10 @@ mod tests {
 
     #[test]
     fn short_history_repeats_the_oldest_frame() {
-        let grid = BevGrid { size: 8, resolution: 1.0 };
+        let grid = BevGrid {
+            size: 8,
+            resolution: 1.0,
+        };
         let mut h = History::new(grid, 4, 1.0, 1.0);
         let mut hits = vec![0u8; grid.cells()];
         hits[3] = 1;

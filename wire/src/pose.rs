@@ -81,7 +81,9 @@ mod tests {
     use super::*;
 
     fn close(a: &Pose2, b: &Pose2) -> bool {
-        (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && wrap_angle(a.theta - b.theta).abs() < 1e-9
+        (a.x - b.x).abs() < 1e-9
+            && (a.y - b.y).abs() < 1e-9
+            && wrap_angle(a.theta - b.theta).abs() < 1e-9
     }
 
     #[test]
@@ -97,7 +99,10 @@ mod tests {
     fn points_round_trip_and_forward_is_plus_x() {
         let p = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
         let (wx, wy) = p.transform_point(1.0, 0.0);
-        assert!((wx - 1.0).abs() < 1e-12 && (wy - 3.0).abs() < 1e-12, "facing north, forward is +y");
+        assert!(
+            (wx - 1.0).abs() < 1e-12 && (wy - 3.0).abs() < 1e-12,
+            "facing north, forward is +y"
+        );
         let (lx, ly) = p.inverse_transform_point(wx, wy);
         assert!((lx - 1.0).abs() < 1e-12 && ly.abs() < 1e-12);
     }

@@ -1,0 +1,239 @@
+//! The costmap (paper eq. 2): binarized occupancy B^t = max(P^t_ego, P^t_allo) > θ, its signed
+//! distance field D^t in metres ([`crate::distance`]), and the cost C = cost(D):
+//!
+//! ```text
+//! cost(D) = clamp((d_safe − D) / (d_safe − d_lethal), 0, 1)
+//! ```
+//!
+//! 1 inside obstacles and within `d_lethal` of one, falling linearly to 0 at `d_safe`, 0 beyond.
+//! Defaults d_lethal = 1.0 m (a car's half-width plus half a cell: closer is a collision from any
+//! side) and d_safe = 4.0 m (a car's half-diagonal, 2.4 m, plus half a cell and a 1.3 m margin),
+//! θ = 0.5. Lower is better, so the argsort ranks the candidates that stay clear first. The
+//! cost has compact support (exactly 0 beyond d_safe): that is what lets
+//! [`crate::exclusion`] recompute it in a window instead of over the whole grid.
+
+use crate::distance::DistanceTransform;
+use crate::error::Error;
+use crate::forecast::Forecast;
+use mate_wire::defaults::T_FUTURE;
+use mate_wire::{BevGrid, Class};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of B, C and of waypoints that fall outside a raster.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CostParams {
+    /// θ of eq. 2: a cell is occupied when max(P_ego, P_allo) > θ.
+    pub theta: f32,
+    /// Distance at and below which the cost is 1, metres.
+    pub lethal_distance: f32,
+    /// Distance at and beyond which the cost is 0, metres.
+    pub safe_distance: f32,
+    /// Cost reported for a waypoint outside the raster (its entropy is ln 3). Not 0: unknown
+    /// is not free. 0.5 is halfway between free and occupied.
+    pub unknown_cost: f32,
+}
+
+impl Default for CostParams {
+    fn default() -> Self {
+        Self {
+            theta: 0.5,
+            lethal_distance: 1.0,
+            safe_distance: 4.0,
+            unknown_cost: 0.5,
+        }
+    }
+}
+
+impl CostParams {
+    pub fn validate(&self) -> Result<(), Error> {
+        let ok = self.theta.is_finite()
+            && self.lethal_distance >= 0.0
+            && self.safe_distance > self.lethal_distance
+            && self.safe_distance.is_finite()
+            && self.unknown_cost.is_finite();
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidCost(format!(
+                "need finite theta, 0 ≤ lethal_distance < safe_distance and a finite unknown_cost; got {self:?}"
+            )))
+        }
+    }
+
+    /// cost(D) of the module docs.
+    #[inline(always)]
+    pub fn cost_of_distance(&self, d: f32) -> f32 {
+        ((self.safe_distance - d) * (1.0 / (self.safe_distance - self.lethal_distance)))
+            .clamp(0.0, 1.0)
+    }
+}
+
+/// Which classes make a cell occupied.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Occupancy {
+    /// Eq. 2 as written: max(P_ego, P_allo) > θ. What a peer answers queries from: its own
+    /// ego class is the peer itself, an obstacle for whoever asks.
+    EgoAndAllo,
+    /// P_allo > θ: a vehicle's own map for its own candidates when self-exclusion is on, so
+    /// its predicted own occupancy does not count against its own candidates.
+    AlloOnly,
+}
+
+/// B^t for one frame into `out` (1 = occupied). NaN probabilities compare false: free in B,
+/// but their cells carry maximum entropy in U.
+pub fn binarize(forecast: &Forecast, t: usize, theta: f32, occupancy: Occupancy, out: &mut [u8]) {
+    let allo = forecast.plane(t, Class::Allo);
+    match occupancy {
+        Occupancy::EgoAndAllo => {
+            let ego = forecast.plane(t, Class::Ego);
+            for ((o, &e), &a) in out.iter_mut().zip(ego).zip(allo) {
+                *o = (e.max(a) > theta) as u8;
+            }
+        }
+        Occupancy::AlloOnly => {
+            for (o, &a) in out.iter_mut().zip(allo) {
+                *o = (a > theta) as u8;
+            }
+        }
+    }
+}
+
+/// B, D and C for the T⁺ frames of one forecast, each [T⁺][S][S] row-major.
+#[derive(Clone, Debug)]
+pub struct CostMap {
+    grid: BevGrid,
+    params: CostParams,
+    occupancy: Occupancy,
+    occupied: Vec<u8>,
+    distance: Vec<f32>,
+    cost: Vec<f32>,
+}
+
+impl CostMap {
+    /// An empty map (no obstacle) for `grid`.
+    pub fn new(grid: BevGrid, params: CostParams, occupancy: Occupancy) -> Result<Self, Error> {
+        params.validate()?;
+        let n = T_FUTURE * grid.cells();
+        Ok(Self {
+            grid,
+            params,
+            occupancy,
+            occupied: vec![0; n],
+            distance: vec![crate::distance::NO_OBSTACLE; n],
+            cost: vec![0.0; n],
+        })
+    }
+
+    /// Rebuilds every frame from `forecast` (eq. 2), without allocating when the grid is unchanged.
+    pub fn update(&mut self, forecast: &Forecast, edt: &mut DistanceTransform) {
+        let grid = *forecast.grid();
+        let cells = grid.cells();
+        self.grid = grid;
+        for v in [&mut self.distance, &mut self.cost] {
+            v.resize(T_FUTURE * cells, 0.0);
+        }
+        self.occupied.resize(T_FUTURE * cells, 0);
+        let res = grid.resolution as f32;
+        for t in 0..T_FUTURE {
+            let span = t * cells..(t + 1) * cells;
+            let occ = &mut self.occupied[span.clone()];
+            binarize(forecast, t, self.params.theta, self.occupancy, occ);
+            let d = &mut self.distance[span.clone()];
+            edt.signed(grid.size, grid.size, occ, res, d);
+            for (c, &d) in self.cost[span].iter_mut().zip(d.iter()) {
+                *c = self.params.cost_of_distance(d);
+            }
+        }
+    }
+
+    pub fn grid(&self) -> &BevGrid {
+        &self.grid
+    }
+
+    pub fn params(&self) -> &CostParams {
+        &self.params
+    }
+
+    pub fn occupancy(&self) -> Occupancy {
+        self.occupancy
+    }
+
+    /// B^t (`t` 0-based), 1 = occupied.
+    pub fn occupied(&self, t: usize) -> &[u8] {
+        let cells = self.grid.cells();
+        &self.occupied[t * cells..(t + 1) * cells]
+    }
+
+    /// D^t in metres.
+    pub fn distance(&self, t: usize) -> &[f32] {
+        let cells = self.grid.cells();
+        &self.distance[t * cells..(t + 1) * cells]
+    }
+
+    /// C^t = cost(D^t).
+    pub fn cost(&self, t: usize) -> &[f32] {
+        let cells = self.grid.cells();
+        &self.cost[t * cells..(t + 1) * cells]
+    }
+
+    #[cfg(test)]
+    pub(crate) fn cost_mut(&mut self, t: usize) -> &mut [f32] {
+        let cells = self.grid.cells();
+        &mut self.cost[t * cells..(t + 1) * cells]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mate_wire::defaults::CLASSES;
+
+    #[test]
+    fn cost_is_one_near_obstacles_and_zero_far_away() {
+        let p = CostParams::default();
+        assert_eq!(p.cost_of_distance(-3.0), 1.0);
+        assert_eq!(p.cost_of_distance(0.0), 1.0);
+        assert_eq!(p.cost_of_distance(1.0), 1.0);
+        assert_eq!(p.cost_of_distance(2.5), 0.5);
+        assert_eq!(p.cost_of_distance(4.0), 0.0);
+        assert_eq!(p.cost_of_distance(crate::distance::NO_OBSTACLE), 0.0);
+        assert!(
+            CostParams {
+                safe_distance: 0.5,
+                ..p
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn occupancy_uses_max_of_ego_and_allo_over_theta() {
+        let grid = BevGrid {
+            size: 2,
+            resolution: 0.5,
+        };
+        let cells = 4;
+        let mut data = vec![0f32; T_FUTURE * CLASSES * cells];
+        // cell 0: ego 0.6; cell 1: allo 0.7; cell 2: ego 0.4 + allo 0.4 (not over θ); cell 3: null.
+        let set = |d: &mut Vec<f32>, c: Class, i: usize, v: f32| d[(c as usize) * cells + i] = v;
+        set(&mut data, Class::Ego, 0, 0.6);
+        set(&mut data, Class::Null, 0, 0.4);
+        set(&mut data, Class::Allo, 1, 0.7);
+        set(&mut data, Class::Null, 1, 0.3);
+        set(&mut data, Class::Ego, 2, 0.4);
+        set(&mut data, Class::Allo, 2, 0.4);
+        set(&mut data, Class::Null, 2, 0.2);
+        set(&mut data, Class::Null, 3, 1.0);
+        let f = Forecast::new(grid, data).unwrap();
+        let mut b = [0u8; 4];
+        binarize(&f, 0, 0.5, Occupancy::EgoAndAllo, &mut b);
+        assert_eq!(b, [1, 1, 0, 0]);
+        binarize(&f, 0, 0.5, Occupancy::AlloOnly, &mut b);
+        assert_eq!(b, [0, 1, 0, 0]);
+        binarize(&f, 0, 0.35, Occupancy::EgoAndAllo, &mut b);
+        assert_eq!(b, [1, 1, 1, 0]);
+    }
+}

@@ -1,0 +1,385 @@
+//! Uncertainty-aware multi-agent cost fusion (paper eq. 6) and trajectory prioritisation
+//! (eq. 7). The contributors are every responding peer plus the ego's own map; the sums run over
+//! all W waypoints of a candidate (the paper writes t = 1..T⁺; a waypoint is our time step).
+//!
+//! Rules, selectable by name ([`FusionRule::from_str`]):
+//! - `sum-cost-over-entropy`, eq. 6: F_i = Σ_a Σ_k C / (U + ε), ε = 0.01 nats by default. U of
+//!   a confident cell is ~0 (exactly 0 for the oracle's one-hot maps), so ε bounds one
+//!   waypoint's weight at 1/ε = 100 times that of a waypoint at U = 1 nat.
+//! - `entropy-weighted-mean`: F_i = Σ_a Σ_k w C / Σ_a Σ_k w with w = 1 − U / ln 3 + ε,
+//!   ε = 0.01 by default: a weight in [ε, 1 + ε], so an unknown waypoint (U = ln 3) weighs ε and
+//!   a candidate nobody sees reduces to the plain mean of its costs. Scale-free: F stays in the
+//!   cost's range whatever the number of peers.
+//!
+//! U is clamped to [0, ln 3] before use. A NaN sample makes its candidate's F NaN, and the
+//! ranking puts NaN after every number, so it never ranks first; [`crate::sampling::Reply::from_parts`]
+//! rejects such replies before they get here.
+
+use crate::entropy::MAX_ENTROPY;
+use crate::error::Error;
+use crate::sampling::Reply;
+use serde::{Deserialize, Serialize};
+use std::borrow::Borrow;
+use std::cmp::Ordering;
+use std::str::FromStr;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FusionRule {
+    /// Eq. 6: Σ C / (U + ε).
+    SumCostOverEntropy,
+    /// Σ w C / Σ w with w = 1 − U / ln 3 + ε.
+    EntropyWeightedMean,
+}
+
+impl FusionRule {
+    pub const ALL: [FusionRule; 2] = [
+        FusionRule::SumCostOverEntropy,
+        FusionRule::EntropyWeightedMean,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SumCostOverEntropy => "sum-cost-over-entropy",
+            Self::EntropyWeightedMean => "entropy-weighted-mean",
+        }
+    }
+
+    /// ε of the rule (module docs).
+    pub fn default_epsilon(self) -> f32 {
+        match self {
+            Self::SumCostOverEntropy => 0.01,
+            Self::EntropyWeightedMean => 0.01,
+        }
+    }
+}
+
+impl std::fmt::Display for FusionRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for FusionRule {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        Self::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| Error::UnknownFusionRule(s.to_string()))
+    }
+}
+
+/// F_i for every candidate into `out` (length N). All replies must share one shape.
+pub fn fuse<R: Borrow<Reply>>(
+    rule: FusionRule,
+    epsilon: f32,
+    replies: &[R],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    let Some(first) = replies.first() else {
+        return Err(Error::NoContributions);
+    };
+    let (n, w) = (first.borrow().candidates(), first.borrow().waypoints());
+    if out.len() != n {
+        return Err(Error::FusionShape(format!(
+            "output has {} slots for {n} candidates",
+            out.len()
+        )));
+    }
+    if let Some(bad) = replies
+        .iter()
+        .map(Borrow::borrow)
+        .find(|r| r.candidates() != n || r.waypoints() != w)
+    {
+        return Err(Error::FusionShape(format!(
+            "a reply is {} × {}, the first {n} × {w}",
+            bad.candidates(),
+            bad.waypoints()
+        )));
+    }
+    // Accumulate per waypoint across replies (contiguous, vectorises), reduce per candidate last.
+    let mut num = vec![0f32; n * w];
+    let mut den = match rule {
+        FusionRule::SumCostOverEntropy => Vec::new(),
+        FusionRule::EntropyWeightedMean => vec![0f32; n * w],
+    };
+    for r in replies {
+        let r = r.borrow();
+        let (c, u) = (r.cost(), r.entropy());
+        match rule {
+            FusionRule::SumCostOverEntropy => {
+                for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
+                    *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
+                }
+            }
+            FusionRule::EntropyWeightedMean => {
+                for (((a, d), &c), &u) in num.iter_mut().zip(den.iter_mut()).zip(c).zip(u) {
+                    let wt = 1.0 - u.clamp(0.0, MAX_ENTROPY) * (1.0 / MAX_ENTROPY) + epsilon;
+                    *a += wt * c;
+                    *d += wt;
+                }
+            }
+        }
+    }
+    for (i, o) in out.iter_mut().enumerate() {
+        let s: f32 = num[i * w..(i + 1) * w].iter().sum();
+        *o = match rule {
+            FusionRule::SumCostOverEntropy => s,
+            FusionRule::EntropyWeightedMean => s / den[i * w..(i + 1) * w].iter().sum::<f32>(),
+        };
+    }
+    Ok(())
+}
+
+/// Eq. 7: candidate indices by ascending score. Stable: equal scores keep index order (−0 and
+/// +0 are equal); NaN scores come after every number.
+pub fn rank(scores: &[f32]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (x, y) = (scores[a], scores[b]);
+        match (x.is_nan(), y.is_nan()) {
+            (false, false) => x.partial_cmp(&y).unwrap_or(Ordering::Equal),
+            (a_nan, b_nan) => a_nan.cmp(&b_nan),
+        }
+    });
+    order
+}
+
+/// The `k` best candidates (fewer if there are fewer).
+pub fn top_k(ranking: &[usize], k: usize) -> &[usize] {
+    &ranking[..k.min(ranking.len())]
+}
+
+/// Fused scores and their ranking.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub rule: FusionRule,
+    /// F_i, by candidate index.
+    pub scores: Vec<f32>,
+    /// Candidate indices, best first.
+    pub ranking: Vec<usize>,
+}
+
+impl Plan {
+    pub fn best(&self) -> Option<usize> {
+        self.ranking.first().copied()
+    }
+
+    pub fn top_k(&self, k: usize) -> &[usize] {
+        top_k(&self.ranking, k)
+    }
+}
+
+/// Fuses `replies` (the ego's own first or anywhere: the rules are symmetric) and ranks.
+pub fn plan<R: Borrow<Reply>>(
+    rule: FusionRule,
+    epsilon: f32,
+    replies: &[R],
+) -> Result<Plan, Error> {
+    let n = replies.first().map_or(0, |r| r.borrow().candidates());
+    let mut scores = vec![0f32; n];
+    fuse(rule, epsilon, replies, &mut scores)?;
+    let ranking = rank(&scores);
+    Ok(Plan {
+        rule,
+        scores,
+        ranking,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reply(cost: &[f32], entropy: &[f32], w: usize) -> Reply {
+        Reply::from_parts(cost.len() / w, w, cost.to_vec(), entropy.to_vec()).unwrap()
+    }
+
+    #[test]
+    fn fusion_matches_hand_computed_values() {
+        // Two candidates × two waypoints, two contributors.
+        let a = reply(&[1.0, 0.5, 0.0, 0.2], &[0.0, 0.5, 1.0, MAX_ENTROPY], 2);
+        let b = reply(&[0.25, 0.0, 1.0, 1.0], &[0.99, 0.2, 0.09, 0.49], 2);
+        let eps = 0.01;
+        let mut f = [0f32; 2];
+        fuse(FusionRule::SumCostOverEntropy, eps, &[&a, &b], &mut f).unwrap();
+        let f0 = 1.0 / 0.01 + 0.5 / 0.51 + 0.25 / 1.0 + 0.0;
+        let f1 = 0.0 + 0.2 / (MAX_ENTROPY + 0.01) + 1.0 / 0.1 + 1.0 / 0.5;
+        assert!(
+            (f[0] - f0).abs() < 1e-4 && (f[1] - f1).abs() < 1e-5,
+            "{f:?} vs {f0} {f1}"
+        );
+
+        fuse(FusionRule::EntropyWeightedMean, eps, &[&a, &b], &mut f).unwrap();
+        let w = |u: f32| 1.0 - u / MAX_ENTROPY + eps;
+        let m0 =
+            (w(0.0) * 1.0 + w(0.5) * 0.5 + w(0.99) * 0.25) / (w(0.0) + w(0.5) + w(0.99) + w(0.2));
+        let m1 = (w(MAX_ENTROPY) * 0.2 + w(0.09) + w(0.49))
+            / (w(1.0) + w(MAX_ENTROPY) + w(0.09) + w(0.49));
+        assert!(
+            (f[0] - m0).abs() < 1e-6 && (f[1] - m1).abs() < 1e-6,
+            "{f:?} vs {m0} {m1}"
+        );
+        // An unknown waypoint (U = ln 3) weighs ε.
+        assert!((w(MAX_ENTROPY) - eps).abs() < 1e-7);
+    }
+
+    #[test]
+    fn one_contributor_with_zero_entropy_ranks_by_summed_cost() {
+        let r = reply(&[0.3, 0.3, 0.1, 0.0, 0.9, 0.0], &[0.0; 6], 2);
+        for rule in FusionRule::ALL {
+            let p = plan(rule, rule.default_epsilon(), std::slice::from_ref(&r)).unwrap();
+            assert_eq!(p.ranking, vec![1, 0, 2], "{rule}");
+            assert_eq!(p.best(), Some(1));
+            assert_eq!(p.top_k(2), &[1, 0]);
+            assert_eq!(p.top_k(9), &[1, 0, 2]);
+        }
+    }
+
+    #[test]
+    fn ranking_is_stable_under_ties_and_puts_nan_last() {
+        assert_eq!(rank(&[1.0, 0.0, 1.0, 0.0, -0.0]), vec![1, 3, 4, 0, 2]);
+        assert_eq!(
+            rank(&[f32::NAN, 2.0, f32::NAN, f32::INFINITY, -1.0]),
+            vec![4, 1, 3, 0, 2]
+        );
+        assert_eq!(rank(&[-f32::NAN, 0.0]), vec![1, 0]);
+        assert_eq!(rank(&[5.0; 6]), (0..6).collect::<Vec<_>>());
+        assert!(rank(&[]).is_empty());
+    }
+
+    #[test]
+    fn rules_parse_by_name_and_bad_input_is_refused() {
+        for rule in FusionRule::ALL {
+            assert_eq!(rule.name().parse::<FusionRule>().unwrap(), rule);
+            assert_eq!(rule.to_string(), rule.name());
+        }
+        assert!(matches!(
+            "sum".parse::<FusionRule>(),
+            Err(Error::UnknownFusionRule(_))
+        ));
+        let a = reply(&[0.0; 4], &[0.0; 4], 2);
+        let b = reply(&[0.0; 6], &[0.0; 6], 2);
+        let mut f = [0f32; 2];
+        assert!(matches!(
+            fuse(FusionRule::SumCostOverEntropy, 0.01, &[&a, &b], &mut f),
+            Err(Error::FusionShape(_))
+        ));
+        let none: [&Reply; 0] = [];
+        assert_eq!(
+            fuse(FusionRule::SumCostOverEntropy, 0.01, &none, &mut f),
+            Err(Error::NoContributions)
+        );
+    }
+
+    /// The whole exchange on one-hot forecasts: the ego sees nothing ahead, a peer sees a
+    /// crosser beyond the ego's raster; with the peer's reply the ego's plan avoids it.
+    #[test]
+    fn a_peers_reply_moves_the_ego_off_a_collision_course() {
+        use crate::costmap::{CostParams, Occupancy};
+        use crate::dictionary::{Dictionary, DictionaryParams, Limits};
+        use crate::distance::DistanceTransform;
+        use crate::exclusion::SelfExclusion;
+        use crate::forecast::Forecast;
+        use crate::sampling::{Maps, Responder, sample_reply};
+        use mate_wire::defaults::{FRAME_DT, T_FUTURE};
+        use mate_wire::{BevGrid, Class, Pose2};
+
+        let grid = BevGrid::default();
+        let cells = grid.cells();
+        let dict = Dictionary::new(DictionaryParams {
+            initial_speed: 12.5,
+            limits: Limits::default(),
+            substeps: 4,
+        })
+        .unwrap();
+        let ego = Pose2::new(0.0, 0.0, 0.0);
+        let peer = Pose2::new(30.0, 8.0, -1.2);
+        // World: the ego drives along +x; a crosser reaches (25, 0) at 2 s, heading −y.
+        let crosser = |tau: f64| Pose2::new(25.0, 8.0 * (2.0 - tau), -std::f64::consts::FRAC_PI_2);
+        let labels = |who: &Pose2, with_crosser: bool| {
+            let mut l = vec![Class::Null as u8; T_FUTURE * cells];
+            for t in 0..T_FUTURE {
+                let tau = (t + 1) as f64 * FRAME_DT;
+                let frame = &mut l[t * cells..(t + 1) * cells];
+                let me = if who == &ego {
+                    Pose2::new(12.5 * tau, 0.0, 0.0)
+                } else {
+                    *who
+                };
+                grid.fill_box(&me.relative_to(who), 4.5, 1.8, Class::Ego as u8, frame);
+                if with_crosser {
+                    grid.fill_box(
+                        &crosser(tau).relative_to(who),
+                        4.5,
+                        1.8,
+                        Class::Allo as u8,
+                        frame,
+                    );
+                }
+                if who != &ego {
+                    // The peer also sees the ego, as allo.
+                    grid.fill_box(
+                        &Pose2::new(12.5 * tau, 0.0, 0.0).relative_to(who),
+                        4.5,
+                        1.8,
+                        Class::Allo as u8,
+                        frame,
+                    );
+                }
+            }
+            Forecast::from_labels(grid, &l).unwrap()
+        };
+        let mut edt = DistanceTransform::new();
+        let exclusion = SelfExclusion::default();
+        let params = CostParams::default();
+        // The ego's raster (24 m ahead) does not reach the crosser's path at x = 25 m.
+        let own = Maps::build(
+            &labels(&ego, true),
+            params,
+            exclusion.own_occupancy(),
+            &mut edt,
+        )
+        .unwrap();
+        let mut own_reply = Reply::new(0, 0);
+        sample_reply(&dict, &ego, &ego, &own, &mut own_reply);
+        let mut responder = Responder::new();
+        let mut peer_reply = |with_crosser: bool| {
+            let served = Maps::build(
+                &labels(&peer, with_crosser),
+                params,
+                Occupancy::EgoAndAllo,
+                &mut edt,
+            )
+            .unwrap();
+            let mut r = Reply::new(0, 0);
+            responder.reply(&dict, &ego, &peer, &served, &exclusion, &mut r);
+            r
+        };
+        let (quiet, warning) = (peer_reply(false), peer_reply(true));
+        // Closest approach of a candidate's centre to the crosser's, metres.
+        let miss = |i: usize| {
+            dict.trajectory(i)
+                .iter()
+                .map(|w| w.pose.distance(&crosser(w.time_s)))
+                .fold(f64::INFINITY, f64::min)
+        };
+        assert!(miss(0) < 1.0, "keep speed meets the crosser");
+        for rule in FusionRule::ALL {
+            let eps = rule.default_epsilon();
+            let before = plan(rule, eps, &[&own_reply, &quiet]).unwrap();
+            let after = plan(rule, eps, &[&own_reply, &warning]).unwrap();
+            let rank_of = |p: &Plan| p.ranking.iter().position(|&i| i == 0).unwrap();
+            let (b, a) = (rank_of(&before), rank_of(&after));
+            assert!(a > b && a >= 50, "{rule}: keep speed ranked {b} → {a}");
+            for &i in after.top_k(5) {
+                assert!(
+                    miss(i) > 4.0,
+                    "{rule}: candidate {i} in the top 5 passes {} m from the crosser",
+                    miss(i)
+                );
+            }
+        }
+    }
+}
