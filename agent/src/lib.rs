@@ -1,38 +1,13 @@
-//! The planning core of a MATE vehicle (Glaser & Kira, "Communication-Critical Planning via
-//! Multi-Agent Trajectory Exchange", Methodology): everything between the forecaster's output
-//! and a ranked list of candidates, free of Zenoh and of the model so that it is tested exactly
-//! and reused by the in-process reference run.
+//! `mate-agent`: one MATE vehicle as a process. The mathematics lives in `mate-planner`
+//! (agent/planner); this crate adds the learned perception and, later, the exchange.
 //!
 //! # Layout
-//! - [`dictionary`]: the shared trajectory dictionary (N × W waypoints per speed bin, stable ids).
-//! - [`forecast`]: the P tensor [T⁺][3][S][S]; one-hot forecasts from ground-truth labels.
-//! - [`distance`]: exact Euclidean distance transform and signed distance field (eq. 2).
-//! - [`costmap`]: B = max(P_ego, P_allo) > θ, D = SDF(B), C = cost(D) (eq. 2).
-//! - [`entropy`]: the uncertainty map U (eq. 3).
-//! - [`sampling`]: R_e^a and the reply, C and U bilinearly sampled at every waypoint (eq. 4–5).
-//! - [`exclusion`]: keeping the querying ego's own predicted occupancy out of its costs.
-//! - [`fusion`]: fusing replies (eq. 6 and an entropy-weighted mean), argsort and top-k (eq. 7).
-//! - [`oracle`]: the same pipeline fed with ground-truth future occupancy.
-//! - [`error`]: the one error type.
+//! - [`forecaster`]: the ONNX occupancy forecaster Φ (paper eq. 1), run with tract.
+//! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
+//! - [`eval`]: `agent eval-forecast`, the forecaster scored on held-out CoBEV-Sim episodes.
 
-pub mod costmap;
-pub mod dictionary;
-pub mod distance;
-pub mod entropy;
-pub mod error;
-pub mod exclusion;
-pub mod forecast;
-pub mod fusion;
-pub mod oracle;
-pub mod sampling;
+pub mod eval;
+pub mod forecaster;
+pub mod quality;
 
-pub use costmap::{CostMap, CostParams, Occupancy};
-pub use dictionary::{
-    Dictionary, DictionaryId, DictionarySet, DictionarySetParams, Limits, Waypoint,
-};
-pub use entropy::{EntropyMap, MAX_ENTROPY};
-pub use error::Error;
-pub use exclusion::{FootprintExclusion, SelfExclusion};
-pub use forecast::Forecast;
-pub use fusion::{FusionRule, Plan};
-pub use sampling::{Maps, Reply, Responder};
+pub use forecaster::{Forecaster, ForecasterError};

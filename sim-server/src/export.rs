@@ -127,11 +127,7 @@ pub fn export(
         NpyWriter::create(&x_path, &[input_channels(t_past), s, s]).map_err(io(&x_path))?;
     let mut yw = NpyWriter::create(&y_path, &[t_future, s, s]).map_err(io(&y_path))?;
 
-    let stride = opts.stride.max(1);
-    let cells = grid.cells();
-    let mut input = vec![0f32; input_channels(t_past) * cells];
-    let mut x_bytes = vec![0u8; input.len()];
-    let mut obs = Observation::default();
+    let mut x_bytes = vec![0u8; input_channels(t_past) * grid.cells()];
     let mut samples: Vec<SampleInfo> = Vec::new();
     let mut per_scenario = Vec::new();
     for (family, (_, sc)) in scenarios.iter().enumerate() {
@@ -140,34 +136,21 @@ pub fn export(
         for episode in 0..opts.episodes {
             let seed = opts.seed.wrapping_add(episode as u64);
             let gt = GroundTruth::generate(sc, seed)?;
-            let chosen = choose_samples(&gt, opts, stride, seed);
-            for (agent, frames) in group_by_agent(&chosen) {
-                let a = &gt.agents[agent];
-                let mut history = History::new(grid, t_past, a.length, a.width);
-                let last = frames.last().copied().unwrap_or(0);
-                let mut next = frames.iter().peekable();
-                for k in 0..=last {
-                    sensors.observe(&gt, agent, k, &mut obs);
-                    history.push(obs.pose, &obs.hits);
-                    if next.peek() == Some(&&k) {
-                        next.next();
-                        history.write_input(&mut input);
-                        for (b, &v) in x_bytes.iter_mut().zip(&input) {
-                            *b = v as u8;
-                        }
-                        xw.push(&x_bytes).map_err(io(&x_path))?;
-                        yw.push(&future_segmentation(&gt, agent, k))
-                            .map_err(io(&y_path))?;
-                        samples.push(SampleInfo {
-                            family,
-                            episode,
-                            seed,
-                            agent,
-                            frame: k,
-                        });
-                    }
+            visit_episode(&gt, &mut sensors, opts, seed, |sample| {
+                for (b, &v) in x_bytes.iter_mut().zip(sample.input) {
+                    *b = v as u8;
                 }
-            }
+                xw.push(&x_bytes).map_err(io(&x_path))?;
+                yw.push(sample.target).map_err(io(&y_path))?;
+                samples.push(SampleInfo {
+                    family,
+                    episode,
+                    seed,
+                    agent: sample.agent,
+                    frame: sample.frame,
+                });
+                Ok::<(), ExportError>(())
+            })?;
             progress(&format!(
                 "{}: episode {}/{} (seed {seed}), {} samples in total",
                 sc.name,
@@ -206,7 +189,7 @@ pub fn export(
         "seed": opts.seed,
         "episodes": opts.episodes,
         "seed_rule": "episode e (0-based) of every scenario uses seed `seed + e`",
-        "stride": stride,
+        "stride": opts.stride.max(1),
         "max_per_episode": opts.max_per_episode,
         "include_arrived": opts.include_arrived,
         "scenarios": scenarios.iter().zip(&per_scenario).map(|((file, sc), (_, count))| json!({
@@ -230,6 +213,55 @@ pub fn export(
         samples: n,
         per_scenario,
     })
+}
+
+/// One sample: the forecaster's input for vehicle `agent` at perception frame `frame`, and the
+/// ground-truth segmentation of the T⁺ frames that follow, in that frame's pose.
+pub struct Sample<'a> {
+    pub agent: usize,
+    pub frame: usize,
+    /// [2·T⁻, S, S], 0.0 or 1.0, exactly as `History::write_input` gives it to the model.
+    pub input: &'a [f32],
+    /// [T⁺, S, S] class labels.
+    pub target: &'a [u8],
+}
+
+/// Visits one episode's chosen samples in (agent, frame) order, building each input with the
+/// same `History` the live agent uses. `export` writes them to disk; `agent eval-forecast`
+/// scores the forecaster on them.
+pub fn visit_episode<E>(
+    gt: &GroundTruth,
+    sensors: &mut Sensors,
+    opts: &ExportOptions,
+    seed: u64,
+    mut visit: impl FnMut(Sample<'_>) -> Result<(), E>,
+) -> Result<(), E> {
+    let grid = gt.sensors.raster.grid();
+    let mut input = vec![0f32; input_channels(gt.t_past) * grid.cells()];
+    let mut obs = Observation::default();
+    let chosen = choose_samples(gt, opts, opts.stride.max(1), seed);
+    for (agent, frames) in group_by_agent(&chosen) {
+        let a = &gt.agents[agent];
+        let mut history = History::new(grid, gt.t_past, a.length, a.width);
+        let last = frames.last().copied().unwrap_or(0);
+        let mut next = frames.iter().peekable();
+        for k in 0..=last {
+            sensors.observe(gt, agent, k, &mut obs);
+            history.push(obs.pose, &obs.hits);
+            if next.peek() == Some(&&k) {
+                next.next();
+                history.write_input(&mut input);
+                let target = future_segmentation(gt, agent, k);
+                visit(Sample {
+                    agent,
+                    frame: k,
+                    input: &input,
+                    target: &target,
+                })?;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Eligible (agent, frame) pairs of one episode, after stride and the per-episode cap,

@@ -4,14 +4,14 @@
 //! for cost and entropy, without and with self-exclusion; (3) fusion and ranking of 14 replies.
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
-use mate_agent::costmap::{CostParams, Occupancy};
-use mate_agent::dictionary::{DictionarySet, DictionarySetParams};
-use mate_agent::distance::DistanceTransform;
-use mate_agent::entropy::EntropyMap;
-use mate_agent::exclusion::SelfExclusion;
-use mate_agent::forecast::Forecast;
-use mate_agent::fusion::{FusionRule, fuse, rank};
-use mate_agent::sampling::{Maps, Reply, Responder, relative_transform, sample_reply};
+use mate_planner::costmap::{CostParams, Occupancy};
+use mate_planner::dictionary::{DictionarySet, DictionarySetParams};
+use mate_planner::distance::DistanceTransform;
+use mate_planner::entropy::EntropyMap;
+use mate_planner::exclusion::SelfExclusion;
+use mate_planner::forecast::Forecast;
+use mate_planner::fusion::{FusionRule, fuse, rank};
+use mate_planner::sampling::{Maps, Reply, Responder, relative_transform, sample_reply};
 use mate_wire::defaults::{CLASSES, FRAME_DT, T_FUTURE};
 use mate_wire::{BevGrid, Pose2};
 use rand::{Rng, SeedableRng};

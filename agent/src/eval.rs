@@ -1,0 +1,91 @@
+//! `agent eval-forecast`: the Rust inference path (History → tract → softmax) scored against
+//! ground truth on freshly generated episodes of a scenario family. Use seeds the forecaster
+//! was not trained on: models/forecaster.json records the training and validation seeds.
+
+use crate::forecaster::{Forecaster, ForecasterError};
+use crate::quality::{Confusion, QualityReport};
+use mate_sim::export::{ExportOptions, visit_episode};
+use mate_sim::{GenerateError, GroundTruth, Scenario, Sensors};
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Forecaster(#[from] ForecasterError),
+    #[error(transparent)]
+    Generate(#[from] GenerateError),
+}
+
+/// What was scored: the family, the seeds and how many samples.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Evaluation {
+    pub scenario: String,
+    pub seeds: [u64; 2],
+    pub samples: usize,
+    #[serde(flatten)]
+    pub quality: QualityReport,
+}
+
+/// Scores `model` on episodes `seed .. seed + episodes` of `scenario`, every mobile vehicle at
+/// every frame with a full future (the frames `sim-server export` would write).
+pub fn evaluate(
+    model: &Path,
+    scenario: &Scenario,
+    episodes: usize,
+    seed: u64,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Evaluation, EvalError> {
+    let grid = scenario.sensors.raster.grid();
+    let (t_past, t_future) = (scenario.timing.t_past, scenario.timing.t_future);
+    let forecaster = Forecaster::load(model, grid, t_past, t_future)?;
+    let mut sensors = Sensors::new(&scenario.sensors);
+    let mut confusion = Confusion::new(t_future);
+    let opts = ExportOptions::default();
+    let mut samples = 0;
+    for e in 0..episodes {
+        let episode_seed = seed.wrapping_add(e as u64);
+        let gt = GroundTruth::generate(scenario, episode_seed)?;
+        visit_episode(&gt, &mut sensors, &opts, episode_seed, |sample| {
+            let forecast = forecaster.predict(sample.input)?;
+            confusion.add(forecast.data(), sample.target);
+            samples += 1;
+            Ok::<(), EvalError>(())
+        })?;
+        progress(&format!(
+            "{}: episode {}/{episodes} (seed {episode_seed}), {samples} samples",
+            scenario.name,
+            e + 1
+        ));
+    }
+    Ok(Evaluation {
+        scenario: scenario.name.clone(),
+        seeds: [seed, seed.wrapping_add(episodes.saturating_sub(1) as u64)],
+        samples,
+        quality: confusion.report(),
+    })
+}
+
+/// The paper's table: one row per metric, one column per future frame, then the average.
+pub fn table(eval: &Evaluation) -> String {
+    let q = &eval.quality;
+    let mut out = format!(
+        "forecast quality, {} seeds {}..={} ({} samples), %\n",
+        eval.scenario, eval.seeds[0], eval.seeds[1], eval.samples
+    );
+    out.push_str(&format!("{:<14}", ""));
+    for t in 1..=q.accuracy.len() {
+        out.push_str(&format!("{:>7}", format!("t={t}")));
+    }
+    out.push_str(&format!("{:>7}\n", "avg"));
+    for (name, values, avg) in [
+        ("Mean Accuracy", &q.accuracy, q.accuracy_avg),
+        ("Mean IoU", &q.miou, q.miou_avg),
+    ] {
+        out.push_str(&format!("{name:<14}"));
+        for v in values.iter() {
+            out.push_str(&format!("{:>7.1}", 100.0 * v));
+        }
+        out.push_str(&format!("{:>7.1}\n", 100.0 * avg));
+    }
+    out
+}

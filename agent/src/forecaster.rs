@@ -1,0 +1,184 @@
+//! The occupancy forecaster Φ (paper eq. 1): an ONNX file run with tract.
+//!
+//! The model is loaded and optimised once for the fixed input shape [1, 2·T⁻, S, S]; each frame
+//! runs the plan and applies the softmax over each cell's three classes here, because the graph
+//! ends at the logits (an in-graph softmax over the class axis cost tract ~50 ms:
+//! models/forecaster.py).
+
+use mate_planner::Forecast;
+use mate_wire::BevGrid;
+use mate_wire::history::input_channels;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ForecasterError {
+    #[error("{}: cannot read the forecaster model: {error}", path.display())]
+    Read { path: PathBuf, error: std::io::Error },
+    #[error(
+        "{}: not a usable forecaster: {reason}; expected an ONNX model with input [1, {}, {s}, {s}] \
+         (f32) and output logits [1, {}, {s}, {s}] (channel = t·3 + class)",
+        path.display(), .input[1], .output[1], s = .input[2]
+    )]
+    Model {
+        path: PathBuf,
+        reason: String,
+        input: [usize; 4],
+        output: [usize; 4],
+    },
+    #[error("forecaster input has {got} values, expected {expected}")]
+    InputSize { got: usize, expected: usize },
+    #[error("forecaster inference failed: {0}")]
+    Run(String),
+}
+
+/// A loaded, optimised forecaster for one raster geometry.
+pub struct Forecaster {
+    plan: Arc<TypedRunnableModel>,
+    grid: BevGrid,
+    input_shape: [usize; 4],
+    t_future: usize,
+}
+
+impl Forecaster {
+    /// Loads `path` for inputs of `t_past` frames on `grid` and outputs of `t_future` frames.
+    pub fn load(
+        path: &Path,
+        grid: BevGrid,
+        t_past: usize,
+        t_future: usize,
+    ) -> Result<Self, ForecasterError> {
+        let s = grid.size;
+        let input_shape = [1, input_channels(t_past), s, s];
+        let output_shape = [1, 3 * t_future, s, s];
+        let bytes = std::fs::read(path).map_err(|error| ForecasterError::Read {
+            path: path.to_owned(),
+            error,
+        })?;
+        let model_error = |reason: String| ForecasterError::Model {
+            path: path.to_owned(),
+            reason,
+            input: input_shape,
+            output: output_shape,
+        };
+        let model = tract_onnx::onnx()
+            .model_for_read(&mut bytes.as_slice())
+            .map_err(|e| model_error(format!("{e:#}")))?
+            .with_input_fact(0, f32::fact(input_shape).into())
+            .and_then(|m| m.into_optimized())
+            .map_err(|e| model_error(format!("{e:#}")))?;
+        let fact = model
+            .output_fact(0)
+            .map_err(|e| model_error(format!("{e:#}")))?;
+        let shape = fact.shape.as_concrete().map(|d| d.to_vec());
+        if shape.as_deref() != Some(&output_shape[..]) || fact.datum_type != f32::datum_type() {
+            return Err(model_error(format!(
+                "its output is {:?} of {:?}",
+                fact.shape, fact.datum_type
+            )));
+        }
+        let plan = model
+            .into_runnable()
+            .map_err(|e| model_error(format!("{e:#}")))?;
+        Ok(Self {
+            plan,
+            grid,
+            input_shape,
+            t_future,
+        })
+    }
+
+    pub fn grid(&self) -> &BevGrid {
+        &self.grid
+    }
+
+    /// Values the input must hold: 2·T⁻·S·S.
+    pub fn input_len(&self) -> usize {
+        self.input_shape.iter().product()
+    }
+
+    /// Runs the raw network: `input` [2·T⁻, S, S] → logits [3·T⁺, S, S].
+    pub fn logits(&self, input: &[f32]) -> Result<Vec<f32>, ForecasterError> {
+        if input.len() != self.input_len() {
+            return Err(ForecasterError::InputSize {
+                got: input.len(),
+                expected: self.input_len(),
+            });
+        }
+        let run = |e: TractError| ForecasterError::Run(format!("{e:#}"));
+        let tensor = Tensor::from_shape(&self.input_shape, input).map_err(run)?;
+        let result = self.plan.run(tvec!(tensor.into())).map_err(run)?;
+        let view = result[0].to_plain_array_view::<f32>().map_err(run)?;
+        Ok(view.iter().copied().collect())
+    }
+
+    /// One frame: `input` [2·T⁻, S, S] (from `mate_wire::history::History`) → the forecast P,
+    /// probabilities [T⁺][3][S][S].
+    pub fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
+        let mut probs = self.logits(input)?;
+        softmax_classes(&mut probs, self.grid.cells());
+        Forecast::new(self.grid, probs).map_err(|e| ForecasterError::Run(e.to_string()))
+    }
+
+    pub fn t_future(&self) -> usize {
+        self.t_future
+    }
+}
+
+/// In place: logits [T][3][cells] → probabilities over the 3 classes of each cell.
+pub fn softmax_classes(values: &mut [f32], cells: usize) {
+    for frame in values.chunks_exact_mut(3 * cells) {
+        let (l0, rest) = frame.split_at_mut(cells);
+        let (l1, l2) = rest.split_at_mut(cells);
+        for ((a, b), c) in l0.iter_mut().zip(l1.iter_mut()).zip(l2.iter_mut()) {
+            let m = a.max(*b).max(*c);
+            let (ea, eb, ec) = ((*a - m).exp(), (*b - m).exp(), (*c - m).exp());
+            let inv = 1.0 / (ea + eb + ec);
+            (*a, *b, *c) = (ea * inv, eb * inv, ec * inv);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn softmax_sums_to_one_and_keeps_order() {
+        let cells = 2;
+        let mut v = vec![0.0, 5.0, 1.0, -5.0, 2.0, 0.0];
+        softmax_classes(&mut v, cells);
+        for i in 0..cells {
+            let sum = v[i] + v[cells + i] + v[2 * cells + i];
+            assert!((sum - 1.0).abs() < 1e-6);
+        }
+        assert!(
+            v[4] > v[0] && v[0] > v[2],
+            "cell 0: class 2 > class 0 > class 1"
+        );
+        assert!((v[1] - 1.0).abs() < 1e-3, "cell 1: class 0 dominates");
+    }
+
+    #[test]
+    fn missing_and_corrupt_models_name_the_file() {
+        let grid = BevGrid::default();
+        let err = Forecaster::load(Path::new("/nonexistent/model.onnx"), grid, 5, 5)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains("/nonexistent/model.onnx"), "{err}");
+        let dir = std::env::temp_dir().join(format!("mate-corrupt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bad = dir.join("garbage.onnx");
+        std::fs::write(&bad, b"this is not a protobuf").unwrap();
+        let err = Forecaster::load(&bad, grid, 5, 5)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            err.contains("garbage.onnx") && err.contains("[1, 10, 96, 96]"),
+            "{err}"
+        );
+    }
+}

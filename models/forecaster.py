@@ -1,0 +1,96 @@
+"""The occupancy forecaster Phi (paper eq. 1) and the metrics the paper reports.
+
+Input  X: [B, 2*T_PAST, S, S] float, 0/1 (lidar hits and own footprint per past frame,
+          built by mate_wire::history::History, aligned to the current pose).
+Output  : [B, T_FUTURE*3, S, S] logits, channel t*3 + c for future frame t+1 and class c
+          (0 null, 1 ego, 2 allo). The exported graph ends at the logits and the agent applies
+          the softmax over each cell's 3 classes: tract 0.23 ran an in-graph softmax over the
+          class axis of the 5-D view in ~50 ms, five times the whole network.
+
+The network is a small U-Net: three stride-2 stages down to S/8 with dilated convolutions
+there (a vehicle at 14 m/s moves 35 m = 70 cells in the 2.5 s horizon, so the receptive field
+must span the raster), nearest upsampling back, and a full-resolution head that also sees the
+input. About 85 M multiply-adds per frame, sized for the 5 ms budget at tract's ~25 M MAC/ms.
+"""
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+CLASSES = 3
+
+
+def conv(cin, cout, stride=1, dilation=1):
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride=stride, padding=dilation, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class Forecaster(nn.Module):
+    def __init__(self, t_past=5, t_future=5, widths=(16, 32, 64), head=16):
+        super().__init__()
+        c1, c2, c3 = widths
+        cin = 2 * t_past
+        self.t_future = t_future
+        self.enc1 = nn.Sequential(conv(cin, c1, stride=2), conv(c1, c1))
+        self.enc2 = nn.Sequential(conv(c1, c2, stride=2), conv(c2, c2))
+        self.enc3 = nn.Sequential(conv(c2, c3, stride=2), conv(c3, c3, dilation=2), conv(c3, c3, dilation=4))
+        self.dec2 = conv(c3 + c2, c2)
+        self.dec1 = conv(c2 + c1, c1)
+        self.mix = nn.Sequential(nn.Conv2d(c1 + cin, head, 1), nn.ReLU(inplace=True))
+        self.out = nn.Conv2d(head, t_future * CLASSES, 3, padding=1)
+
+    def forward(self, x):
+        e1 = self.enc1(x)
+        e2 = self.enc2(e1)
+        e3 = self.enc3(e2)
+        d2 = self.dec2(torch.cat([F.interpolate(e3, scale_factor=2.0, mode="nearest"), e2], 1))
+        d1 = self.dec1(torch.cat([F.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
+        full = torch.cat([F.interpolate(d1, scale_factor=2.0, mode="nearest"), x], 1)
+        return self.out(self.mix(full))
+
+
+def multiply_adds(net, size=96, t_past=5):
+    """Multiply-adds of one forward pass, counted over the convolutions."""
+    total = 0
+
+    def hook(module, inp, out):
+        nonlocal total
+        k = module.kernel_size[0] * module.kernel_size[1] * module.in_channels // module.groups
+        total += out.numel() * k
+
+    handles = [m.register_forward_hook(hook) for m in net.modules() if isinstance(m, nn.Conv2d)]
+    with torch.no_grad():
+        net.eval()(torch.zeros(1, 2 * t_past, size, size))
+    for h in handles:
+        h.remove()
+    return total
+
+
+class Confusion:
+    """Per future frame confusion matrices; the paper's metrics (DESIGN.md "Metrics"):
+    mean class accuracy = mean over classes of per-class recall; mean IoU over the 3 classes."""
+
+    def __init__(self, t_future):
+        self.m = np.zeros((t_future, CLASSES, CLASSES), dtype=np.int64)
+
+    def add(self, pred, target):
+        """pred, target: integer arrays [B, T, H, W]."""
+        t_future = self.m.shape[0]
+        for t in range(t_future):
+            idx = target[:, t].reshape(-1).astype(np.int64) * CLASSES + pred[:, t].reshape(-1)
+            self.m[t] += np.bincount(idx, minlength=CLASSES * CLASSES).reshape(CLASSES, CLASSES)
+
+    def accuracy(self):
+        m = self.m.astype(np.float64)
+        recall = np.diagonal(m, axis1=1, axis2=2) / np.maximum(m.sum(axis=2), 1)
+        return recall.mean(axis=1)
+
+    def miou(self):
+        m = self.m.astype(np.float64)
+        tp = np.diagonal(m, axis1=1, axis2=2)
+        union = m.sum(axis=2) + m.sum(axis=1) - tp
+        return (tp / np.maximum(union, 1)).mean(axis=1)

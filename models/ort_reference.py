@@ -1,0 +1,79 @@
+"""onnxruntime's side of the tract checks (needs only numpy and onnxruntime:
+requirements-ort.txt).
+
+  parity:  python models/ort_reference.py parity --model models/forecaster.onnx --out DIR
+           Writes DIR/input.f32 (the inputs, raw little-endian f32 [K,10,96,96]) and
+           DIR/ort_output.f32 (onnxruntime's logits [K,15,96,96]); the Rust parity test runs
+           the same inputs through tract and compares. Inputs are a realistic sample
+           (--inputs X.npy from `sim-server export`) or, without it, seeded random 0/1 grids.
+  bench:   python models/ort_reference.py bench --model models/forecaster.onnx [--runs N]
+           Prints one JSON line {"median_ms": ..., "runs": N} for one thread.
+"""
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+
+def session(model):
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+
+
+def parity(args):
+    if args.inputs:
+        x = np.load(args.inputs, mmap_mode="r")
+        pick = np.linspace(0, len(x) - 1, args.count).astype(int)
+        inputs = np.asarray(x[pick], dtype=np.float32)
+    else:
+        rng = np.random.default_rng(args.seed)
+        inputs = (rng.random((args.count, 10, 96, 96)) < 0.05).astype(np.float32)
+    s = session(args.model)
+    name = s.get_inputs()[0].name
+    outputs = np.concatenate([s.run(None, {name: inputs[i : i + 1]})[0] for i in range(len(inputs))])
+    os.makedirs(args.out, exist_ok=True)
+    inputs.astype("<f4").tofile(os.path.join(args.out, "input.f32"))
+    outputs.astype("<f4").tofile(os.path.join(args.out, "ort_output.f32"))
+    with open(os.path.join(args.out, "shapes.json"), "w") as f:
+        json.dump({"input": list(inputs.shape), "output": list(outputs.shape), "onnxruntime": ort.__version__}, f)
+
+
+def bench(args):
+    s = session(args.model)
+    name = s.get_inputs()[0].name
+    rng = np.random.default_rng(0)
+    x = (rng.random((1, 10, 96, 96)) < 0.05).astype(np.float32)
+    for _ in range(10):
+        s.run(None, {name: x})
+    times = []
+    for _ in range(args.runs):
+        t = time.perf_counter()
+        s.run(None, {name: x})
+        times.append((time.perf_counter() - t) * 1e3)
+    print(json.dumps({"median_ms": float(np.median(times)), "runs": args.runs, "onnxruntime": ort.__version__}))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("parity")
+    a.add_argument("--model", required=True)
+    a.add_argument("--out", required=True)
+    a.add_argument("--inputs")
+    a.add_argument("--count", type=int, default=2)
+    a.add_argument("--seed", type=int, default=7)
+    b = sub.add_parser("bench")
+    b.add_argument("--model", required=True)
+    b.add_argument("--runs", type=int, default=200)
+    args = p.parse_args()
+    parity(args) if args.cmd == "parity" else bench(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""Train the occupancy forecaster on freshly generated CoBEV-Sim scenarios and export ONNX.
+
+Each epoch asks `sim-server export` for new episodes of every family (the paper: novel
+scenarios every epoch), trains with cross-entropy (paper eq. 1), validates on a fixed
+validation set, and keeps the best model. Seeds: training episodes use
+TRAIN_SEED + epoch * 1000 + family offset; validation uses VAL_SEED. Both ranges are far
+from the evaluation suites, which are recorded in the scenario files and never used here.
+
+Usage (from the repo root):
+  python models/train.py --sim-server target/release/sim-server --out models/forecaster.onnx
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import forecaster as fc  # noqa: E402
+
+FAMILIES = ["scenarios/crisscross.yaml", "scenarios/blind_corner.yaml", "scenarios/red_light.yaml"]
+
+
+def export(sim_server, scenario, episodes, seed, out, extra):
+    cmd = [sim_server, "export", "--scenario", scenario, "--episodes", str(episodes), "--seed", str(seed), "--out", out]
+    done = subprocess.run(cmd + extra, capture_output=True, text=True)
+    if done.returncode != 0:
+        sys.exit(f"{' '.join(cmd + extra)} failed:\n{done.stderr}")
+    return np.load(os.path.join(out, "X.npy")), np.load(os.path.join(out, "Y.npy"))
+
+
+def generate(args, seed, episodes, tmp):
+    xs, ys = [], []
+    for k, family in enumerate(args.families):
+        out = os.path.join(tmp, f"{seed}-{k}")
+        x, y = export(args.sim_server, family, episodes, seed + k * 100, out, args.export_arg)
+        xs.append(x)
+        ys.append(y)
+        shutil.rmtree(out)
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def evaluate(net, x, y, t_future, batch=64):
+    conf = fc.Confusion(t_future)
+    net.eval()
+    with torch.no_grad():
+        for i in range(0, len(x), batch):
+            logits = net(torch.from_numpy(x[i : i + batch].astype(np.float32)))
+            b, _, h, w = logits.shape
+            pred = logits.view(b, t_future, fc.CLASSES, h, w).argmax(2).numpy()
+            conf.add(pred, y[i : i + batch])
+    return conf
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sim-server", default="target/release/sim-server")
+    p.add_argument("--families", nargs="+", default=FAMILIES)
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--episodes-per-epoch", type=int, default=10, help="per family")
+    p.add_argument("--val-episodes", type=int, default=6, help="per family")
+    p.add_argument("--train-seed", type=int, default=1_000_000)
+    p.add_argument("--val-seed", type=int, default=900_000)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--class-weights", type=float, nargs=3, default=[1.0, 2.0, 3.0])
+    p.add_argument("--export-arg", action="append", default=[], help="extra argument for sim-server export")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default="models/forecaster.onnx")
+    args = p.parse_args()
+
+    torch.manual_seed(0)
+    np.random.seed(0)
+    torch.set_num_threads(args.threads)
+    net = fc.Forecaster()
+    t_future = net.t_future
+    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
+    weights = torch.tensor(args.class_weights)
+    started = time.time()
+    history = []
+    best = None
+    with tempfile.TemporaryDirectory() as tmp:
+        vx, vy = generate(args, args.val_seed, args.val_episodes, tmp)
+        print(f"validation: {len(vx)} samples", file=sys.stderr)
+        for epoch in range(args.epochs):
+            x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp)
+            order = np.random.permutation(len(x))
+            net.train()
+            total, seen = 0.0, 0
+            for i in range(0, len(order), args.batch):
+                idx = np.sort(order[i : i + args.batch])
+                xb = torch.from_numpy(x[idx].astype(np.float32))
+                yb = torch.from_numpy(y[idx].astype(np.int64))
+                logits = net(xb)
+                b, _, h, w = logits.shape
+                loss = F.cross_entropy(logits.view(b, t_future, fc.CLASSES, h, w).transpose(1, 2), yb, weight=weights)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += loss.item() * len(idx)
+                seen += len(idx)
+            sched.step()
+            conf = evaluate(net, vx, vy, t_future)
+            acc, miou = conf.accuracy(), conf.miou()
+            row = {"epoch": epoch + 1, "train_loss": total / seen, "samples": seen,
+                   "val_accuracy_avg": float(acc.mean()), "val_miou_avg": float(miou.mean())}
+            history.append(row)
+            print(f"epoch {epoch + 1}/{args.epochs} loss {row['train_loss']:.4f} "
+                  f"val acc {acc.mean():.3f} mIoU {miou.mean():.3f} ({time.time() - started:.0f} s)", file=sys.stderr)
+            score = acc.mean() + miou.mean()
+            if best is None or score > best[0]:
+                best = (score, {k: v.clone() for k, v in net.state_dict().items()}, acc, miou, epoch + 1)
+
+    _, state, acc, miou, best_epoch = best
+    net.load_state_dict(state)
+    net.eval()
+    dummy = torch.zeros(1, 2 * 5, 96, 96)
+    torch.onnx.export(net, (dummy,), args.out, input_names=["bev_history"],
+                      output_names=["occupancy_logits"], opset_version=17, dynamo=False)
+    record = {
+        "command": "python " + " ".join(sys.argv),
+        "torch": torch.__version__,
+        "input": {"name": "bev_history", "shape": [1, 10, 96, 96]},
+        "output": {"name": "occupancy_logits", "shape": [1, t_future * fc.CLASSES, 96, 96], "layout": "channel = t*3 + class", "classes": ["null", "ego", "allo"]},
+        "parameters": sum(p.numel() for p in net.parameters()),
+        "multiply_adds": fc.multiply_adds(net),
+        "families": args.families,
+        "epochs": args.epochs,
+        "best_epoch": best_epoch,
+        "episodes_per_epoch_per_family": args.episodes_per_epoch,
+        "train_seeds": f"{args.train_seed} + epoch*1000 + family_index*100, {args.episodes_per_epoch} episodes each",
+        "val_seeds": f"{args.val_seed} + family_index*100, {args.val_episodes} episodes each",
+        "class_weights": args.class_weights,
+        "validation": {"accuracy": acc.tolist(), "miou": miou.tolist(),
+                       "accuracy_avg": float(acc.mean()), "miou_avg": float(miou.mean())},
+        "history": history,
+        "train_seconds": round(time.time() - started),
+    }
+    with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
+        json.dump(record, f, indent=2)
+    print(json.dumps(record["validation"], indent=2))
+
+
+if __name__ == "__main__":
+    main()
