@@ -6,7 +6,7 @@ requirements-ort.txt).
            DIR/ort_output.f32 (onnxruntime's logits [K,15,96,96]); the Rust parity test runs
            the same inputs through tract and compares. Inputs are a realistic sample
            (--inputs X.npy from `sim-server export`) or, without it, seeded random 0/1 grids.
-  bench:   python models/ort_reference.py bench --model models/forecaster.onnx [--runs N]
+  bench:   python models/ort_reference.py bench --model models/forecaster.onnx [--runs N] [--input F]
            Prints one JSON line {"median_ms": ..., "runs": N} for one thread.
 """
 
@@ -47,8 +47,11 @@ def parity(args):
 def bench(args):
     s = session(args.model)
     name = s.get_inputs()[0].name
-    rng = np.random.default_rng(0)
-    x = (rng.random((1, 10, 96, 96)) < 0.05).astype(np.float32)
+    if args.input:
+        x = np.fromfile(args.input, dtype="<f4").reshape(1, 10, 96, 96)
+    else:
+        rng = np.random.default_rng(0)
+        x = (rng.random((1, 10, 96, 96)) < 0.05).astype(np.float32)
     for _ in range(10):
         s.run(None, {name: x})
     times = []
@@ -71,6 +74,7 @@ def main():
     b = sub.add_parser("bench")
     b.add_argument("--model", required=True)
     b.add_argument("--runs", type=int, default=200)
+    b.add_argument("--input", help="raw little-endian f32 [1,10,96,96]; default: seeded random")
     args = p.parse_args()
     parity(args) if args.cmd == "parity" else bench(args)
 

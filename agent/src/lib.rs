@@ -5,9 +5,14 @@
 //! - [`forecaster`]: the ONNX occupancy forecaster Φ (paper eq. 1), run with tract.
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
 //! - [`eval`]: `agent eval-forecast`, the forecaster scored on held-out CoBEV-Sim episodes.
+//! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
+//!   shared by the agent process and the coordinator's in-process reference run.
+//! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryable, querier, liveliness).
 
 pub mod eval;
 pub mod forecaster;
+pub mod node;
 pub mod quality;
+pub mod vehicle;
 
 pub use forecaster::{Forecaster, ForecasterError};

@@ -42,6 +42,10 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// One agent of a distributed run (normally started by `coordinator run`): receives its
+    /// observations, forecasts, answers peers in radio range, queries them, fuses, sends its
+    /// ranking; prints one JSON report line on stdout when the sim-server ends the run.
+    Run(RunArgs),
     /// Median single-thread latency of the forecaster in tract and in onnxruntime (through
     /// models/ort_reference.py), on the same input, in one run.
     BenchForecast {
@@ -57,6 +61,33 @@ enum Command {
         #[arg(long)]
         python: Option<PathBuf>,
     },
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Scenario file of the run (grid, T⁻, frame period, radio range).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Communicating slot of this agent: 0 is the first of the communicating order.
+    #[arg(long)]
+    id: u32,
+    /// Run name, the `<run>` in every key (`mate/<run>/agent/<id>/…`).
+    #[arg(long)]
+    run: String,
+    /// ONNX forecaster.
+    #[arg(long, default_value = "models/forecaster.onnx")]
+    model: PathBuf,
+    /// How long this agent waits for its peers' replies, ms.
+    #[arg(long, default_value_t = 1000)]
+    query_deadline_ms: u64,
+    /// Self-exclusion of the querying ego in peers' maps: off | footprint.
+    #[arg(long, default_value = "footprint")]
+    exclusion: String,
+    /// Fusion rule: sum-cost-over-entropy (eq. 6) | entropy-weighted-mean.
+    #[arg(long, default_value = "sum-cost-over-entropy")]
+    fusion: String,
+    #[command(flatten)]
+    net: mate_wire::net::CommonArgs,
 }
 
 fn main() {
@@ -86,6 +117,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Run(args) => run_agent(args),
         Command::BenchForecast {
             model,
             scenario,
@@ -128,22 +160,47 @@ fn bench_forecast(
     for _ in 0..10 {
         forecaster.predict(&input)?;
     }
-    let mut times = Vec::with_capacity(runs);
-    for _ in 0..runs.max(1) {
-        let t = Instant::now();
+    let median_ms = |f: &mut dyn FnMut() -> Result<()>| -> Result<f64> {
+        let mut times = Vec::with_capacity(runs.max(1));
+        for _ in 0..runs.max(1) {
+            let t = Instant::now();
+            f()?;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        times.sort_by(f64::total_cmp);
+        Ok(times[times.len() / 2])
+    };
+    let logits_ms = median_ms(&mut || {
+        std::hint::black_box(forecaster.logits(&input)?);
+        Ok(())
+    })?;
+    let logits = forecaster.logits(&input)?;
+    let softmax_ms = median_ms(&mut || {
+        let mut v = logits.clone();
+        mate_agent::forecaster::softmax_classes(&mut v, grid.cells());
+        std::hint::black_box(v);
+        Ok(())
+    })?;
+    let tract_ms = median_ms(&mut || {
         std::hint::black_box(forecaster.predict(&input)?);
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    times.sort_by(f64::total_cmp);
-    let tract_ms = times[times.len() / 2];
+        Ok(())
+    })?;
     println!(
         "forecaster {} , one thread, {} runs, median latency",
         model.display(),
-        times.len()
+        runs.max(1)
     );
-    println!("{:<24}{:>10}", "engine", "ms");
-    println!("{:<24}{:>10.2}", "tract (incl. softmax)", tract_ms);
+    println!("{:<28}{:>10}", "engine", "ms");
+    println!("{:<28}{:>10.2}", "tract, logits", logits_ms);
+    println!("{:<28}{:>10.2}", "softmax alone", softmax_ms);
+    println!("{:<28}{:>10.2}", "tract + softmax (predict)", tract_ms);
     if let Some(python) = python {
+        // onnxruntime gets the very same input, as raw little-endian f32.
+        let input_path =
+            std::env::temp_dir().join(format!("mate-bench-input-{}.f32", std::process::id()));
+        let bytes: Vec<u8> = input.iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&input_path, bytes)
+            .with_context(|| format!("writing {}", input_path.display()))?;
         let out = std::process::Command::new(&python)
             .args([
                 "models/ort_reference.py",
@@ -153,8 +210,11 @@ fn bench_forecast(
                 "--model",
             ])
             .arg(&model)
+            .arg("--input")
+            .arg(&input_path)
             .output()
             .with_context(|| format!("running {} models/ort_reference.py", python.display()))?;
+        let _ = std::fs::remove_file(&input_path);
         if !out.status.success() {
             bail!(
                 "onnxruntime bench failed: {}",
@@ -166,8 +226,47 @@ fn bench_forecast(
         let ort_ms = report["median_ms"]
             .as_f64()
             .context("onnxruntime bench printed no median_ms")?;
-        println!("{:<24}{:>10.2}", "onnxruntime (logits)", ort_ms);
-        println!("tract / onnxruntime = {:.2}", tract_ms / ort_ms);
+        println!("{:<28}{:>10.2}", "onnxruntime, logits", ort_ms);
+        println!("tract / onnxruntime (logits) = {:.2}", logits_ms / ort_ms);
     }
+    Ok(())
+}
+
+fn run_agent(a: RunArgs) -> Result<()> {
+    use mate_agent::node::{self, NodeConfig};
+    use mate_agent::vehicle::{Vehicle, VehicleConfig};
+    use mate_planner::{DictionarySet, DictionarySetParams};
+    use std::sync::Arc;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let sc = Scenario::load(&a.scenario)?;
+    let exclusion = a.exclusion.parse().context("--exclusion")?;
+    let rule = a.fusion.parse().context("--fusion")?;
+    let cfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+    let forecaster = Forecaster::load(&a.model, cfg.grid, sc.timing.t_past, sc.timing.t_future)?;
+    let set = Arc::new(DictionarySet::new(DictionarySetParams::default())?);
+    let d = set.for_speed(0.0);
+    let node_cfg = NodeConfig {
+        run: a.run,
+        net: a.net,
+        query_deadline: std::time::Duration::from_millis(a.query_deadline_ms),
+        cells: cfg.grid.cells(),
+        reply_values: d.candidates() * d.waypoints_per_candidate(),
+        candidates: d.candidates(),
+    };
+    let vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let report = rt.block_on(node::run(node_cfg, vehicle, async {
+        let _ = tokio::signal::ctrl_c().await;
+    }))?;
+    println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

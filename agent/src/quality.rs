@@ -53,10 +53,10 @@ impl Confusion {
         let mut miou = Vec::new();
         for m in &self.counts {
             let (mut acc, mut iou) = (0.0, 0.0);
-            for c in 0..CLASSES {
-                let tp = m[c][c] as f64;
-                let truth: f64 = m[c].iter().sum::<u64>() as f64;
-                let predicted: f64 = (0..CLASSES).map(|r| m[r][c]).sum::<u64>() as f64;
+            for (c, row) in m.iter().enumerate() {
+                let tp = row[c] as f64;
+                let truth = row.iter().sum::<u64>() as f64;
+                let predicted = m.iter().map(|r| r[c]).sum::<u64>() as f64;
                 acc += tp / truth.max(1.0);
                 iou += tp / (truth + predicted - tp).max(1.0);
             }

@@ -19,16 +19,20 @@ fn read_f32(path: &PathBuf) -> Vec<f32> {
 fn tract_matches_onnxruntime() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = std::env::var_os("MATE_PARITY_DIR")
-        .map(PathBuf::from)
+        .map(|d| root.join(d)) // a relative path is taken from the workspace root
         .unwrap_or_else(|| root.join("models/parity"));
     let model = root.join("models/forecaster.onnx");
-    let forecaster = Forecaster::load(&model, BevGrid::default(), 5, 5).expect("shipped model loads");
+    let forecaster =
+        Forecaster::load(&model, BevGrid::default(), 5, 5).expect("shipped model loads");
     let input = read_f32(&dir.join("input.f32"));
     let expected = read_f32(&dir.join("ort_output.f32"));
     let n = forecaster.input_len();
-    assert!(!input.is_empty() && input.len() % n == 0, "input.f32 holds whole samples");
+    assert!(
+        !input.is_empty() && input.len().is_multiple_of(n),
+        "input.f32 holds whole samples"
+    );
     let samples = input.len() / n;
-    assert_eq!(expected.len() % samples, 0);
+    assert!(expected.len().is_multiple_of(samples));
     let out_len = expected.len() / samples;
     let mut worst = 0f32;
     for (x, want) in input.chunks_exact(n).zip(expected.chunks_exact(out_len)) {

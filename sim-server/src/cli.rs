@@ -1,5 +1,5 @@
-//! The `sim-server` commands. The serving half (lockstep stepping over Zenoh) comes later;
-//! these are the offline ones: ground truth, training export, a picture, calibration figures.
+//! The `sim-server` commands: `serve` (lockstep frames over Zenoh, started by `coordinator
+//! run`) and the offline ones: ground truth, training export, a picture, calibration figures.
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
@@ -31,6 +31,38 @@ pub enum Command {
     Render(RenderArgs),
     /// Measure how communication-critical a scenario family is over many seeds.
     Criticality(CriticalityArgs),
+    /// Serve a distributed run (normally started by `coordinator run`): step the episodes in
+    /// lockstep with the agents of `--run`, score every plan, write the report as JSON.
+    Serve(ServeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Scenario file (YAML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Run name, the `<run>` in every key; the agents must be started with the same.
+    #[arg(long)]
+    pub run: String,
+    /// Communicating vehicles (one agent process each, slots 0..N).
+    #[arg(long)]
+    pub n_com: usize,
+    #[arg(long, default_value_t = 1)]
+    pub episodes: usize,
+    /// Episode e uses seed S + e; defaults to the file's `seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Longest wait for one frame's plans, ms; a plan later than this is a missed deadline.
+    #[arg(long, default_value_t = 5000)]
+    pub frame_deadline_ms: u64,
+    /// Longest wait for the agents to come alive, s.
+    #[arg(long, default_value_t = 120)]
+    pub startup_timeout_s: u64,
+    /// Write the report (tallies, every instance's ranking and scores) here as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub net: mate_wire::net::CommonArgs,
 }
 
 #[derive(Debug, Args)]
@@ -117,7 +149,48 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Export(a) => export_cmd(a),
         Command::Render(a) => render(a),
         Command::Criticality(a) => criticality_cmd(a),
+        Command::Serve(a) => serve_cmd(a),
     }
+}
+
+fn serve_cmd(a: ServeArgs) -> Result<()> {
+    use mate_sim::serve::{self, ServeConfig};
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let scenario = Scenario::load(&a.scenario)?;
+    if a.n_com == 0 {
+        bail!("--n-com: expected at least 1");
+    }
+    let cfg = ServeConfig {
+        run: a.run,
+        seed: a.seed.unwrap_or(scenario.seed),
+        scenario,
+        episodes: a.episodes,
+        n_com: a.n_com,
+        frame_deadline: std::time::Duration::from_millis(a.frame_deadline_ms),
+        startup_timeout: std::time::Duration::from_secs(a.startup_timeout_s),
+        net: a.net,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let report = rt.block_on(serve::run(cfg, &mut |line| eprintln!("{line}"), async {
+        let _ = tokio::signal::ctrl_c().await;
+    }))?;
+    let text = serde_json::to_string(&report)?;
+    match &a.out {
+        Some(path) => {
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?
+        }
+        None => println!("{text}"),
+    }
+    Ok(())
 }
 
 fn generate(a: GenerateArgs) -> Result<()> {

@@ -12,6 +12,9 @@
 //! - [`criticality`]: how often an ego meets a vehicle it cannot see but a peer can.
 //! - [`export`]: forecaster training tensors (.npy via [`npy`]), built with `mate_wire::history`.
 //! - [`render`]: a PNG of one frame, to check the simulator by eye.
+//! - [`scoring`]: planning instances and their collision scores (top-1, top-10, random,
+//!   oracles, floor), shared by `serve` and the coordinator's in-process run.
+//! - `serve` (feature `net`, default): `sim-server serve`, lockstep frames over Zenoh.
 //!
 //! The `sim-server` binary (`src/main.rs`, `src/cli.rs`) only parses arguments and calls these.
 
@@ -26,8 +29,11 @@ pub mod profile;
 pub mod raster;
 pub mod render;
 pub mod scenario;
+pub mod scoring;
 pub mod segmentation;
 pub mod sensors;
+#[cfg(feature = "net")]
+pub mod serve;
 
 pub use collision::{CollisionScorer, candidate_collides};
 pub use groundtruth::{Agent, GenerateError, GroundTruth, GroundTruthError};

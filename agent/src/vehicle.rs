@@ -1,0 +1,447 @@
+//! The per-frame logic of one communicating vehicle, free of Zenoh so that the agent process
+//! ([`crate::node`]) and the coordinator's in-process reference run execute exactly the same
+//! code: observation → forecast → maps; a peer's query → reply; the replies → ranking.
+//!
+//! Determinism: fusion sums in a fixed order (own map first, then the peers by ascending id),
+//! so the ranking does not depend on the order replies arrived in.
+
+use crate::forecaster::{Forecaster, ForecasterError};
+use mate_planner::Forecast;
+use mate_planner::distance::DistanceTransform;
+use mate_planner::fusion::plan;
+use mate_planner::sampling::sample_reply;
+use mate_planner::{
+    CostParams, DictionaryId, DictionarySet, FusionRule, Maps, Occupancy, Reply, Responder,
+    SelfExclusion,
+};
+use mate_wire::history::{History, input_channels};
+use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
+use mate_wire::{BevGrid, Pose2};
+use std::sync::Arc;
+
+/// Anything that turns the input tensor into the forecast P (the ONNX forecaster, or a stub
+/// in tests).
+pub trait ForecastModel: Send + Sync {
+    fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError>;
+}
+
+impl ForecastModel for Forecaster {
+    fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
+        Forecaster::predict(self, input)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    #[error(transparent)]
+    Forecast(#[from] ForecasterError),
+    #[error(transparent)]
+    Planner(#[from] mate_planner::Error),
+    #[error("observation for frame {got:?} while planning is at {current:?}")]
+    NoFrame {
+        got: FrameId,
+        current: Option<FrameId>,
+    },
+}
+
+/// What every vehicle of a run agrees on.
+#[derive(Clone, Debug)]
+pub struct VehicleConfig {
+    pub grid: BevGrid,
+    pub t_past: usize,
+    /// Perception frame period, s (speed from the last two poses).
+    pub frame_dt: f64,
+    /// Peers further than this from the querying ego (metres, world poses of the same frame)
+    /// neither answer nor are heard.
+    pub radio_range: f64,
+    pub cost: CostParams,
+    pub exclusion: SelfExclusion,
+    pub rule: FusionRule,
+}
+
+/// Why a query got no reply.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Answer {
+    /// Answer now: [`Vehicle::answer`] returns the reply with it.
+    Reply,
+    /// The query's frame is ahead of ours, or our maps are not built yet: ask again later.
+    NotYet,
+    /// Our own query (an ego's queryable also matches `agent/*/eval`).
+    Own,
+    /// A frame that is over, or one we do not forecast in.
+    Stale,
+    OutOfRange,
+    UnknownDictionary,
+}
+
+/// Counters of one vehicle, reported at the end of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct VehicleCounters {
+    pub observations: u64,
+    pub forecasts: u64,
+    pub plans: u64,
+    pub answered: u64,
+    pub ignored_out_of_range: u64,
+    pub ignored_stale: u64,
+    pub replies_rejected: u64,
+}
+
+struct Current {
+    at: FrameId,
+    pose: Pose2,
+    maps_ready: bool,
+}
+
+/// One vehicle: its pose history, forecaster, maps and the exchange arithmetic.
+pub struct Vehicle {
+    id: u32,
+    cfg: VehicleConfig,
+    set: Arc<DictionarySet>,
+    model: Arc<dyn ForecastModel>,
+    history: Option<History>,
+    episode: Option<u32>,
+    current: Option<Current>,
+    input: Vec<f32>,
+    edt: DistanceTransform,
+    responder: Responder,
+    served: Maps,
+    own: Maps,
+    own_reply: Reply,
+    pub counters: VehicleCounters,
+}
+
+impl Vehicle {
+    pub fn new(
+        id: u32,
+        cfg: VehicleConfig,
+        set: Arc<DictionarySet>,
+        model: Arc<dyn ForecastModel>,
+    ) -> Result<Self, VehicleError> {
+        cfg.exclusion.validate()?;
+        let served = Maps::new(cfg.grid, cfg.cost, Occupancy::EgoAndAllo)?;
+        let own = Maps::new(cfg.grid, cfg.cost, cfg.exclusion.own_occupancy())?;
+        Ok(Self {
+            id,
+            input: vec![0.0; input_channels(cfg.t_past) * cfg.grid.cells()],
+            cfg,
+            set,
+            model,
+            history: None,
+            episode: None,
+            current: None,
+            edt: DistanceTransform::new(),
+            responder: Responder::new(),
+            served,
+            own,
+            own_reply: Reply::new(0, 0),
+            counters: VehicleCounters::default(),
+        })
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    pub fn current_frame(&self) -> Option<FrameId> {
+        self.current.as_ref().map(|c| c.at)
+    }
+
+    /// The speed a vehicle plans with: distance between its last two poses over one frame.
+    pub fn speed_from_poses(prev: &Pose2, cur: &Pose2, frame_dt: f64) -> f64 {
+        if frame_dt > 0.0 {
+            prev.distance(cur) / frame_dt
+        } else {
+            0.0
+        }
+    }
+
+    /// Takes frame `obs`: updates the history; when asked to, forecasts and builds both maps
+    /// (served: every class, for answering; own: as the self-exclusion says). Returns the query
+    /// to send when this vehicle plans this frame.
+    pub fn on_observation(&mut self, obs: &Observation) -> Result<Option<Query>, VehicleError> {
+        self.counters.observations += 1;
+        if self.episode != Some(obs.at.episode) || self.history.is_none() {
+            self.episode = Some(obs.at.episode);
+            self.history = Some(History::new(
+                self.cfg.grid,
+                self.cfg.t_past,
+                obs.length as f64,
+                obs.width as f64,
+            ));
+        }
+        let pose = obs.pose.pose();
+        let Some(history) = self.history.as_mut() else {
+            return Err(VehicleError::NoFrame {
+                got: obs.at,
+                current: None,
+            });
+        };
+        let prev = history.current_pose();
+        history.push(pose, &obs.hits);
+        let speed = prev.map_or(0.0, |p| {
+            Self::speed_from_poses(&p, &pose, self.cfg.frame_dt)
+        });
+        self.current = Some(Current {
+            at: obs.at,
+            pose,
+            maps_ready: false,
+        });
+        if !obs.forecast {
+            return Ok(None);
+        }
+        history.write_input(&mut self.input);
+        let forecast = self.model.predict(&self.input)?;
+        self.counters.forecasts += 1;
+        self.served.update(&forecast, &mut self.edt);
+        if self.cfg.exclusion.own_occupancy() != Occupancy::EgoAndAllo {
+            self.own.update(&forecast, &mut self.edt);
+        } else {
+            self.own = self.served.clone();
+        }
+        if let Some(c) = self.current.as_mut() {
+            c.maps_ready = true;
+        }
+        Ok(obs.plan.then(|| Query {
+            ego: self.id,
+            at: obs.at,
+            pose: pose.into(),
+            dictionary: self.set.for_speed(speed).id().0,
+        }))
+    }
+
+    /// Whether and how to answer `q` now; on [`Answer::Reply`] the reply is in the option.
+    pub fn answer(&mut self, q: &Query) -> (Answer, Option<ReplyMsg>) {
+        if q.ego == self.id {
+            return (Answer::Own, None);
+        }
+        let Some(cur) = self.current.as_ref() else {
+            return (Answer::NotYet, None);
+        };
+        if q.at > cur.at {
+            return (Answer::NotYet, None);
+        }
+        // Maps are built inside `on_observation`, so a current frame without them is one this
+        // vehicle was told not to forecast in.
+        if q.at < cur.at || !cur.maps_ready {
+            self.counters.ignored_stale += 1;
+            return (Answer::Stale, None);
+        }
+        if q.pose.pose().distance(&cur.pose) > self.cfg.radio_range {
+            self.counters.ignored_out_of_range += 1;
+            return (Answer::OutOfRange, None);
+        }
+        let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
+            return (Answer::UnknownDictionary, None);
+        };
+        let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
+        self.responder.reply(
+            dict,
+            &q.pose.pose(),
+            &cur.pose,
+            &self.served,
+            &self.cfg.exclusion,
+            &mut reply,
+        );
+        self.counters.answered += 1;
+        let (cost, entropy) = reply.into_parts();
+        (
+            Answer::Reply,
+            Some(ReplyMsg {
+                peer: self.id,
+                at: cur.at,
+                pose: cur.pose.into(),
+                cost,
+                entropy,
+            }),
+        )
+    }
+
+    /// Fuses the ego's own map with the replies to `query` that are for its frame, from another
+    /// vehicle in radio range (one per peer; others are counted and dropped), in peer-id order.
+    pub fn plan(
+        &mut self,
+        query: &Query,
+        mut replies: Vec<ReplyMsg>,
+        latency_us: u64,
+        timed_out: bool,
+    ) -> Result<PlanMsg, VehicleError> {
+        let dict = self.set.get(DictionaryId(query.dictionary))?;
+        let ego = query.pose.pose();
+        let before = replies.len();
+        replies.retain(|r| {
+            r.at == query.at
+                && r.peer != self.id
+                && r.pose.pose().distance(&ego) <= self.cfg.radio_range
+                && r.cost.len() == dict.candidates() * dict.waypoints_per_candidate()
+        });
+        replies.sort_by_key(|r| r.peer);
+        replies.dedup_by_key(|r| r.peer);
+        self.counters.replies_rejected += (before - replies.len()) as u64;
+        let reply_bytes = replies
+            .iter()
+            .map(|r| message::encode(r).len() as u64)
+            .sum::<u64>();
+        let payload_bytes = message::encode(query).len() as u64 + reply_bytes;
+        sample_reply(dict, &ego, &ego, &self.own, &mut self.own_reply);
+        let mut contributions = Vec::with_capacity(replies.len() + 1);
+        contributions.push(self.own_reply.clone());
+        let n = replies.len() as u32;
+        for r in replies {
+            contributions.push(Reply::from_parts(
+                dict.candidates(),
+                dict.waypoints_per_candidate(),
+                r.cost,
+                r.entropy,
+            )?);
+        }
+        let fused = plan(
+            self.cfg.rule,
+            self.cfg.rule.default_epsilon(),
+            &contributions,
+        )?;
+        self.counters.plans += 1;
+        Ok(PlanMsg {
+            agent: self.id,
+            at: query.at,
+            dictionary: query.dictionary,
+            ranking: fused.ranking.iter().map(|&i| i as u16).collect(),
+            replies: n,
+            payload_bytes,
+            reply_bytes,
+            latency_us,
+            timed_out,
+        })
+    }
+}
+
+impl VehicleConfig {
+    /// The run's geometry and radio range from its scenario file.
+    pub fn from_scenario(
+        sc: &mate_sim::Scenario,
+        exclusion: SelfExclusion,
+        rule: FusionRule,
+    ) -> Self {
+        Self {
+            grid: sc.sensors.raster.grid(),
+            t_past: sc.timing.t_past,
+            frame_dt: sc.timing.frame_dt,
+            radio_range: sc.communication.radio_range,
+            cost: CostParams::default(),
+            exclusion,
+            rule,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mate_planner::DictionarySetParams;
+    use mate_wire::Class;
+
+    /// A forecast with a vehicle 10 m ahead of whoever forecasts.
+    struct Ahead(Forecast);
+
+    impl ForecastModel for Ahead {
+        fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
+            Ok(self.0.clone())
+        }
+    }
+
+    fn vehicles(n: u32) -> Vec<Vehicle> {
+        let grid = BevGrid::default();
+        let cells = grid.cells();
+        let mut labels = vec![Class::Null as u8; 5 * cells];
+        for t in 0..5 {
+            grid.fill_box(
+                &Pose2::new(10.0, 0.0, 0.0),
+                4.5,
+                1.8,
+                Class::Allo as u8,
+                &mut labels[t * cells..(t + 1) * cells],
+            );
+        }
+        let model: Arc<dyn ForecastModel> =
+            Arc::new(Ahead(Forecast::from_labels(grid, &labels).unwrap()));
+        let set = Arc::new(DictionarySet::new(DictionarySetParams::default()).unwrap());
+        let cfg = VehicleConfig {
+            grid,
+            t_past: 5,
+            frame_dt: 0.5,
+            radio_range: 60.0,
+            cost: CostParams::default(),
+            exclusion: SelfExclusion::default(),
+            rule: FusionRule::SumCostOverEntropy,
+        };
+        (0..n)
+            .map(|i| Vehicle::new(i, cfg.clone(), set.clone(), model.clone()).unwrap())
+            .collect()
+    }
+
+    fn obs(frame: u32, x: f64, plan: bool) -> Observation {
+        Observation {
+            at: FrameId { episode: 0, frame },
+            vehicle: 0,
+            length: 4.5,
+            width: 1.8,
+            pose: Pose2::new(x, 0.0, 0.0).into(),
+            hits: vec![0; BevGrid::default().cells()],
+            forecast: true,
+            plan,
+        }
+    }
+
+    #[test]
+    fn rankings_do_not_depend_on_reply_order_and_bad_replies_are_dropped() {
+        let mut v = vehicles(4);
+        let mut query = None;
+        for frame in 0..2 {
+            for (i, veh) in v.iter_mut().enumerate() {
+                let q = veh
+                    .on_observation(&obs(frame, i as f64 * 15.0 + frame as f64 * 4.0, i == 0))
+                    .unwrap();
+                if i == 0 {
+                    query = q;
+                }
+            }
+        }
+        let q = query.unwrap();
+        assert_eq!(q.at.frame, 1);
+        let replies: Vec<ReplyMsg> = v[1..]
+            .iter_mut()
+            .map(|peer| {
+                let (a, r) = peer.answer(&q);
+                assert_eq!(a, Answer::Reply);
+                r.unwrap()
+            })
+            .collect();
+        assert_eq!(v[0].answer(&q).0, Answer::Own);
+        let forward = v[0].plan(&q, replies.clone(), 0, false).unwrap();
+        let mut shuffled = replies.clone();
+        shuffled.reverse();
+        // A duplicate, a stale and an out-of-range reply change nothing.
+        shuffled.push(replies[0].clone());
+        let mut stale = replies[1].clone();
+        stale.at.frame = 0;
+        shuffled.push(stale);
+        let mut far = replies[2].clone();
+        far.peer = 9;
+        far.pose.x = 500.0;
+        shuffled.push(far);
+        let backward = v[0].plan(&q, shuffled, 0, false).unwrap();
+        assert_eq!(forward.ranking, backward.ranking);
+        assert_eq!(forward.replies, 3);
+        assert_eq!(forward.payload_bytes, backward.payload_bytes);
+        assert!(forward.reply_bytes > 3 * 9600);
+        // Queries ahead of a vehicle wait, queries of a past frame are stale.
+        let mut ahead = q;
+        ahead.at.frame = 2;
+        assert_eq!(v[1].answer(&ahead).0, Answer::NotYet);
+        let mut past = q;
+        past.at.frame = 0;
+        assert_eq!(v[1].answer(&past).0, Answer::Stale);
+        let mut far_q = q;
+        far_q.pose.x = 200.0;
+        assert_eq!(v[1].answer(&far_q).0, Answer::OutOfRange);
+    }
+}

@@ -1,0 +1,19 @@
+//! `mate-coordinator`: runs a MATE experiment from one scenario file — the distributed run
+//! (a Zenoh router, `sim-server serve` and one `agent run` process per communicating vehicle,
+//! for each n_com of the sweep) or the same pipeline in one process without Zenoh — and turns
+//! what they measured into the paper-style table and `summary.json`.
+//!
+//! # Layout
+//! - [`summary`]: per-n_com figures (`summary.json` schema) and the printed table.
+//! - [`launch`]: the distributed run: embedded router, child processes, cleanup, reports.
+//! - [`reference`]: the in-process reference run (same `Vehicle` and `Scorer` code, no
+//!   processes, no Zenoh); same seed and no missed deadline ⇒ identical rankings and figures.
+//! - [`bench`]: `coordinator bench-exchange`, query → fused ranking latency and bytes per reply
+//!   over real Zenoh sessions.
+
+pub mod bench;
+pub mod launch;
+pub mod reference;
+pub mod summary;
+
+pub use summary::{ConfigSummary, Summary};

@@ -1,0 +1,286 @@
+//! `coordinator`: parses the command line and calls the library ([`mate_coordinator`]).
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use mate_agent::Forecaster;
+use mate_agent::vehicle::VehicleConfig;
+use mate_coordinator::bench::{self, BenchConfig};
+use mate_coordinator::launch::{self, LaunchConfig};
+use mate_coordinator::reference;
+use mate_coordinator::summary::{self, ConfigSummary, Summary};
+use mate_sim::Scenario;
+use mate_wire::net::{CommonArgs, free_loopback_endpoint};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "coordinator",
+    version,
+    about = "Runs a MATE experiment: a Zenoh router, sim-server and one agent process per \
+             communicating vehicle, for each n_com of a sweep; prints the paper-style table"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run a scenario file: for each n_com, start `sim-server serve` and n_com `agent run`
+    /// processes on one Zenoh router (embedded on a free loopback port unless --connect names
+    /// one), collect their reports, print the table and write DIR/summary.json.
+    Run(RunArgs),
+    /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
+    /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
+    BenchExchange {
+        /// Vehicles, the ego included.
+        #[arg(long, default_value_t = 15)]
+        agents: usize,
+        #[arg(long, default_value_t = 500)]
+        rounds: usize,
+        /// Pause between rounds, ms (a real run has one round per 0.5 s frame).
+        #[arg(long, default_value_t = 20)]
+        interval_ms: u64,
+        /// Also write the figures here as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Scenario file, e.g. scenarios/crisscross.yaml.
+    file: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    episodes: usize,
+    /// Episode e uses seed S + e; defaults to the file's `seed`.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Comma-separated n_com sweep; defaults to the file's `communication.n_com`.
+    #[arg(long, value_delimiter = ',')]
+    n_com: Vec<usize>,
+    /// Output directory for summary.json and the per-n_com reports (serve-n<N>.json).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Use this router instead of embedding one (e.g. a zenohd that agents on other hosts
+    /// also connect to): tcp/HOST:PORT.
+    #[arg(long)]
+    connect: Option<String>,
+    /// ONNX forecaster every agent loads.
+    #[arg(long, default_value = "models/forecaster.onnx")]
+    model: PathBuf,
+    /// Run the same pipeline in this process, without child processes or Zenoh (the
+    /// reference the distributed run must match).
+    #[arg(long)]
+    in_process: bool,
+    /// The sim-server's wait for one frame's plans, ms.
+    #[arg(long, default_value_t = 5000)]
+    frame_deadline_ms: u64,
+    /// An ego's wait for its peers' replies, ms.
+    #[arg(long, default_value_t = 1000)]
+    query_deadline_ms: u64,
+    /// Self-exclusion (off | footprint) and fusion rule, passed to every agent.
+    #[arg(long, default_value = "footprint")]
+    exclusion: String,
+    #[arg(long, default_value = "sum-cost-over-entropy")]
+    fusion: String,
+    /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("coordinator: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    // Children are owned by the run's future: interrupting drops it, which kills them.
+    let result = rt.block_on(async {
+        tokio::select! {
+            r = run(Cli::parse()) => r,
+            _ = tokio::signal::ctrl_c() => Err(anyhow::anyhow!("interrupted; child processes killed")),
+        }
+    });
+    drop(rt);
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("coordinator: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Run(a) => run_cmd(a).await,
+        Command::BenchExchange {
+            agents,
+            rounds,
+            interval_ms,
+            json,
+        } => {
+            if agents < 2 {
+                bail!("--agents: expected at least 2 (an ego and a peer)");
+            }
+            let report = bench::run(&BenchConfig {
+                agents,
+                rounds,
+                interval: Duration::from_millis(interval_ms),
+                query_deadline: Duration::from_secs(1),
+            })
+            .await?;
+            print!("{}", bench::table(&report));
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+async fn run_cmd(a: RunArgs) -> Result<()> {
+    let sc = Scenario::load(&a.file)?;
+    let seed = a.seed.unwrap_or(sc.seed);
+    let sweep = if a.n_com.is_empty() {
+        sc.communication.n_com.clone()
+    } else {
+        a.n_com.clone()
+    };
+    if a.episodes == 0 || sweep.is_empty() || sweep.contains(&0) {
+        bail!("--episodes and every --n-com must be at least 1");
+    }
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    if !a.model.exists() {
+        bail!(
+            "--model {}: no such file; train one (models/train.py) or pass --model",
+            a.model.display()
+        );
+    }
+    let mut configs = Vec::new();
+    let mode = if a.in_process {
+        "in-process"
+    } else {
+        "distributed"
+    };
+    if a.in_process {
+        let exclusion = a.exclusion.parse().context("--exclusion")?;
+        let rule = a.fusion.parse().context("--fusion")?;
+        let vcfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+        let model = Arc::new(Forecaster::load(
+            &a.model,
+            vcfg.grid,
+            sc.timing.t_past,
+            sc.timing.t_future,
+        )?);
+        for &n in &sweep {
+            let started = Instant::now();
+            let report =
+                reference::run(&sc, a.episodes, seed, n, &vcfg, model.clone(), &mut |l| {
+                    eprintln!("{l}")
+                })?;
+            write_json(&out.join(format!("serve-n{n}.json")), &report)?;
+            configs.push(ConfigSummary::from_reports(
+                &report,
+                &[],
+                started.elapsed().as_secs_f64(),
+            ));
+        }
+    } else {
+        // The router lives as long as this binding.
+        let (endpoint, _router) = match &a.connect {
+            Some(e) => (e.clone(), None),
+            None => {
+                let endpoint = free_loopback_endpoint()?;
+                let cfg = CommonArgs {
+                    listen: vec![endpoint.clone()],
+                    ..CommonArgs::default()
+                }
+                .router_config()?;
+                let router = zenoh::open(cfg)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
+                (endpoint, Some(router))
+            }
+        };
+        eprintln!("router: {endpoint}");
+        let bin_dir = match &a.bin_dir {
+            Some(d) => d.clone(),
+            None => std::env::current_exe()?
+                .parent()
+                .map(Path::to_path_buf)
+                .context("locating the coordinator's directory")?,
+        };
+        for &n in &sweep {
+            let cfg = LaunchConfig {
+                scenario: a.file.clone(),
+                run: format!("r{}n{n}", std::process::id()),
+                n_com: n,
+                episodes: a.episodes,
+                seed,
+                endpoint: endpoint.clone(),
+                model: a.model.clone(),
+                bin_dir: bin_dir.clone(),
+                out_dir: out.clone(),
+                frame_deadline_ms: a.frame_deadline_ms,
+                query_deadline_ms: a.query_deadline_ms,
+                agent_args: vec![
+                    "--exclusion".into(),
+                    a.exclusion.clone(),
+                    "--fusion".into(),
+                    a.fusion.clone(),
+                ],
+            };
+            let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
+            for (slot, how) in &outcome.dead {
+                eprintln!("n_com {n}: agent {slot} lost ({how})");
+            }
+            let mut c =
+                ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
+            for (slot, _) in &outcome.dead {
+                if !c.lost_agents.contains(slot) {
+                    c.lost_agents.push(*slot);
+                }
+            }
+            c.lost_agents.sort_unstable();
+            configs.push(c);
+        }
+    }
+    let summary = Summary {
+        scenario: sc.name.clone(),
+        seed,
+        episodes: a.episodes,
+        mode: mode.into(),
+        configs,
+    };
+    write_json(&out.join("summary.json"), &summary)?;
+    print!("{}", summary::table(&summary));
+    eprintln!("wrote {}", out.join("summary.json").display());
+    Ok(())
+}
+
+fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("writing {}", path.display()))
+}

@@ -1,0 +1,113 @@
+//! The in-process reference run: the same [`Vehicle`] per slot and the same [`Scorer`] as the
+//! distributed run, called directly in lockstep (every vehicle builds its maps, then every ego
+//! queries every other vehicle and fuses). It produces the same [`ServeReport`] as
+//! `sim-server serve`, so for one seed and no missed deadline both runs must agree exactly.
+
+use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_planner::{DictionaryId, DictionarySet};
+use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer, observation_message};
+use mate_sim::serve::ServeReport;
+use mate_sim::{GenerateError, GroundTruth, Observation, Scenario, Sensors};
+use mate_wire::message::{FrameId, Query};
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReferenceError {
+    #[error(transparent)]
+    Vehicle(#[from] VehicleError),
+    #[error(transparent)]
+    Generate(#[from] GenerateError),
+    #[error(transparent)]
+    Score(#[from] ScoreError),
+    #[error(transparent)]
+    Planner(#[from] mate_planner::Error),
+}
+
+/// Runs `episodes` episodes of `scenario` with `n_com` communicating vehicles.
+pub fn run(
+    scenario: &Scenario,
+    episodes: usize,
+    seed: u64,
+    n_com: usize,
+    vehicle_cfg: &VehicleConfig,
+    model: Arc<dyn ForecastModel>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<ServeReport, ReferenceError> {
+    let started = Instant::now();
+    let set = Arc::new(DictionarySet::new(Default::default())?);
+    let scorer = Scorer::new()?;
+    let mut vehicles = (0..n_com as u32)
+        .map(|i| Vehicle::new(i, vehicle_cfg.clone(), set.clone(), model.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut sensors = Sensors::new(&scenario.sensors);
+    let mut observations = vec![Observation::default(); n_com];
+    let mut report = ServeReport {
+        n_com,
+        episodes,
+        seed,
+        ..ServeReport::default()
+    };
+    for e in 0..episodes {
+        let seed_e = seed.wrapping_add(e as u64);
+        let gt = GroundTruth::generate(scenario, seed_e)?;
+        let comm = gt.communicating(n_com);
+        let before = report.tally.instances;
+        for k in 0..gt.frames() {
+            let at = FrameId {
+                episode: e as u32,
+                frame: k as u32,
+            };
+            let mut queries: Vec<(usize, Query)> = Vec::new();
+            for (slot, &vehicle) in comm.iter().enumerate() {
+                let msg =
+                    observation_message(&gt, &mut sensors, vehicle, at, &mut observations[slot]);
+                report.eligible += msg.plan as u64;
+                if let Some(q) = vehicles[slot].on_observation(&msg)? {
+                    queries.push((slot, q));
+                }
+            }
+            for (slot, q) in queries {
+                let replies = vehicles
+                    .iter_mut()
+                    .enumerate()
+                    .filter(|&(j, _)| j != slot && j < comm.len())
+                    .filter_map(|(_, v)| match v.answer(&q) {
+                        (Answer::Reply, r) => r,
+                        _ => None,
+                    })
+                    .collect();
+                let plan = vehicles[slot].plan(&q, replies, 0, false)?;
+                let vehicle = comm[slot];
+                let score = scorer.score(
+                    &gt,
+                    vehicle,
+                    k,
+                    DictionaryId(plan.dictionary),
+                    &plan.ranking,
+                    &observations[slot].visible,
+                )?;
+                report
+                    .tally
+                    .add(&score, plan.replies, plan.payload_bytes, plan.reply_bytes);
+                report.instances.push(InstanceRecord {
+                    episode: at.episode,
+                    frame: at.frame,
+                    slot: slot as u32,
+                    vehicle: vehicle as u32,
+                    ranking: plan.ranking,
+                    replies: plan.replies,
+                    payload_bytes: plan.payload_bytes,
+                    score,
+                });
+            }
+        }
+        progress(&format!(
+            "n_com {n_com} (in-process): episode {}/{episodes} (seed {seed_e}): {} instances",
+            e + 1,
+            report.tally.instances - before
+        ));
+    }
+    report.wall_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}

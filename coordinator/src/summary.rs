@@ -1,0 +1,158 @@
+//! The figures of a run, one [`ConfigSummary`] per n_com, and the table printed from them.
+
+use mate_agent::node::NodeReport;
+use mate_sim::serve::ServeReport;
+use serde::{Deserialize, Serialize};
+
+/// `DIR/summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub seed: u64,
+    pub episodes: usize,
+    /// "distributed" or "in-process".
+    pub mode: String,
+    pub configs: Vec<ConfigSummary>,
+}
+
+/// One n_com of the sweep. Rates are fractions of `instances`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ConfigSummary {
+    pub n_com: usize,
+    /// Scored planning instances.
+    pub instances: u64,
+    pub top1_collision_rate: f64,
+    pub top10_collision_rate: f64,
+    pub random_collision_rate: f64,
+    pub oracle_collision_rate: f64,
+    pub visible_oracle_collision_rate: f64,
+    /// Instances where every candidate collides.
+    pub floor_rate: f64,
+    /// Peer replies fused over all instances.
+    pub replies: u64,
+    /// Exchange payload (queries + fused replies), bytes.
+    pub payload_bytes: u64,
+    /// Payload of the fused replies alone, per reply (postcard: peer, frame, pose, 2 × 1200 f32).
+    pub payload_bytes_per_reply: f64,
+    /// Sum over agents of their Zenoh sessions' transport counters (everything an agent sent
+    /// and received: observations, queries, replies, plans, declarations).
+    pub wire_tx_bytes: u64,
+    pub wire_rx_bytes: u64,
+    /// wire_tx_bytes / replies: an upper bound of a reply's wire cost (includes queries, plans).
+    pub wire_tx_bytes_per_reply: f64,
+    /// Eligible instances without a scored plan (dead agent or missed deadline).
+    pub lost_instances: u64,
+    pub missed_deadlines: u64,
+    /// Agent slots that died during the run.
+    pub lost_agents: Vec<u32>,
+    /// Malformed payloads counted (and dropped) by the sim-server and the agents.
+    pub malformed: u64,
+    /// Exchange round latency (query sent → fused ranking), ms; 0 in-process.
+    pub latency_p50_ms: f64,
+    pub latency_p99_ms: f64,
+    pub wall_s: f64,
+}
+
+/// The q-quantile (nearest rank) of `values` in µs, as ms.
+pub fn quantile_ms(values: &[u64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    v[i] as f64 / 1e3
+}
+
+impl ConfigSummary {
+    pub fn from_reports(serve: &ServeReport, agents: &[NodeReport], wall_s: f64) -> Self {
+        let t = &serve.tally;
+        let (tx, rx) = agents.iter().fold((0, 0), |(tx, rx), a| {
+            (tx + a.wire.tx_bytes, rx + a.wire.rx_bytes)
+        });
+        let per = |x: u64| {
+            if t.replies == 0 {
+                0.0
+            } else {
+                x as f64 / t.replies as f64
+            }
+        };
+        Self {
+            n_com: serve.n_com,
+            instances: t.instances,
+            top1_collision_rate: t.top1_rate(),
+            top10_collision_rate: t.top10_rate(),
+            random_collision_rate: t.random_rate(),
+            oracle_collision_rate: t.oracle_rate(),
+            visible_oracle_collision_rate: t.visible_oracle_rate(),
+            floor_rate: t.floor_rate(),
+            replies: t.replies,
+            payload_bytes: t.payload_bytes,
+            payload_bytes_per_reply: per(t.reply_bytes),
+            wire_tx_bytes: tx,
+            wire_rx_bytes: rx,
+            wire_tx_bytes_per_reply: per(tx),
+            lost_instances: serve.lost_instances,
+            missed_deadlines: serve.missed_deadlines,
+            lost_agents: serve.lost_agents.clone(),
+            malformed: serve.malformed + agents.iter().map(|a| a.malformed).sum::<u64>(),
+            latency_p50_ms: quantile_ms(&serve.latencies_us, 0.5),
+            latency_p99_ms: quantile_ms(&serve.latencies_us, 0.99),
+            wall_s,
+        }
+    }
+}
+
+/// The paper-style table (Markdown), with the % change of top-1 from the first n_com.
+pub fn table(s: &Summary) -> String {
+    let mut out = format!(
+        "{} ({}), seeds {}..{}, {} episode(s)\n\n",
+        s.scenario,
+        s.mode,
+        s.seed,
+        s.seed + s.episodes.saturating_sub(1) as u64,
+        s.episodes
+    );
+    out.push_str("| n_com | instances | top-1 | Δ top-1 vs first | top-10 | random | oracle | visible oracle | floor | replies | payload B/reply | wire tx B | wire rx B | lost | p50 ms | p99 ms |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let base = s.configs.first().map(|c| c.top1_collision_rate);
+    for c in &s.configs {
+        let change = match base {
+            Some(b) if b > 0.0 => format!("{:+.1} %", 100.0 * (c.top1_collision_rate - b) / b),
+            _ => "–".into(),
+        };
+        out.push_str(&format!(
+            "| {} | {} | {:.1} % | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} | {:.0} | {} | {} | {} | {:.2} | {:.2} |\n",
+            c.n_com,
+            c.instances,
+            100.0 * c.top1_collision_rate,
+            change,
+            100.0 * c.top10_collision_rate,
+            100.0 * c.random_collision_rate,
+            100.0 * c.oracle_collision_rate,
+            100.0 * c.visible_oracle_collision_rate,
+            100.0 * c.floor_rate,
+            c.replies,
+            c.payload_bytes_per_reply,
+            c.wire_tx_bytes,
+            c.wire_rx_bytes,
+            c.lost_instances,
+            c.latency_p50_ms,
+            c.latency_p99_ms,
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_use_nearest_rank() {
+        let v: Vec<u64> = (1..=100).map(|x| x * 1000).collect();
+        assert_eq!(quantile_ms(&v, 0.5), 50.0);
+        assert_eq!(quantile_ms(&v, 0.99), 99.0);
+        assert_eq!(quantile_ms(&[], 0.5), 0.0);
+    }
+}

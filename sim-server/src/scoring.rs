@@ -1,0 +1,264 @@
+//! Planning instances and their scores, shared by `sim-server serve` and the coordinator's
+//! in-process reference run, so the two can only differ in what the agents sent.
+//!
+//! A planning instance is one communicating, mobile ego at one perception frame k with
+//! T⁻ − 1 ≤ k and k + T⁺ inside the episode, before it parks (the eligibility of
+//! `sim-server export`). Each gets: does its top-1 candidate collide, the colliding share of its
+//! top-10 and of all N (random), and on the same instance the oracle's top-1 (ground-truth
+//! future of every vehicle), the visible-only oracle's (only the vehicles in the ego's lidar at
+//! k) and the dictionary floor (every candidate collides).
+
+use crate::collision::CollisionScorer;
+use crate::groundtruth::GroundTruth;
+use crate::segmentation::{future_segmentation, future_segmentation_of};
+use crate::sensors::{Observation, Sensors};
+use mate_planner::dictionary::waypoint_time;
+use mate_planner::oracle::oracle_plan;
+use mate_planner::{CostParams, DictionaryId, DictionarySet, DictionarySetParams, FusionRule};
+use mate_wire::Pose2;
+use mate_wire::message::{self, FrameId, WirePose};
+use serde::{Deserialize, Serialize};
+
+/// k of the top-k rate.
+pub const TOP_K: usize = 10;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    #[error(transparent)]
+    Planner(#[from] mate_planner::Error),
+    #[error("ranking of {got} candidates, the dictionary has {expected}")]
+    Ranking { got: usize, expected: usize },
+}
+
+/// True for frames inside some ego's planning window: every communicating agent forecasts
+/// then, so it can answer.
+pub fn in_planning_window(gt: &GroundTruth, frame: usize) -> bool {
+    frame + 1 >= gt.t_past && frame + gt.t_future < gt.frames()
+}
+
+/// True when `agent` at `frame` is a planning instance.
+pub fn is_instance(gt: &GroundTruth, agent: usize, frame: usize) -> bool {
+    let a = &gt.agents[agent];
+    in_planning_window(gt, frame) && !a.is_static && !a.arrived_by(gt.frame_time(frame))
+}
+
+/// The observation message of the vehicle in `slot` (`vehicle`) at `frame`; `obs` keeps the
+/// sensor output (its `visible` list is what the visible-only oracle uses).
+pub fn observation_message(
+    gt: &GroundTruth,
+    sensors: &mut Sensors,
+    slot_vehicle: usize,
+    at: FrameId,
+    obs: &mut Observation,
+) -> message::Observation {
+    let frame = at.frame as usize;
+    sensors.observe(gt, slot_vehicle, frame, obs);
+    let a = &gt.agents[slot_vehicle];
+    message::Observation {
+        at,
+        vehicle: slot_vehicle as u32,
+        length: a.length as f32,
+        width: a.width as f32,
+        pose: WirePose::from(obs.pose),
+        hits: obs.hits.clone(),
+        forecast: in_planning_window(gt, frame),
+        plan: is_instance(gt, slot_vehicle, frame),
+    }
+}
+
+/// The scores of one planning instance.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InstanceScore {
+    pub top1: bool,
+    /// Colliding share of the top-10.
+    pub top10: f64,
+    /// Colliding share of all N candidates.
+    pub random: f64,
+    pub oracle: bool,
+    pub visible_oracle: bool,
+    /// Every candidate collides.
+    pub floor: bool,
+}
+
+/// Scores rankings against the ground truth. Holds the dictionary set every agent holds.
+pub struct Scorer {
+    set: DictionarySet,
+    params: CostParams,
+    rule: FusionRule,
+}
+
+impl Scorer {
+    pub fn new() -> Result<Self, ScoreError> {
+        Ok(Self {
+            set: DictionarySet::new(DictionarySetParams::default())?,
+            params: CostParams::default(),
+            rule: FusionRule::SumCostOverEntropy,
+        })
+    }
+
+    /// Scores `ranking` (best first) of ego `agent` at `frame`, planned with dictionary `id`;
+    /// `visible` are the vehicles in the ego's lidar at `frame`.
+    pub fn score(
+        &self,
+        gt: &GroundTruth,
+        agent: usize,
+        frame: usize,
+        id: DictionaryId,
+        ranking: &[u16],
+        visible: &[usize],
+    ) -> Result<InstanceScore, ScoreError> {
+        let dict = self.set.get(id)?;
+        let n = dict.candidates();
+        if ranking.len() != n {
+            return Err(ScoreError::Ranking {
+                got: ranking.len(),
+                expected: n,
+            });
+        }
+        let w = dict.waypoints_per_candidate();
+        let times: Vec<f64> = (0..w).map(waypoint_time).collect();
+        let scorer = CollisionScorer::new(gt, agent, gt.frame_time(frame), &times);
+        let mut poses: Vec<Pose2> = Vec::with_capacity(w);
+        let collides: Vec<bool> = (0..n)
+            .map(|i| {
+                poses.clear();
+                poses.extend(dict.trajectory(i).iter().map(|wp| wp.pose));
+                scorer.collides(&poses)
+            })
+            .collect();
+        let hit = |i: usize| collides.get(i).copied().unwrap_or(true);
+        let grid = gt.sensors.raster.grid();
+        let oracle = oracle_plan(
+            dict,
+            grid,
+            &future_segmentation(gt, agent, frame),
+            self.params,
+            self.rule,
+        )?;
+        let visible_labels = future_segmentation_of(gt, agent, frame, &|j| visible.contains(&j));
+        let visible_oracle = oracle_plan(dict, grid, &visible_labels, self.params, self.rule)?;
+        let k = TOP_K.min(n);
+        let colliding = collides.iter().filter(|&&c| c).count();
+        Ok(InstanceScore {
+            top1: hit(ranking[0] as usize),
+            top10: ranking[..k].iter().filter(|&&i| hit(i as usize)).count() as f64 / k as f64,
+            random: colliding as f64 / n as f64,
+            oracle: oracle.best().is_none_or(hit),
+            visible_oracle: visible_oracle.best().is_none_or(hit),
+            floor: colliding == n,
+        })
+    }
+}
+
+/// Sums over instances; rates are fractions of `instances`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tally {
+    pub instances: u64,
+    pub top1: u64,
+    pub top10: f64,
+    pub random: f64,
+    pub oracle: u64,
+    pub visible_oracle: u64,
+    pub floor: u64,
+    pub replies: u64,
+    pub payload_bytes: u64,
+    pub reply_bytes: u64,
+}
+
+impl Tally {
+    pub fn add(&mut self, s: &InstanceScore, replies: u32, payload_bytes: u64, reply_bytes: u64) {
+        self.instances += 1;
+        self.top1 += s.top1 as u64;
+        self.top10 += s.top10;
+        self.random += s.random;
+        self.oracle += s.oracle as u64;
+        self.visible_oracle += s.visible_oracle as u64;
+        self.floor += s.floor as u64;
+        self.replies += replies as u64;
+        self.payload_bytes += payload_bytes;
+        self.reply_bytes += reply_bytes;
+    }
+
+    fn rate(&self, x: f64) -> f64 {
+        if self.instances == 0 {
+            0.0
+        } else {
+            x / self.instances as f64
+        }
+    }
+
+    pub fn top1_rate(&self) -> f64 {
+        self.rate(self.top1 as f64)
+    }
+    pub fn top10_rate(&self) -> f64 {
+        self.rate(self.top10)
+    }
+    pub fn random_rate(&self) -> f64 {
+        self.rate(self.random)
+    }
+    pub fn oracle_rate(&self) -> f64 {
+        self.rate(self.oracle as f64)
+    }
+    pub fn visible_oracle_rate(&self) -> f64 {
+        self.rate(self.visible_oracle as f64)
+    }
+    pub fn floor_rate(&self) -> f64 {
+        self.rate(self.floor as f64)
+    }
+}
+
+/// One scored instance, as both modes record it (the rankings are what the equality test
+/// compares).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InstanceRecord {
+    pub episode: u32,
+    pub frame: u32,
+    pub slot: u32,
+    pub vehicle: u32,
+    pub ranking: Vec<u16>,
+    pub replies: u32,
+    pub payload_bytes: u64,
+    pub score: InstanceScore,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+
+    const TWO_CARS: &str = "
+timing: {duration: 10}
+groups:
+  - {name: a, kind: car, speed: [8, 8], start: {point: [-30, 0]}, goal: {point: [30, 0]}}
+  - {name: b, kind: car, speed: [8, 8], start: {point: [30, 0.5]}, goal: {point: [-30, 0.5]}}
+";
+
+    #[test]
+    fn head_on_keep_speed_collides_and_rates_stay_fractions() {
+        // Two cars on one lane in opposite directions cannot be collision-free, so move b
+        // aside: the ground truth passes; the keep-speed candidate is then safe.
+        let sc = Scenario::from_str(&TWO_CARS.replace("0.5]", "6]"), "two.yaml").unwrap();
+        let gt = GroundTruth::generate(&sc, 0).unwrap();
+        let scorer = Scorer::new().unwrap();
+        let set = DictionarySet::new(DictionarySetParams::default()).unwrap();
+        let id = set.for_speed(8.0).id();
+        let ranking: Vec<u16> = (0..80).collect();
+        let mut tally = Tally::default();
+        for k in 0..gt.frames() {
+            if !is_instance(&gt, 0, k) {
+                continue;
+            }
+            let s = scorer.score(&gt, 0, k, id, &ranking, &[]).unwrap();
+            assert!(
+                !s.oracle || s.floor,
+                "the oracle only collides on floor instances"
+            );
+            tally.add(&s, 0, 0, 0);
+        }
+        assert!(tally.instances > 0);
+        for r in [tally.top1_rate(), tally.top10_rate(), tally.random_rate()] {
+            assert!((0.0..=1.0).contains(&r));
+        }
+        assert!(scorer.score(&gt, 0, 4, id, &ranking[..3], &[]).is_err());
+    }
+}

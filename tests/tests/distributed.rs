@@ -1,0 +1,208 @@
+//! `coordinator run` with real processes over Zenoh, against the in-process reference run.
+
+use mate_e2e::{bin_dir, model, read_json, run_with_timeout, scratch, wait_with_timeout};
+use serde_json::Value;
+use std::time::Duration;
+
+const SCENARIO: &str = "scenarios/blind_corner.yaml";
+const TIMEOUT: Duration = Duration::from_secs(600);
+
+fn coordinator(out: &std::path::Path, model: &std::path::Path, extra: &[&str]) -> Value {
+    let coordinator = bin_dir().join("coordinator");
+    let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
+    let mut args = vec![
+        "run",
+        SCENARIO,
+        "--episodes",
+        "1",
+        "--seed",
+        "3",
+        "--n-com",
+        "1,4",
+        "--out",
+        &out_s,
+        "--model",
+        &model_s,
+    ];
+    args.extend_from_slice(extra);
+    let o = run_with_timeout(&coordinator, &args, TIMEOUT);
+    assert!(
+        o.status.success(),
+        "coordinator {args:?} failed: {:?}",
+        o.status
+    );
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("| n_com |"), "no table printed: {table}");
+    read_json(&out.join("summary.json"))
+}
+
+fn f(v: &Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("summary field {k} missing: {v}"))
+}
+
+#[test]
+fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
+    let Some(model) = model() else {
+        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
+        return;
+    };
+    let (dist_dir, ref_dir) = (scratch("distributed"), scratch("in-process"));
+    let dist = coordinator(&dist_dir, &model, &[]);
+    let reference = coordinator(&ref_dir, &model, &["--in-process"]);
+    assert_eq!(dist["scenario"], "blind_corner");
+    let (dc, rc) = (
+        dist["configs"].as_array().unwrap(),
+        reference["configs"].as_array().unwrap(),
+    );
+    assert_eq!(dc.len(), 2);
+    for (d, r) in dc.iter().zip(rc) {
+        assert!(f(d, "instances") > 0.0, "{d}");
+        for k in [
+            "top1_collision_rate",
+            "top10_collision_rate",
+            "random_collision_rate",
+            "oracle_collision_rate",
+            "visible_oracle_collision_rate",
+            "floor_rate",
+        ] {
+            assert!((0.0..=1.0).contains(&f(d, k)), "{k} = {}", d[k]);
+        }
+        assert!(f(d, "payload_bytes") > 0.0, "{d}");
+        assert!(f(d, "wire_tx_bytes") > f(d, "payload_bytes"), "{d}");
+        assert!(f(d, "wire_rx_bytes") > f(d, "payload_bytes"), "{d}");
+        assert_eq!(
+            d["missed_deadlines"], 0,
+            "equality needs every deadline met: {d}"
+        );
+        assert_eq!(d["lost_instances"], 0, "{d}");
+        for k in [
+            "n_com",
+            "instances",
+            "top1_collision_rate",
+            "top10_collision_rate",
+            "random_collision_rate",
+            "oracle_collision_rate",
+            "visible_oracle_collision_rate",
+            "floor_rate",
+            "replies",
+            "payload_bytes",
+        ] {
+            assert_eq!(d[k], r[k], "{k} differs: distributed {d}\nin-process {r}");
+        }
+        // Rankings, instance by instance.
+        let n = d["n_com"].as_u64().unwrap();
+        let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
+        let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
+        assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
+    }
+    let n4 = &dc[1];
+    assert!(
+        f(n4, "replies") > 0.0,
+        "with 4 communicating someone answers: {n4}"
+    );
+    let per_reply = f(n4, "payload_bytes_per_reply");
+    assert!(per_reply > 9600.0 && per_reply < 10_000.0, "{per_reply}");
+}
+
+/// Direct children of `pid` whose command line contains every one of `needles`.
+fn children_matching(pid: u32, needles: &[&str]) -> Vec<u32> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let Some(child) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(format!("/proc/{child}/stat")).unwrap_or_default();
+        // Field 4 (after the parenthesised name) is the parent pid.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        if ppid != Some(pid) {
+            continue;
+        }
+        let cmd = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+        let args: Vec<String> = cmd
+            .split(|&b| b == 0)
+            .map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect();
+        if needles.iter().all(|n| args.iter().any(|a| a == n)) {
+            out.push(child);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_killed_agent_is_reported_and_the_run_completes() {
+    let Some(model) = model() else {
+        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
+        return;
+    };
+    let out = scratch("kill");
+    let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
+    let mut child = std::process::Command::new(bin_dir().join("coordinator"))
+        .args([
+            "run",
+            SCENARIO,
+            "--episodes",
+            "2",
+            "--seed",
+            "5",
+            "--n-com",
+            "4",
+            "--out",
+            &out_s,
+            "--model",
+            &model_s,
+        ])
+        .current_dir(mate_e2e::workspace())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    // Kill agent 2 the hard way once the first episode is over.
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("{line}");
+            if line.contains("episode 1/2") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(TIMEOUT)
+        .expect("the first episode never ended");
+    let victim = children_matching(pid, &["run", "--id", "2"]);
+    assert_eq!(victim.len(), 1, "agent 2 of the coordinator not found");
+    let killed = std::process::Command::new("kill")
+        .args(["-9", &victim[0].to_string()])
+        .status();
+    assert!(killed.is_ok_and(|s| s.success()));
+    let o = wait_with_timeout(child, TIMEOUT);
+    assert!(
+        o.status.success(),
+        "the run must complete without the agent: {:?}",
+        o.status
+    );
+    let s = read_json(&out.join("summary.json"));
+    let c = &s["configs"][0];
+    assert_eq!(c["lost_agents"], serde_json::json!([2]), "{c}");
+    assert!(f(c, "instances") > 0.0);
+    let serve = read_json(&out.join("serve-n4.json"));
+    assert!(
+        serve["instances"]
+            .as_array()
+            .is_some_and(|v| v.iter().all(|i| i["slot"] != 2 || i["episode"] == 0)),
+        "no plan of the dead agent after its death"
+    );
+}

@@ -1,0 +1,187 @@
+//! Bad input on the wire and Zenoh's byte counters, against a real router and a real agent
+//! node (in this process, with a stub forecast so that no model is needed).
+
+use mate_agent::forecaster::ForecasterError;
+use mate_agent::node::{self, NodeConfig};
+use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
+use mate_coordinator::bench::{self, BenchConfig};
+use mate_planner::{CostParams, DictionarySet, Forecast, FusionRule, SelfExclusion};
+use mate_wire::keys;
+use mate_wire::message::{self, Control, FrameId, Observation, Query, ReplyMsg};
+use mate_wire::net::{CommonArgs, free_loopback_endpoint};
+use mate_wire::{BevGrid, Pose2};
+use std::sync::Arc;
+use std::time::Duration;
+
+struct Empty(Forecast);
+
+impl ForecastModel for Empty {
+    fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
+        Ok(self.0.clone())
+    }
+}
+
+macro_rules! ztimeout {
+    ($f:expr) => {
+        tokio::time::timeout(Duration::from_secs(60), $f)
+            .await
+            .expect("timed out")
+    };
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
+    let grid = BevGrid::default();
+    let endpoint = free_loopback_endpoint().unwrap();
+    let router = zenoh::open(
+        CommonArgs {
+            listen: vec![endpoint.clone()],
+            ..CommonArgs::default()
+        }
+        .router_config()
+        .unwrap(),
+    )
+    .await
+    .unwrap();
+    let net = CommonArgs::connecting_to(&endpoint);
+    let run = format!("faults{}", std::process::id());
+    let cfg = VehicleConfig {
+        grid,
+        t_past: 5,
+        frame_dt: 0.5,
+        radio_range: 60.0,
+        cost: CostParams::default(),
+        exclusion: SelfExclusion::default(),
+        rule: FusionRule::SumCostOverEntropy,
+    };
+    let labels = vec![0u8; 5 * grid.cells()];
+    let model = Arc::new(Empty(Forecast::from_labels(grid, &labels).unwrap()));
+    let set = Arc::new(DictionarySet::new(Default::default()).unwrap());
+    let id = set.for_speed(5.0).id().0;
+    let vehicle = Vehicle::new(1, cfg, set, model).unwrap();
+    let node_cfg = NodeConfig {
+        run: run.clone(),
+        net: net.clone(),
+        query_deadline: Duration::from_millis(500),
+        cells: grid.cells(),
+        reply_values: 1200,
+        candidates: 80,
+    };
+    let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
+
+    let s = zenoh::open(net.client_config().unwrap()).await.unwrap();
+    // Wait for the agent's token.
+    let alive = s
+        .liveliness()
+        .declare_subscriber(keys::alive(&run, 1))
+        .history(true)
+        .await
+        .unwrap();
+    ztimeout!(alive.recv_async()).unwrap();
+
+    let obs = |frame: u32, hits: usize| Observation {
+        at: FrameId { episode: 0, frame },
+        vehicle: 7,
+        length: 4.5,
+        width: 1.8,
+        pose: Pose2::new(0.0, 0.0, 0.0).into(),
+        hits: vec![0; hits],
+        forecast: true,
+        plan: false,
+    };
+    let put = |key: String, bytes: Vec<u8>| {
+        let s = &s;
+        async move { s.put(key, bytes).await.unwrap() }
+    };
+    // 1–3: garbage, a raster of the wrong size, a NaN pose.
+    put(keys::obs(&run, 1), b"\xff\x00garbage".to_vec()).await;
+    put(keys::obs(&run, 1), message::encode(&obs(4, 10))).await;
+    let mut nan = obs(4, grid.cells());
+    nan.pose.x = f64::NAN;
+    put(keys::obs(&run, 1), message::encode(&nan)).await;
+    // A good frame 4, then frame 5.
+    put(keys::obs(&run, 1), message::encode(&obs(4, grid.cells()))).await;
+    put(keys::obs(&run, 1), message::encode(&obs(5, grid.cells()))).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    let ask = |q: Vec<u8>| {
+        let s = &s;
+        let run = run.clone();
+        async move {
+            let rx = s
+                .get(keys::eval_all(&run))
+                .payload(q)
+                .target(zenoh::query::QueryTarget::All)
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .timeout(Duration::from_secs(2))
+                .await
+                .unwrap();
+            let mut n = Vec::new();
+            while let Ok(r) = rx.recv_async().await {
+                if let Ok(sample) = r.result() {
+                    n.push(ReplyMsg::decode(&sample.payload().to_bytes(), 1200).unwrap());
+                }
+            }
+            n
+        }
+    };
+    let q = |frame: u32, x: f64| Query {
+        ego: 0,
+        at: FrameId { episode: 0, frame },
+        pose: Pose2::new(x, 0.0, 0.0).into(),
+        dictionary: id,
+    };
+    // 4: a garbage query. Then: a stale frame, out of range, and one good query.
+    assert!(ztimeout!(ask(b"nonsense".to_vec())).is_empty());
+    assert!(
+        ztimeout!(ask(message::encode(&q(4, 10.0)))).is_empty(),
+        "frame 4 is over"
+    );
+    assert!(
+        ztimeout!(ask(message::encode(&q(5, 61.0)))).is_empty(),
+        "61 m is out of range"
+    );
+    let good = ztimeout!(ask(message::encode(&q(5, 10.0))));
+    assert_eq!(good.len(), 1);
+    assert_eq!(good[0].peer, 1);
+    assert_eq!(good[0].at.frame, 5);
+    // 5: a garbage control message; then the end of the run.
+    put(keys::control(&run), vec![42, 42, 42]).await;
+    put(keys::control(&run), message::encode(&Control::Done)).await;
+    let report = ztimeout!(agent).unwrap().unwrap();
+    assert!(report.completed);
+    assert_eq!(report.malformed, 5, "{report:?}");
+    assert_eq!(report.counters.answered, 1);
+    assert_eq!(report.counters.ignored_out_of_range, 1);
+    assert_eq!(report.counters.ignored_stale, 1);
+    assert!(report.wire.rx_bytes > 0 && report.wire.tx_bytes > 9600);
+    let _ = s.close().await;
+    let _ = router.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn wire_counters_agree_with_a_known_payload() {
+    // 100 rounds × 2 responders = 200 replies of ~9.6 KB each.
+    let r = ztimeout!(bench::run(&BenchConfig {
+        agents: 3,
+        rounds: 100,
+        interval: Duration::from_millis(2),
+        query_deadline: Duration::from_secs(2),
+    }))
+    .unwrap();
+    assert_eq!(r.replies, 200, "{r:?}");
+    assert!(
+        r.reply_payload_bytes > 9600 && r.reply_payload_bytes < 10_000,
+        "{r:?}"
+    );
+    let tx = r.wire_tx_bytes_per_reply / r.reply_payload_bytes as f64;
+    let rx = r.wire_rx_bytes_per_reply / r.reply_payload_bytes as f64;
+    assert!(
+        (1.0..1.05).contains(&tx),
+        "responders' tx per reply {tx:.4} × payload: {r:?}"
+    );
+    assert!(
+        (1.0..1.05).contains(&rx),
+        "ego's rx per reply {rx:.4} × payload: {r:?}"
+    );
+}

@@ -1,0 +1,64 @@
+//! Key expressions of one run (DESIGN.md, "Data flow of one frame"). Agent ids are
+//! communicating *slots* (0 = the first of the communicating order), not vehicle ids: the
+//! vehicle in a slot changes per episode, the process does not.
+
+/// `mate/<run>/agent/<id>/obs`: sim-server → agent, one [`crate::message::Observation`] per frame.
+pub fn obs(run: &str, id: u32) -> String {
+    format!("mate/{run}/agent/{id}/obs")
+}
+
+/// `mate/<run>/agent/<id>/eval`: the queryable of agent `id` (and the key its replies carry).
+pub fn eval(run: &str, id: u32) -> String {
+    format!("mate/{run}/agent/{id}/eval")
+}
+
+/// `mate/<run>/agent/*/eval`: what an ego queries, reaching every peer at once.
+pub fn eval_all(run: &str) -> String {
+    format!("mate/{run}/agent/*/eval")
+}
+
+/// `mate/<run>/agent/<id>/plan`: agent → sim-server, one [`crate::message::PlanMsg`] per planned frame.
+pub fn plan(run: &str, id: u32) -> String {
+    format!("mate/{run}/agent/{id}/plan")
+}
+
+pub fn plan_all(run: &str) -> String {
+    format!("mate/{run}/agent/*/plan")
+}
+
+/// `mate/<run>/alive/<id>`: the liveliness token of agent `id`.
+pub fn alive(run: &str, id: u32) -> String {
+    format!("mate/{run}/alive/{id}")
+}
+
+pub fn alive_all(run: &str) -> String {
+    format!("mate/{run}/alive/*")
+}
+
+/// `mate/<run>/control`: sim-server → agents, [`crate::message::Control`] (end of the run).
+pub fn control(run: &str) -> String {
+    format!("mate/{run}/control")
+}
+
+/// The agent id at the end of `mate/<run>/alive/<id>` or in `mate/<run>/agent/<id>/…`.
+pub fn agent_id_of(key: &str) -> Option<u32> {
+    let parts: Vec<&str> = key.split('/').collect();
+    match parts.as_slice() {
+        ["mate", _, "alive", id] => id.parse().ok(),
+        ["mate", _, "agent", id, _] => id.parse().ok(),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ids_round_trip_through_keys() {
+        assert_eq!(agent_id_of(&alive("r1", 7)), Some(7));
+        assert_eq!(agent_id_of(&plan("r1", 12)), Some(12));
+        assert_eq!(agent_id_of("mate/r1/agent/x/plan"), None);
+        assert_eq!(agent_id_of("other"), None);
+    }
+}

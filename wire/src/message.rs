@@ -1,0 +1,268 @@
+//! What crosses the wire, encoded with postcard. Every decoder validates what it can (shape,
+//! finiteness) and returns [`DecodeError`] instead of panicking: a malformed payload is counted
+//! and dropped by its receiver.
+
+use crate::pose::Pose2;
+use serde::{Deserialize, Serialize};
+
+/// Planning instances are identified by (episode, frame).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct FrameId {
+    pub episode: u32,
+    pub frame: u32,
+}
+
+/// A world pose as it travels: x, y in metres, θ in radians.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WirePose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+impl From<Pose2> for WirePose {
+    fn from(p: Pose2) -> Self {
+        Self {
+            x: p.x,
+            y: p.y,
+            theta: p.theta,
+        }
+    }
+}
+
+impl WirePose {
+    pub fn pose(&self) -> Pose2 {
+        Pose2::new(self.x, self.y, self.theta)
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+}
+
+/// sim-server → agent: one perception frame of the vehicle in this agent's slot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    pub at: FrameId,
+    /// The vehicle in this slot this episode (for logs; the agent only needs its own geometry).
+    pub vehicle: u32,
+    /// The vehicle's footprint, metres (for its own History channel).
+    pub length: f32,
+    pub width: f32,
+    pub pose: WirePose,
+    /// Lidar-hit raster, S × S, 0 or 1, row-major (`BevGrid` layout).
+    pub hits: Vec<u8>,
+    /// Forecast and answer peers this frame (the frame is inside some ego's planning window).
+    pub forecast: bool,
+    /// This vehicle is a planning instance this frame: query, fuse, send a plan.
+    pub plan: bool,
+}
+
+/// ego → peers, on `mate/<run>/agent/*/eval`: only who, when, where and which dictionary.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Query {
+    pub ego: u32,
+    pub at: FrameId,
+    pub pose: WirePose,
+    pub dictionary: u64,
+}
+
+/// peer → ego: C and U sampled at every waypoint (candidate-major, N·W each), and where the
+/// peer was, so the ego can check the radio range itself.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplyMsg {
+    pub peer: u32,
+    pub at: FrameId,
+    pub pose: WirePose,
+    pub cost: Vec<f32>,
+    pub entropy: Vec<f32>,
+}
+
+/// agent → sim-server: the ranking of one planning instance and what it took.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanMsg {
+    pub agent: u32,
+    pub at: FrameId,
+    pub dictionary: u64,
+    /// All N candidate indices, best first.
+    pub ranking: Vec<u16>,
+    /// Peer replies fused (the ego's own map not counted).
+    pub replies: u32,
+    /// Exchange payload of this instance: the query plus every fused reply, bytes.
+    pub payload_bytes: u64,
+    /// Of which the fused replies.
+    pub reply_bytes: u64,
+    /// Query sent → ranking ready, microseconds.
+    pub latency_us: u64,
+    /// The query ended by its deadline rather than by every peer finishing.
+    pub timed_out: bool,
+}
+
+/// sim-server → agents on `mate/<run>/control`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Control {
+    /// The run is over: report and exit.
+    Done,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    #[error("undecodable {what} ({len} bytes): {source}")]
+    Postcard {
+        what: &'static str,
+        len: usize,
+        source: postcard::Error,
+    },
+    #[error("{what}: {reason}")]
+    Invalid { what: &'static str, reason: String },
+}
+
+pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
+    // Serialising these plain structs into a Vec cannot fail.
+    postcard::to_allocvec(msg).unwrap_or_default()
+}
+
+fn decode<'a, T: Deserialize<'a>>(what: &'static str, bytes: &'a [u8]) -> Result<T, DecodeError> {
+    postcard::from_bytes(bytes).map_err(|source| DecodeError::Postcard {
+        what,
+        len: bytes.len(),
+        source,
+    })
+}
+
+fn invalid(what: &'static str, reason: impl Into<String>) -> DecodeError {
+    DecodeError::Invalid {
+        what,
+        reason: reason.into(),
+    }
+}
+
+impl Observation {
+    pub fn decode(bytes: &[u8], cells: usize) -> Result<Self, DecodeError> {
+        let o: Self = decode("observation", bytes)?;
+        if o.hits.len() != cells {
+            return Err(invalid(
+                "observation",
+                format!("raster has {} cells, expected {cells}", o.hits.len()),
+            ));
+        }
+        if !(o.pose.is_finite() && o.length.is_finite() && o.width.is_finite()) {
+            return Err(invalid("observation", "pose or footprint is not finite"));
+        }
+        Ok(o)
+    }
+}
+
+impl Query {
+    pub fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
+        let q: Self = decode("query", bytes)?;
+        if !q.pose.is_finite() {
+            return Err(invalid("query", "pose is not finite"));
+        }
+        Ok(q)
+    }
+}
+
+impl ReplyMsg {
+    /// Decodes and checks that cost and entropy hold `values` finite numbers each.
+    pub fn decode(bytes: &[u8], values: usize) -> Result<Self, DecodeError> {
+        let r: Self = decode("reply", bytes)?;
+        if r.cost.len() != values || r.entropy.len() != values {
+            return Err(invalid(
+                "reply",
+                format!(
+                    "{} cost and {} entropy values, expected {values} each",
+                    r.cost.len(),
+                    r.entropy.len()
+                ),
+            ));
+        }
+        if !r.pose.is_finite() || r.cost.iter().chain(&r.entropy).any(|v| !v.is_finite()) {
+            return Err(invalid("reply", "a value is not finite"));
+        }
+        Ok(r)
+    }
+}
+
+impl PlanMsg {
+    /// Decodes and checks that the ranking is a permutation of `candidates` indices.
+    pub fn decode(bytes: &[u8], candidates: usize) -> Result<Self, DecodeError> {
+        let p: Self = decode("plan", bytes)?;
+        let mut seen = vec![false; candidates];
+        if p.ranking.len() != candidates {
+            return Err(invalid(
+                "plan",
+                format!("ranking of {}, expected {candidates}", p.ranking.len()),
+            ));
+        }
+        for &i in &p.ranking {
+            match seen.get_mut(i as usize) {
+                Some(s) if !*s => *s = true,
+                _ => return Err(invalid("plan", "ranking is not a permutation")),
+            }
+        }
+        Ok(p)
+    }
+}
+
+impl Control {
+    pub fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
+        decode("control", bytes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reply(n: usize) -> ReplyMsg {
+        ReplyMsg {
+            peer: 3,
+            at: FrameId {
+                episode: 1,
+                frame: 9,
+            },
+            pose: Pose2::new(1.0, 2.0, 0.5).into(),
+            cost: vec![0.25; n],
+            entropy: vec![0.5; n],
+        }
+    }
+
+    #[test]
+    fn a_full_reply_is_under_ten_kilobytes() {
+        let bytes = encode(&reply(1200));
+        assert!(bytes.len() > 9600 && bytes.len() < 9700, "{}", bytes.len());
+        assert_eq!(ReplyMsg::decode(&bytes, 1200).unwrap(), reply(1200));
+    }
+
+    #[test]
+    fn malformed_payloads_are_errors() {
+        assert!(ReplyMsg::decode(&encode(&reply(1199)), 1200).is_err());
+        let mut nan = reply(1200);
+        nan.entropy[7] = f32::NAN;
+        assert!(ReplyMsg::decode(&encode(&nan), 1200).is_err());
+        assert!(ReplyMsg::decode(b"garbage bytes", 1200).is_err());
+        assert!(Query::decode(&[0xff; 3]).is_err());
+        assert!(Control::decode(&[]).is_err());
+        let plan = PlanMsg {
+            agent: 0,
+            at: FrameId {
+                episode: 0,
+                frame: 4,
+            },
+            dictionary: 1,
+            ranking: vec![1, 0, 1],
+            replies: 0,
+            payload_bytes: 0,
+            reply_bytes: 0,
+            latency_us: 0,
+            timed_out: false,
+        };
+        assert!(PlanMsg::decode(&encode(&plan), 3).is_err());
+        let ok = PlanMsg {
+            ranking: vec![2, 0, 1],
+            ..plan
+        };
+        assert_eq!(PlanMsg::decode(&encode(&ok), 3).unwrap(), ok);
+    }
+}

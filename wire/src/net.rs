@@ -1,0 +1,184 @@
+//! Zenoh session configuration shared by every MATE process (feature `net`), after zenoh's
+//! `examples/src/lib.rs`: `--connect`, `--listen`, `--cfg KEY:VALUE`. Every process is a
+//! *client* of one router, with multicast scouting and gossip off (they fail in containers and
+//! CI) and the admin space on, so that a session can read its own transport counters (feature
+//! `stats`) at `@/<zid>/client?_stats=true`.
+//!
+//! Why clients and not peers: measured with zenoh 1.10.2, peers with gossip off connect to the
+//! router (the transport opens) but their declarations are not routed on to the other peers
+//! ("Gossip is disabled: cannot de-duplicate data traversing region gateways"): a 3-vehicle
+//! exchange got 0 replies as peers and every reply as clients, at the same cost per reply
+//! (1.007 × payload on the wire). A client goes through its router by definition, which is
+//! also what agents on several hosts need.
+
+use serde_json::Value;
+use std::time::Duration;
+use zenoh::Config;
+
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    #[error("zenoh config `{key}` = `{value}`: {reason}")]
+    Config {
+        key: String,
+        value: String,
+        reason: String,
+    },
+    #[error(
+        "--cfg {0}: expected KEY:VALUE with VALUE in JSON5, e.g. --cfg 'transport/unicast/lowlatency:false'"
+    )]
+    CfgSyntax(String),
+    #[error("no free loopback port: {0}")]
+    Port(std::io::Error),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("admin space stats: {0}")]
+    Stats(String),
+}
+
+/// Command-line options of a Zenoh session.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct CommonArgs {
+    /// Router endpoint(s) to connect to, e.g. tcp/127.0.0.1:7447 (the coordinator's embedded
+    /// router, or a zenohd when agents run on several hosts).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint(s) to listen on (not needed with a router).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Any other zenoh setting, as KEY:VALUE with a JSON5 value; repeatable.
+    #[arg(long, value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
+}
+
+impl CommonArgs {
+    pub fn connecting_to(endpoint: &str) -> Self {
+        Self {
+            connect: vec![endpoint.to_string()],
+            ..Self::default()
+        }
+    }
+
+    /// The configuration of a client session connected to the router(s) in `--connect`.
+    pub fn client_config(&self) -> Result<Config, NetError> {
+        let mut c = Config::default();
+        insert(&mut c, "mode", "\"client\"")?;
+        self.apply(&mut c)?;
+        Ok(c)
+    }
+
+    /// The configuration of a router listening on `--listen`.
+    pub fn router_config(&self) -> Result<Config, NetError> {
+        let mut c = Config::default();
+        insert(&mut c, "mode", "\"router\"")?;
+        self.apply(&mut c)?;
+        Ok(c)
+    }
+
+    fn apply(&self, c: &mut Config) -> Result<(), NetError> {
+        insert(c, "scouting/multicast/enabled", "false")?;
+        insert(c, "scouting/gossip/enabled", "false")?;
+        insert(c, "adminspace/enabled", "true")?;
+        insert(c, "connect/endpoints", &json_list(&self.connect))?;
+        insert(c, "listen/endpoints", &json_list(&self.listen))?;
+        for kv in &self.cfg {
+            let (k, v) = kv
+                .split_once(':')
+                .ok_or_else(|| NetError::CfgSyntax(kv.clone()))?;
+            insert(c, k, v)?;
+        }
+        Ok(())
+    }
+
+    /// Command-line arguments that reproduce these options in a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (flag, values) in [
+            ("--connect", &self.connect),
+            ("--listen", &self.listen),
+            ("--cfg", &self.cfg),
+        ] {
+            for v in values {
+                out.push(flag.to_string());
+                out.push(v.clone());
+            }
+        }
+        out
+    }
+}
+
+fn json_list(items: &[String]) -> String {
+    serde_json::to_string(items).unwrap_or_else(|_| "[]".into())
+}
+
+fn insert(c: &mut Config, key: &str, value: &str) -> Result<(), NetError> {
+    c.insert_json5(key, value).map_err(|e| NetError::Config {
+        key: key.into(),
+        value: value.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// A loopback endpoint on a port that was free a moment ago (bound to :0, then released).
+pub fn free_loopback_endpoint() -> Result<String, NetError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(NetError::Port)?;
+    let port = listener.local_addr().map_err(NetError::Port)?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+/// Bytes this session put on and took off the wire, from Zenoh's transport counters. They count
+/// Zenoh frames (rx also the 2-byte TCP length prefix per batch), not TCP/IP headers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct WireStats {
+    pub tx_bytes: u64,
+    pub rx_bytes: u64,
+}
+
+/// Reads this session's counters from its admin space, `@/<zid>/<mode>?_stats=true`.
+pub async fn wire_stats(session: &zenoh::Session, mode: &str) -> Result<WireStats, NetError> {
+    let key = format!("@/{}/{mode}", session.zid());
+    let replies = session
+        .get(format!("{key}?_stats=true"))
+        .timeout(Duration::from_secs(5))
+        .await
+        .map_err(|e| NetError::Zenoh(e.to_string()))?;
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        let json: Value = serde_json::from_slice(&sample.payload().to_bytes())
+            .map_err(|e| NetError::Stats(e.to_string()))?;
+        let stats = &json["stats"];
+        let read = |k: &str| {
+            stats[k].as_u64().ok_or_else(|| {
+                NetError::Stats(format!(
+                    "{key}: no `stats.{k}` (built without the zenoh feature `stats`?)"
+                ))
+            })
+        };
+        return Ok(WireStats {
+            tx_bytes: read("tx_bytes")?,
+            rx_bytes: read("rx_bytes")?,
+        });
+    }
+    Err(NetError::Stats(format!("{key}: no reply")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn configs_build_and_bad_cfg_is_an_error() {
+        let a = CommonArgs {
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            cfg: vec!["transport/unicast/lowlatency:false".into()],
+            ..CommonArgs::default()
+        };
+        assert!(a.client_config().is_ok());
+        assert!(a.router_config().is_ok());
+        let bad = CommonArgs {
+            cfg: vec!["no-colon".into()],
+            ..CommonArgs::default()
+        };
+        assert!(bad.client_config().is_err());
+        assert_eq!(a.to_args()[0], "--connect");
+    }
+}
