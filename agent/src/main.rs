@@ -237,13 +237,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
     use mate_agent::vehicle::{Vehicle, VehicleConfig};
     use mate_planner::{DictionarySet, DictionarySetParams};
     use std::sync::Arc;
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    mate_wire::net::init_logging();
     let sc = Scenario::load(&a.scenario)?;
     let exclusion = a.exclusion.parse().context("--exclusion")?;
     let rule = a.fusion.parse().context("--fusion")?;

@@ -155,13 +155,7 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn serve_cmd(a: ServeArgs) -> Result<()> {
     use mate_sim::serve::{self, ServeConfig};
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    mate_wire::net::init_logging();
     let scenario = Scenario::load(&a.scenario)?;
     if a.n_com == 0 {
         bail!("--n-com: expected at least 1");

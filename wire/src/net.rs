@@ -119,6 +119,17 @@ fn insert(c: &mut Config, key: &str, value: &str) -> Result<(), NetError> {
 }
 
 /// A loopback endpoint on a port that was free a moment ago (bound to :0, then released).
+/// Logs to stderr at `warn`, or as `RUST_LOG` says: the same in every MATE process.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 pub fn free_loopback_endpoint() -> Result<String, NetError> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(NetError::Port)?;
     let port = listener.local_addr().map_err(NetError::Port)?.port();
