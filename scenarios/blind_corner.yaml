@@ -10,6 +10,9 @@
 name: blind_corner
 description: Junction between buildings; crossers and a pedestrian hidden until late.
 seed: 0
+# The held-out evaluation suite of `coordinator eval`: seeds 0..99. Training draws seeds from
+# 900,000 up and planner tuning used 500,000.., so none of these was ever seen.
+suite: {first_seed: 0, episodes: 100}
 timing:
   duration: 15.0
 communication:

@@ -7,6 +7,9 @@
 name: crisscross
 description: 20 vehicles crossing an open square on straight lines; n_com of them communicate.
 seed: 0
+# The held-out evaluation suite of `coordinator eval`: seeds 0..99. Training draws seeds from
+# 900,000 up and planner tuning used 500,000.., so none of these was ever seen.
+suite: {first_seed: 0, episodes: 100}
 timing:
   duration: 24.0
 communication:

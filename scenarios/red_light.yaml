@@ -11,6 +11,9 @@
 name: red_light
 description: Ego through a green, a red-light runner hidden behind a row of stopped trucks.
 seed: 0
+# The held-out evaluation suite of `coordinator eval`: seeds 0..99. Training draws seeds from
+# 900,000 up and planner tuning used 500,000.., so none of these was ever seen.
+suite: {first_seed: 0, episodes: 100}
 timing:
   duration: 15.0
 communication:

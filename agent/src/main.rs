@@ -83,9 +83,15 @@ struct RunArgs {
     /// Self-exclusion of the querying ego in peers' maps: off | footprint.
     #[arg(long, default_value = "footprint")]
     exclusion: String,
-    /// Fusion rule: sum-cost-over-entropy (eq. 6) | entropy-weighted-mean.
-    #[arg(long, default_value = "sum-cost-over-entropy")]
+    /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
+    /// (paper eq. 6).
+    #[arg(long, default_value = "waypoint-weighted-mean")]
     fusion: String,
+    /// Rank tolerance: candidates whose fused cost is within this of the best are taken in
+    /// dictionary order (keep speed first). Defaults to the rule's (0.6 for waypoint-weighted-mean,
+    /// 0.2 for entropy-weighted-mean, 0 for eq. 6).
+    #[arg(long)]
+    tolerance: Option<f32>,
     #[command(flatten)]
     net: mate_wire::net::CommonArgs,
 }
@@ -241,8 +247,14 @@ fn run_agent(a: RunArgs) -> Result<()> {
     let sc = Scenario::load(&a.scenario)?;
     let exclusion = a.exclusion.parse().context("--exclusion")?;
     let rule = a.fusion.parse().context("--fusion")?;
-    let cfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+    let mut cfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+    if let Some(t) = a.tolerance {
+        cfg.tolerance = t;
+    }
     let forecaster = Forecaster::load(&a.model, cfg.grid, sc.timing.t_past, sc.timing.t_future)?;
+    // One inference before joining, so the first planning frame does not pay for tract's
+    // first-run allocations with every agent at once.
+    forecaster.predict(&vec![0.0; forecaster.input_len()])?;
     let set = Arc::new(DictionarySet::new(DictionarySetParams::default())?);
     let d = set.for_speed(0.0);
     let node_cfg = NodeConfig {

@@ -4,10 +4,10 @@
 //! the same two numbers from the same confusion matrices during training.
 
 use mate_wire::defaults::CLASSES;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Confusion counts [t][true class][predicted class].
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Confusion {
     counts: Vec<[[u64; CLASSES]; CLASSES]>,
 }
@@ -44,6 +44,17 @@ impl Confusion {
                     2
                 };
                 counts[(truth as usize).min(CLASSES - 1)][pred] += 1;
+            }
+        }
+    }
+
+    /// Adds another's counts (same T⁺).
+    pub fn merge(&mut self, other: &Confusion) {
+        for (a, b) in self.counts.iter_mut().zip(&other.counts) {
+            for (ra, rb) in a.iter_mut().zip(b) {
+                for (x, y) in ra.iter_mut().zip(rb) {
+                    *x += y;
+                }
             }
         }
     }

@@ -57,6 +57,8 @@ pub struct VehicleConfig {
     pub cost: CostParams,
     pub exclusion: SelfExclusion,
     pub rule: FusionRule,
+    /// Rank tolerance ([`mate_planner::fusion::rank_within`]), in units of the rule's F.
+    pub tolerance: f32,
 }
 
 /// Why a query got no reply.
@@ -107,7 +109,21 @@ pub struct Vehicle {
     served: Maps,
     own: Maps,
     own_reply: Reply,
+    /// The forecast the maps of the current frame were built from.
+    forecast: Option<Forecast>,
     pub counters: VehicleCounters,
+}
+
+/// A vehicle's state for the current frame, for callers that run the exchange arithmetic
+/// themselves (the evaluation's ablations).
+pub struct FrameState<'a> {
+    pub at: FrameId,
+    pub pose: Pose2,
+    pub forecast: &'a Forecast,
+    /// Every class is an obstacle: what queries are answered from.
+    pub served: &'a Maps,
+    /// What the vehicle's own candidates are sampled against (as the self-exclusion says).
+    pub own: &'a Maps,
 }
 
 impl Vehicle {
@@ -134,6 +150,7 @@ impl Vehicle {
             served,
             own,
             own_reply: Reply::new(0, 0),
+            forecast: None,
             counters: VehicleCounters::default(),
         })
     }
@@ -144,6 +161,22 @@ impl Vehicle {
 
     pub fn current_frame(&self) -> Option<FrameId> {
         self.current.as_ref().map(|c| c.at)
+    }
+
+    /// The current frame's forecast and maps, once built.
+    pub fn frame_state(&self) -> Option<FrameState<'_>> {
+        let cur = self.current.as_ref().filter(|c| c.maps_ready)?;
+        Some(FrameState {
+            at: cur.at,
+            pose: cur.pose,
+            forecast: self.forecast.as_ref()?,
+            served: &self.served,
+            own: &self.own,
+        })
+    }
+
+    pub fn config(&self) -> &VehicleConfig {
+        &self.cfg
     }
 
     /// The speed a vehicle plans with: distance between its last two poses over one frame.
@@ -201,6 +234,7 @@ impl Vehicle {
         if let Some(c) = self.current.as_mut() {
             c.maps_ready = true;
         }
+        self.forecast = Some(forecast);
         Ok(obs.plan.then(|| Query {
             ego: self.id,
             at: obs.at,
@@ -297,6 +331,7 @@ impl Vehicle {
         let fused = plan(
             self.cfg.rule,
             self.cfg.rule.default_epsilon(),
+            self.cfg.tolerance,
             &contributions,
         )?;
         self.counters.plans += 1;
@@ -329,6 +364,7 @@ impl VehicleConfig {
             cost: CostParams::default(),
             exclusion,
             rule,
+            tolerance: rule.default_tolerance(),
         }
     }
 }
@@ -372,6 +408,7 @@ mod tests {
             cost: CostParams::default(),
             exclusion: SelfExclusion::default(),
             rule: FusionRule::SumCostOverEntropy,
+            tolerance: 0.0,
         };
         (0..n)
             .map(|i| Vehicle::new(i, cfg.clone(), set.clone(), model.clone()).unwrap())

@@ -4,12 +4,21 @@
 //! self-exclusion). Measures query sent → fused ranking (p50, p99), and bytes per reply: the
 //! postcard payload, and on the wire from the responders' own transport counters (tx) and the
 //! ego's (rx), as deltas over the measured rounds.
+//!
+//! [`Mode::Dense`] is the baseline the bandwidth claim is measured against: each peer answers
+//! with its whole cost, entropy and occupancy maps of the frame ([`DenseReplyMsg`]) instead of
+//! the 80 × 15 samples, and the ego samples them itself with the same arithmetic
+//! ([`sample_dense`]), so both modes plan identically and only the bytes differ. The wire bytes
+//! are counted by the same transport counters in both modes.
 
 use mate_agent::forecaster::ForecasterError;
 use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
-use mate_planner::{CostParams, DictionarySet, Forecast, FusionRule, SelfExclusion};
+use mate_planner::{
+    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply,
+    Responder, SelfExclusion,
+};
 use mate_wire::keys;
-use mate_wire::message::{self, FrameId, Observation, Query, ReplyMsg};
+use mate_wire::message::{self, DenseReplyMsg, FrameId, Observation, Query, ReplyMsg};
 use mate_wire::net::{CommonArgs, NetError, WireStats, free_loopback_endpoint, wire_stats};
 use mate_wire::{BevGrid, Class, Pose2};
 use serde::Serialize;
@@ -43,8 +52,30 @@ pub struct BenchConfig {
     pub query_deadline: Duration,
 }
 
+/// What the responding peers send.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The exchange as run: C and U sampled at the ego's N × W waypoints ([`ReplyMsg`]).
+    #[default]
+    Sampled,
+    /// The baseline: the whole maps of the frame ([`DenseReplyMsg`]), sampled by the ego.
+    Dense,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sampled => "sampled",
+            Self::Dense => "dense",
+        }
+    }
+}
+
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct BenchReport {
+    /// "sampled" or "dense".
+    pub mode: Mode,
     pub agents: usize,
     pub rounds: usize,
     pub replies: u64,
@@ -96,7 +127,14 @@ fn synthetic_forecast(grid: BevGrid, t_future: usize) -> Result<Forecast, mate_p
     Forecast::new(grid, soft)
 }
 
-pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
+/// What every vehicle of the bench shares: config, dictionaries, the fixed forecast.
+struct Fleet {
+    vcfg: VehicleConfig,
+    set: Arc<DictionarySet>,
+    model: Arc<dyn ForecastModel>,
+}
+
+fn fleet() -> Result<Fleet, BenchError> {
     let grid = BevGrid::default();
     let t_past = mate_wire::defaults::T_PAST;
     let vcfg = VehicleConfig {
@@ -107,12 +145,106 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         cost: CostParams::default(),
         exclusion: SelfExclusion::default(),
         rule: FusionRule::SumCostOverEntropy,
+        tolerance: 0.0,
     };
     let model: Arc<dyn ForecastModel> = Arc::new(FixedForecast(synthetic_forecast(
         grid,
         mate_wire::defaults::T_FUTURE,
     )?));
     let set = Arc::new(DictionarySet::new(Default::default())?);
+    Ok(Fleet { vcfg, set, model })
+}
+
+/// Vehicle `i`'s observation of the bench's one frame: the ego (0) at the origin, the peers on
+/// a 25 m circle around it, facing outwards.
+fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
+    let at = FrameId {
+        episode: 0,
+        frame: 0,
+    };
+    let a = i as f64 * std::f64::consts::TAU / agents.max(1) as f64;
+    let r = if i == 0 { 0.0 } else { 25.0 };
+    Observation {
+        at,
+        vehicle: i as u32,
+        length: 4.5,
+        width: 1.8,
+        pose: Pose2::new(r * a.cos(), r * a.sin(), a).into(),
+        hits: vec![0; grid.cells()],
+        forecast: true,
+        plan: i == 0,
+    }
+}
+
+/// The dense baseline's peer side: under the conditions [`Vehicle::answer`] replies on (not
+/// its own query, the query's frame, maps built, in radio range), `v`'s whole served maps of
+/// the frame (what it would have sampled) with its pose, instead of the sampled reply.
+pub fn dense_answer(v: &Vehicle, q: &Query) -> Option<DenseReplyMsg> {
+    let fs = v.frame_state()?;
+    if q.ego == v.id() || q.at != fs.at || q.pose.pose().distance(&fs.pose) > v.config().radio_range
+    {
+        return None;
+    }
+    let c = fs.served.cost_map();
+    Some(DenseReplyMsg {
+        peer: v.id(),
+        at: fs.at,
+        pose: fs.pose.into(),
+        cost: c.cost_planes().to_vec(),
+        entropy: fs.served.entropy_map().data().to_vec(),
+        occupied: DenseReplyMsg::pack_bits(c.occupied_planes()),
+    })
+}
+
+/// The dense baseline's ego side: rebuilds the peer's maps from `d` and samples them along the
+/// candidates of `query`'s dictionary exactly as the peer's [`Vehicle::answer`] does (R_e^a =
+/// peer⁻¹ ∘ ego, bilinear sampling, self-exclusion as the fleet's `vcfg` says): the
+/// [`ReplyMsg`] that peer would have sent, bit for bit.
+pub fn sample_dense(
+    d: DenseReplyMsg,
+    query: &Query,
+    set: &DictionarySet,
+    vcfg: &VehicleConfig,
+    responder: &mut Responder,
+) -> Result<ReplyMsg, BenchError> {
+    let dict = set.get(DictionaryId(query.dictionary))?;
+    let occupied = d.occupied_cells(mate_wire::defaults::T_FUTURE * vcfg.grid.cells());
+    let maps = Maps::from_planes(
+        vcfg.grid,
+        vcfg.cost,
+        Occupancy::EgoAndAllo,
+        occupied,
+        d.cost,
+        d.entropy,
+    )?;
+    let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
+    responder.reply(
+        dict,
+        &query.pose.pose(),
+        &d.pose.pose(),
+        &maps,
+        &vcfg.exclusion,
+        &mut reply,
+    );
+    let (cost, entropy) = reply.into_parts();
+    Ok(ReplyMsg {
+        peer: d.peer,
+        at: d.at,
+        pose: d.pose,
+        cost,
+        entropy,
+    })
+}
+
+/// The exchange as run ([`Mode::Sampled`]).
+pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
+    run_mode(cfg, Mode::Sampled).await
+}
+
+/// `cfg.rounds` measured rounds, the responders answering as `mode` says.
+pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, BenchError> {
+    let Fleet { vcfg, set, model } = fleet()?;
+    let grid = vcfg.grid;
     let endpoint = free_loopback_endpoint()?;
     let router = zenoh::open(
         CommonArgs {
@@ -125,24 +257,7 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
     .map_err(zerr)?;
     let net = CommonArgs::connecting_to(&endpoint);
     let run = format!("bench{}", std::process::id());
-    let at = FrameId {
-        episode: 0,
-        frame: 0,
-    };
-    let observation = |i: usize| {
-        let a = i as f64 * std::f64::consts::TAU / cfg.agents.max(1) as f64;
-        let r = if i == 0 { 0.0 } else { 25.0 };
-        Observation {
-            at,
-            vehicle: i as u32,
-            length: 4.5,
-            width: 1.8,
-            pose: Pose2::new(r * a.cos(), r * a.sin(), a).into(),
-            hits: vec![0; grid.cells()],
-            forecast: true,
-            plan: i == 0,
-        }
-    };
+    let observation = |i: usize| observation(grid, cfg.agents, i);
 
     let mut peers = Vec::new();
     let mut tasks = Vec::new();
@@ -157,8 +272,15 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
                 let Some(Ok(q)) = zq.payload().map(|p| Query::decode(&p.to_bytes())) else {
                     continue;
                 };
-                if let (Answer::Reply, Some(r)) = v.answer(&q) {
-                    let _ = zq.reply(&key, message::encode(&r)).await;
+                let payload = match mode {
+                    Mode::Sampled => match v.answer(&q) {
+                        (Answer::Reply, Some(r)) => Some(message::encode(&r)),
+                        _ => None,
+                    },
+                    Mode::Dense => dense_answer(&v, &q).map(|d| message::encode(&d)),
+                };
+                if let Some(payload) = payload {
+                    let _ = zq.reply(&key, payload).await;
                 }
             }
         }));
@@ -177,10 +299,30 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         .await
         .map_err(zerr)?;
     let values = mate_wire::defaults::CANDIDATES * mate_wire::defaults::WAYPOINTS;
+    let cells = mate_wire::defaults::T_FUTURE * grid.cells();
+    let mut responder = Responder::new();
+    // One query; every reply that decodes (dense ones sampled by the ego), and the payload
+    // size of the last.
+    let mut exchange = async |reply_bytes: &mut usize| -> Result<Vec<ReplyMsg>, BenchError> {
+        match mode {
+            Mode::Sampled => Ok(round(&querier, &query, reply_bytes, |b| {
+                ReplyMsg::decode(b, values).ok()
+            })
+            .await),
+            Mode::Dense => round(&querier, &query, reply_bytes, |b| {
+                DenseReplyMsg::decode(b, cells).ok()
+            })
+            .await
+            .into_iter()
+            .map(|d| sample_dense(d, &query, &set, &vcfg, &mut responder))
+            .collect(),
+        }
+    };
     // Let the declarations settle, then warm up.
     tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut reply_bytes = 0usize;
     for _ in 0..10 {
-        let replies = round(&querier, &query, values).await;
+        let replies = exchange(&mut reply_bytes).await?;
         ego.plan(&query, replies, 0, false)?;
     }
     let sum = |v: &[WireStats]| {
@@ -195,18 +337,15 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
     }
     let ego_before = wire_stats(&session, "client").await?;
     let mut latencies = Vec::with_capacity(cfg.rounds);
-    let (mut replies_total, mut timed_out, mut reply_bytes) = (0u64, 0usize, 0usize);
+    let (mut replies_total, mut timed_out) = (0u64, 0usize);
     for _ in 0..cfg.rounds {
         tokio::time::sleep(cfg.interval).await;
         let t = Instant::now();
-        let replies = round(&querier, &query, values).await;
+        let replies = exchange(&mut reply_bytes).await?;
         if t.elapsed() + Duration::from_millis(2) >= cfg.query_deadline {
             timed_out += 1;
         }
         replies_total += replies.len() as u64;
-        if let Some(r) = replies.first() {
-            reply_bytes = message::encode(r).len();
-        }
         std::hint::black_box(ego.plan(&query, replies, 0, false)?);
         latencies.push(t.elapsed().as_micros() as u64);
     }
@@ -232,6 +371,7 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
     let _ = session.close().await;
     let _ = router.close().await;
     Ok(BenchReport {
+        mode,
         agents: cfg.agents,
         rounds: cfg.rounds,
         replies: replies_total,
@@ -245,14 +385,32 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
     })
 }
 
+/// What one reply holds, for the tables.
+fn reply_contents(mode: Mode) -> String {
+    let (t, s) = (mate_wire::defaults::T_FUTURE, BevGrid::default().size);
+    match mode {
+        Mode::Sampled => format!(
+            "{} × {} cost + entropy, f32, postcard",
+            mate_wire::defaults::CANDIDATES,
+            mate_wire::defaults::WAYPOINTS
+        ),
+        Mode::Dense => format!("{t} × {s} × {s} cost + entropy f32, occupancy bits, postcard"),
+    }
+}
+
 /// The bench's table.
 pub fn table(r: &BenchReport) -> String {
+    let how = match r.mode {
+        Mode::Sampled => "each peer samples its maps at the ego's waypoints",
+        Mode::Dense => "each peer sends its whole maps, the ego samples them",
+    };
     format!(
-        "exchange round over Zenoh (loopback tcp, one router), {} vehicles, {} rounds\n\n\
+        "exchange round over Zenoh (loopback tcp, one router), {} vehicles, {} rounds, {} replies\n\n\
          | measured | value |\n|---|---|\n\
+         | mode | {} ({how}) |\n\
          | replies per round | {:.1} |\n\
          | query payload | {} B |\n\
-         | reply payload (80 × 15 cost + entropy, f32, postcard) | {} B |\n\
+         | reply payload ({}) | {} B |\n\
          | reply on the wire, responders' tx | {:.0} B ({:.4} × payload) |\n\
          | reply on the wire, ego's rx | {:.0} B ({:.4} × payload) |\n\
          | query sent → fused ranking, p50 | {:.2} ms |\n\
@@ -260,8 +418,11 @@ pub fn table(r: &BenchReport) -> String {
          | rounds ended by the deadline | {} |\n",
         r.agents,
         r.rounds,
+        r.mode.name(),
+        r.mode.name(),
         r.replies as f64 / r.rounds.max(1) as f64,
         r.query_payload_bytes,
+        reply_contents(r.mode),
         r.reply_payload_bytes,
         r.wire_tx_bytes_per_reply,
         r.wire_tx_bytes_per_reply / r.reply_payload_bytes.max(1) as f64,
@@ -273,17 +434,214 @@ pub fn table(r: &BenchReport) -> String {
     )
 }
 
-/// One query; every reply that decodes.
-async fn round(querier: &zenoh::query::Querier<'_>, query: &Query, values: usize) -> Vec<ReplyMsg> {
+/// Dense over sampled, side by side: the measured bandwidth ratio.
+pub fn comparison(sampled: &BenchReport, dense: &BenchReport) -> String {
+    let ratio = |d: f64, s: f64| {
+        if s > 0.0 {
+            format!("{:.2} ×", d / s)
+        } else {
+            "–".into()
+        }
+    };
+    let row = |what: &str, s: f64, d: f64, unit: &str, digits: usize| {
+        format!(
+            "| {what} | {s:.digits$}{unit} | {d:.digits$}{unit} | {} |\n",
+            ratio(d, s)
+        )
+    };
+    let per_round = |r: &BenchReport| r.replies as f64 / r.rounds.max(1) as f64;
+    let per_round_bytes = |r: &BenchReport, per_reply: f64| per_reply * per_round(r);
+    format!(
+        "dense baseline vs sampled replies, {} vehicles, {} rounds each\n\n\
+         | measured | sampled | dense | dense / sampled |\n|---|---|---|---|\n{}{}{}{}{}{}{}",
+        sampled.agents,
+        sampled.rounds,
+        row(
+            "replies per round",
+            per_round(sampled),
+            per_round(dense),
+            "",
+            1
+        ),
+        row(
+            "reply payload",
+            sampled.reply_payload_bytes as f64,
+            dense.reply_payload_bytes as f64,
+            " B",
+            0
+        ),
+        row(
+            "reply on the wire, responders' tx",
+            sampled.wire_tx_bytes_per_reply,
+            dense.wire_tx_bytes_per_reply,
+            " B",
+            0
+        ),
+        row(
+            "reply on the wire, ego's rx",
+            sampled.wire_rx_bytes_per_reply,
+            dense.wire_rx_bytes_per_reply,
+            " B",
+            0
+        ),
+        row(
+            "ego's rx per round",
+            per_round_bytes(sampled, sampled.wire_rx_bytes_per_reply),
+            per_round_bytes(dense, dense.wire_rx_bytes_per_reply),
+            " B",
+            0
+        ),
+        row(
+            "query sent → fused ranking, p50",
+            sampled.latency_p50_ms,
+            dense.latency_p50_ms,
+            " ms",
+            2
+        ),
+        row(
+            "query sent → fused ranking, p99",
+            sampled.latency_p99_ms,
+            dense.latency_p99_ms,
+            " ms",
+            2
+        ),
+    )
+}
+
+/// One query; every reply that `decode` accepts, and the payload size of the last in `bytes`.
+async fn round<T>(
+    querier: &zenoh::query::Querier<'_>,
+    query: &Query,
+    bytes: &mut usize,
+    decode: impl Fn(&[u8]) -> Option<T>,
+) -> Vec<T> {
     let mut replies = Vec::new();
     if let Ok(rx) = querier.get().payload(message::encode(query)).await {
         while let Ok(reply) = rx.recv_async().await {
-            if let Ok(s) = reply.result()
-                && let Ok(r) = ReplyMsg::decode(&s.payload().to_bytes(), values)
-            {
-                replies.push(r);
+            if let Ok(s) = reply.result() {
+                let payload = s.payload().to_bytes();
+                if let Some(r) = decode(&payload) {
+                    *bytes = payload.len();
+                    replies.push(r);
+                }
             }
         }
     }
     replies
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bench's fleet and frame, without Zenoh: every peer's sampled reply, and its dense
+    /// reply through encode → decode → [`sample_dense`] on the ego, agree bit for bit, and so do
+    /// the fused rankings. One extra peer sees the ego inside a vehicle of its forecast, so
+    /// self-exclusion has something to clear and the shipped occupancy bits matter.
+    #[test]
+    fn the_dense_baseline_plans_exactly_as_the_sampled_exchange() {
+        let Fleet { vcfg, set, model } = fleet().unwrap();
+        let (grid, agents) = (vcfg.grid, 15);
+        let cells = mate_wire::defaults::T_FUTURE * grid.cells();
+        let vehicle = |i: usize| Vehicle::new(i as u32, vcfg.clone(), set.clone(), model.clone());
+        let mut peers = Vec::new();
+        for i in 1..agents {
+            let mut v = vehicle(i).unwrap();
+            v.on_observation(&observation(grid, agents, i)).unwrap();
+            peers.push(v);
+        }
+        // The synthetic forecast has a vehicle at (−4.5, 10) heading 0 in frame 0: put the
+        // extra peer where the ego (the origin, heading 0) is exactly there.
+        let mut extra = vehicle(agents).unwrap();
+        let mut o = observation(grid, agents, 1);
+        o.vehicle = agents as u32;
+        o.pose = Pose2::new(4.5, -10.0, 0.0).into();
+        extra.on_observation(&o).unwrap();
+        peers.push(extra);
+        let mut ego = vehicle(0).unwrap();
+        let query = ego
+            .on_observation(&observation(grid, agents, 0))
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            dense_answer(&ego, &query),
+            None,
+            "the ego does not answer itself"
+        );
+
+        let sampled: Vec<ReplyMsg> = peers
+            .iter_mut()
+            .map(|p| match p.answer(&query) {
+                (Answer::Reply, Some(r)) => r,
+                other => panic!("peer {}: {other:?}", p.id()),
+            })
+            .collect();
+        let mut responder = Responder::new();
+        let mut dense_bytes = 0;
+        let dense: Vec<ReplyMsg> = peers
+            .iter()
+            .map(|p| {
+                let d = dense_answer(p, &query).unwrap();
+                let bytes = message::encode(&d);
+                dense_bytes = bytes.len();
+                let back = DenseReplyMsg::decode(&bytes, cells).unwrap();
+                assert_eq!(back, d);
+                sample_dense(back, &query, &set, &vcfg, &mut responder).unwrap()
+            })
+            .collect();
+        assert_eq!(dense, sampled);
+        // Two f32 planes per cell plus a bit: ~39× the sampled reply.
+        assert!(dense_bytes > 8 * cells + cells / 8 && dense_bytes < 8 * cells + cells / 8 + 64);
+        assert!(message::encode(&sampled[0]).len() < 9700);
+
+        // Self-exclusion did act on the extra peer's reply: without it, that reply differs.
+        let off = VehicleConfig {
+            exclusion: SelfExclusion::Off,
+            ..vcfg.clone()
+        };
+        let last = peers.last().unwrap();
+        let unexcluded = sample_dense(
+            dense_answer(last, &query).unwrap(),
+            &query,
+            &set,
+            &off,
+            &mut responder,
+        )
+        .unwrap();
+        assert_ne!(unexcluded.cost, sampled.last().unwrap().cost);
+
+        let from_sampled = ego.plan(&query, sampled, 0, false).unwrap();
+        let from_dense = ego.plan(&query, dense, 0, false).unwrap();
+        assert_eq!(from_sampled.replies, agents as u32);
+        assert_eq!(from_dense.ranking, from_sampled.ranking);
+    }
+
+    #[test]
+    fn tables_say_which_mode() {
+        let s = BenchReport {
+            rounds: 2,
+            replies: 28,
+            reply_payload_bytes: 9_638,
+            wire_rx_bytes_per_reply: 9_700.0,
+            ..BenchReport::default()
+        };
+        let d = BenchReport {
+            mode: Mode::Dense,
+            reply_payload_bytes: 374_446,
+            wire_rx_bytes_per_reply: 377_000.0,
+            ..s.clone()
+        };
+        assert!(table(&s).contains("| mode | sampled"));
+        assert!(table(&s).contains("80 × 15 cost + entropy, f32, postcard"));
+        assert!(table(&d).contains("| mode | dense"));
+        assert!(table(&d).contains("5 × 96 × 96 cost + entropy"));
+        assert!(
+            comparison(&s, &d)
+                .contains("| reply on the wire, ego's rx | 9700 B | 377000 B | 38.87 × |")
+        );
+        assert_eq!(
+            serde_json::to_value(&d).unwrap()["mode"],
+            serde_json::Value::from("dense")
+        );
+    }
 }

@@ -12,6 +12,7 @@
 //!   over real Zenoh sessions.
 
 pub mod bench;
+pub mod eval;
 pub mod launch;
 pub mod reference;
 pub mod summary;

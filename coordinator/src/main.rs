@@ -6,8 +6,8 @@ use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::launch::{self, LaunchConfig};
-use mate_coordinator::reference;
 use mate_coordinator::summary::{self, ConfigSummary, Summary};
+use mate_coordinator::{eval, reference};
 use mate_sim::Scenario;
 use mate_wire::net::{CommonArgs, free_loopback_endpoint};
 use std::path::{Path, PathBuf};
@@ -32,6 +32,10 @@ enum Command {
     /// processes on one Zenoh router (embedded on a free loopback port unless --connect names
     /// one), collect their reports, print the table and write DIR/summary.json.
     Run(RunArgs),
+    /// The evaluation: every family's held-out suite (the scenario file's `suite`) over its
+    /// n_com sweep, every planner and ablation on the same instances, in this process. Writes
+    /// OUT/<family>/ tables (Markdown, CSV) and resumes from OUT/<family>/episodes.jsonl.
+    Eval(EvalArgs),
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
     BenchExchange {
@@ -46,7 +50,43 @@ enum Command {
         /// Also write the figures here as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// The dense baseline: each peer answers with its whole cost, entropy and occupancy
+        /// maps (T⁺ × S × S) instead of the sampled reply, and the ego samples them itself
+        /// (same ranking, only the bytes differ).
+        #[arg(long, conflicts_with = "compare")]
+        dense: bool,
+        /// Run the sampled exchange, then the dense baseline, and print both tables and their
+        /// ratio (--json then holds {"sampled": …, "dense": …}).
+        #[arg(long)]
+        compare: bool,
     },
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// Scenario files or directories of them.
+    #[arg(default_value = "scenarios")]
+    paths: Vec<PathBuf>,
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+    #[arg(long, default_value = "models/forecaster.onnx")]
+    model: PathBuf,
+    /// Only the first N seeds of each suite (a quick look; the tables say how many ran).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Start at this seed instead of the suite's: for tuning a planner on seeds the reported
+    /// tables never use.
+    #[arg(long)]
+    first_seed: Option<u64>,
+    /// Episodes evaluated in parallel.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Fusion rule of the `mate` planner (see `agent run --help`).
+    #[arg(long, default_value = "waypoint-weighted-mean")]
+    fusion: String,
+    /// Rank tolerance of the `mate` planner; defaults to the rule's.
+    #[arg(long)]
+    tolerance: Option<f32>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -84,8 +124,11 @@ struct RunArgs {
     /// Self-exclusion (off | footprint) and fusion rule, passed to every agent.
     #[arg(long, default_value = "footprint")]
     exclusion: String,
-    #[arg(long, default_value = "sum-cost-over-entropy")]
+    #[arg(long, default_value = "waypoint-weighted-mean")]
     fusion: String,
+    /// Rank tolerance (see `agent run --help`); defaults to the rule's.
+    #[arg(long)]
+    tolerance: Option<f32>,
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -124,25 +167,48 @@ fn main() -> std::process::ExitCode {
 async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(a) => run_cmd(a).await,
+        Command::Eval(a) => tokio::task::spawn_blocking(move || eval_cmd(a)).await?,
         Command::BenchExchange {
             agents,
             rounds,
             interval_ms,
             json,
+            dense,
+            compare,
         } => {
             if agents < 2 {
                 bail!("--agents: expected at least 2 (an ego and a peer)");
             }
-            let report = bench::run(&BenchConfig {
+            let cfg = BenchConfig {
                 agents,
                 rounds,
                 interval: Duration::from_millis(interval_ms),
                 query_deadline: Duration::from_secs(1),
-            })
-            .await?;
-            print!("{}", bench::table(&report));
+            };
+            let text = if compare {
+                let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
+                print!("{}", bench::table(&sampled));
+                let dense = bench::run_mode(&cfg, bench::Mode::Dense).await?;
+                print!("\n{}", bench::table(&dense));
+                print!("\n{}", bench::comparison(&sampled, &dense));
+                #[derive(serde::Serialize)]
+                struct Both {
+                    sampled: bench::BenchReport,
+                    dense: bench::BenchReport,
+                }
+                serde_json::to_string_pretty(&Both { sampled, dense })?
+            } else {
+                let mode = if dense {
+                    bench::Mode::Dense
+                } else {
+                    bench::Mode::Sampled
+                };
+                let report = bench::run_mode(&cfg, mode).await?;
+                print!("{}", bench::table(&report));
+                serde_json::to_string_pretty(&report)?
+            };
             if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+                std::fs::write(&path, text)
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             Ok(())
@@ -181,7 +247,10 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
     if a.in_process {
         let exclusion = a.exclusion.parse().context("--exclusion")?;
         let rule = a.fusion.parse().context("--fusion")?;
-        let vcfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+        let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
+        if let Some(t) = a.tolerance {
+            vcfg.tolerance = t;
+        }
         let model = Arc::new(Forecaster::load(
             &a.model,
             vcfg.grid,
@@ -244,7 +313,15 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
                     a.exclusion.clone(),
                     "--fusion".into(),
                     a.fusion.clone(),
-                ],
+                ]
+                .into_iter()
+                .chain(
+                    a.tolerance
+                        .map(|t| ["--tolerance".to_string(), t.to_string()])
+                        .into_iter()
+                        .flatten(),
+                )
+                .collect(),
             };
             let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
             for (slot, how) in &outcome.dead {
@@ -271,6 +348,59 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
     write_json(&out.join("summary.json"), &summary)?;
     print!("{}", summary::table(&summary));
     eprintln!("wrote {}", out.join("summary.json").display());
+    Ok(())
+}
+
+fn eval_cmd(a: EvalArgs) -> Result<()> {
+    let mut scenarios = Vec::new();
+    for p in &a.paths {
+        if p.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "yaml"))
+                .collect();
+            files.sort();
+            scenarios.extend(files);
+        } else {
+            scenarios.push(p.clone());
+        }
+    }
+    if scenarios.is_empty() {
+        bail!("no scenario files in {:?}", a.paths);
+    }
+    if !a.model.exists() {
+        bail!("--model {}: no such file", a.model.display());
+    }
+    let opts = eval::EvalOptions {
+        scenarios,
+        out: a.out.clone(),
+        model: a.model.clone(),
+        episodes: a.episodes,
+        first_seed: a.first_seed,
+        threads: a.threads,
+        rule: a.fusion.parse().context("--fusion")?,
+        tolerance: a.tolerance,
+    };
+    let started = Instant::now();
+    let results = eval::evaluate(&opts, &mut |l| eprintln!("{l}"))?;
+    for r in &results {
+        println!(
+            "\n## {} (seeds {}..={}, {} episodes)\n\n{}\n{}\n{}",
+            r.family,
+            r.seeds[0],
+            r.seeds[1],
+            r.episodes,
+            r.collision_table().markdown(),
+            r.ablation_table().markdown(),
+            r.forecast_table().markdown()
+        );
+    }
+    eprintln!(
+        "evaluation took {:.0} s; tables in {}",
+        started.elapsed().as_secs_f64(),
+        a.out.display()
+    );
     Ok(())
 }
 

@@ -68,7 +68,39 @@ pub struct Scenario {
     pub map: MapConfig,
     #[serde(default)]
     pub generation: GenerationConfig,
+    /// The fixed held-out evaluation suite (`coordinator eval`).
+    #[serde(default)]
+    pub suite: Suite,
     pub groups: Vec<Group>,
+}
+
+/// Seeds `first_seed .. first_seed + episodes`. Training and validation seeds start at
+/// [`FIRST_TRAINING_SEED`] (models/README.md), so a suite must end below it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Suite {
+    pub first_seed: u64,
+    pub episodes: usize,
+}
+
+/// The lowest seed models/train.py draws (its validation seeds; training seeds are higher).
+pub const FIRST_TRAINING_SEED: u64 = 900_000;
+
+impl Default for Suite {
+    fn default() -> Self {
+        Self {
+            first_seed: 0,
+            episodes: 100,
+        }
+    }
+}
+
+impl Suite {
+    pub fn seeds(&self) -> Vec<u64> {
+        (0..self.episodes as u64)
+            .map(|e| self.first_seed + e)
+            .collect()
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -676,6 +708,19 @@ impl Scenario {
             }
         };
 
+        let suite_end = self
+            .suite
+            .first_seed
+            .saturating_add(self.suite.episodes as u64);
+        if self.suite.episodes == 0 || suite_end > FIRST_TRAINING_SEED {
+            return Err(bad(
+                "suite",
+                format!(
+                    "at least one episode, all seeds below the training seeds ({FIRST_TRAINING_SEED}); got first_seed {} and {} episodes",
+                    self.suite.first_seed, self.suite.episodes
+                ),
+            ));
+        }
         let t = &self.timing;
         positive("timing.dt", t.dt)?;
         positive("timing.frame_dt", t.frame_dt)?;

@@ -107,14 +107,21 @@ impl Scorer {
         ranking: &[u16],
         visible: &[usize],
     ) -> Result<InstanceScore, ScoreError> {
+        self.truth(gt, agent, frame, id, visible)?.score(ranking)
+    }
+
+    /// Everything about one instance that does not depend on the ranking: which candidates
+    /// collide and the reference planners' picks. Compute once, score many rankings.
+    pub fn truth(
+        &self,
+        gt: &GroundTruth,
+        agent: usize,
+        frame: usize,
+        id: DictionaryId,
+        visible: &[usize],
+    ) -> Result<InstanceTruth, ScoreError> {
         let dict = self.set.get(id)?;
         let n = dict.candidates();
-        if ranking.len() != n {
-            return Err(ScoreError::Ranking {
-                got: ranking.len(),
-                expected: n,
-            });
-        }
         let w = dict.waypoints_per_candidate();
         let times: Vec<f64> = (0..w).map(waypoint_time).collect();
         let scorer = CollisionScorer::new(gt, agent, gt.frame_time(frame), &times);
@@ -126,7 +133,6 @@ impl Scorer {
                 scorer.collides(&poses)
             })
             .collect();
-        let hit = |i: usize| collides.get(i).copied().unwrap_or(true);
         let grid = gt.sensors.raster.grid();
         let oracle = oracle_plan(
             dict,
@@ -137,15 +143,68 @@ impl Scorer {
         )?;
         let visible_labels = future_segmentation_of(gt, agent, frame, &|j| visible.contains(&j));
         let visible_oracle = oracle_plan(dict, grid, &visible_labels, self.params, self.rule)?;
-        let k = TOP_K.min(n);
-        let colliding = collides.iter().filter(|&&c| c).count();
+        let hit = |i: Option<usize>| i.is_none_or(|i| collides.get(i).copied().unwrap_or(true));
+        Ok(InstanceTruth {
+            oracle: hit(oracle.best()),
+            visible_oracle: hit(visible_oracle.best()),
+            collides,
+        })
+    }
+}
+
+/// The ranking-independent part of an instance ([`Scorer::truth`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct InstanceTruth {
+    /// Per candidate: its rollout overlaps another vehicle's true footprint.
+    pub collides: Vec<bool>,
+    pub oracle: bool,
+    pub visible_oracle: bool,
+}
+
+impl InstanceTruth {
+    fn hit(&self, i: usize) -> bool {
+        self.collides.get(i).copied().unwrap_or(true)
+    }
+
+    /// Colliding share of all N candidates (the random-candidate rate).
+    pub fn random(&self) -> f64 {
+        let colliding = self.collides.iter().filter(|&&c| c).count();
+        colliding as f64 / self.collides.len().max(1) as f64
+    }
+
+    /// Every candidate collides.
+    pub fn floor(&self) -> bool {
+        self.collides.iter().all(|&c| c)
+    }
+
+    /// Whether the best of `ranking` collides, and the colliding share of its top-k.
+    pub fn top1_topk(&self, ranking: &[u16], k: usize) -> (bool, f64) {
+        let k = k.min(ranking.len()).max(1);
+        let top1 = ranking.first().is_none_or(|&i| self.hit(i as usize));
+        let hits = ranking
+            .iter()
+            .take(k)
+            .filter(|&&i| self.hit(i as usize))
+            .count();
+        (top1, hits as f64 / k as f64)
+    }
+
+    pub fn score(&self, ranking: &[u16]) -> Result<InstanceScore, ScoreError> {
+        let n = self.collides.len();
+        if ranking.len() != n {
+            return Err(ScoreError::Ranking {
+                got: ranking.len(),
+                expected: n,
+            });
+        }
+        let (top1, top10) = self.top1_topk(ranking, TOP_K);
         Ok(InstanceScore {
-            top1: hit(ranking[0] as usize),
-            top10: ranking[..k].iter().filter(|&&i| hit(i as usize)).count() as f64 / k as f64,
-            random: colliding as f64 / n as f64,
-            oracle: oracle.best().is_none_or(hit),
-            visible_oracle: visible_oracle.best().is_none_or(hit),
-            floor: colliding == n,
+            top1,
+            top10,
+            random: self.random(),
+            oracle: self.oracle,
+            visible_oracle: self.visible_oracle,
+            floor: self.floor(),
         })
     }
 }

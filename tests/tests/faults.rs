@@ -53,6 +53,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         cost: CostParams::default(),
         exclusion: SelfExclusion::default(),
         rule: FusionRule::SumCostOverEntropy,
+        tolerance: 0.0,
     };
     let labels = vec![0u8; 5 * grid.cells()];
     let model = Arc::new(Empty(Forecast::from_labels(grid, &labels).unwrap()));

@@ -78,6 +78,22 @@ pub struct ReplyMsg {
     pub entropy: Vec<f32>,
 }
 
+/// peer → ego, the dense baseline of `coordinator bench-exchange --dense` (not used by runs):
+/// instead of sampling, the peer ships its whole maps of the frame and the ego samples them
+/// itself. C^{1:T⁺} and U^{1:T⁺} are [T⁺][S][S] row-major f32; `occupied` is B^{1:T⁺} in the
+/// same order, one bit per cell, least significant bit first ([`DenseReplyMsg::pack_bits`]),
+/// which the ego needs to redo the peer's self-exclusion. Postcard lays f32 out as 4 bytes and
+/// u8 as 1, so the payload is 8·T⁺·S² + T⁺·S²/8 bytes plus a header of about 40.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DenseReplyMsg {
+    pub peer: u32,
+    pub at: FrameId,
+    pub pose: WirePose,
+    pub cost: Vec<f32>,
+    pub entropy: Vec<f32>,
+    pub occupied: Vec<u8>,
+}
+
 /// agent → sim-server: the ranking of one planning instance and what it took.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlanMsg {
@@ -184,6 +200,60 @@ impl ReplyMsg {
     }
 }
 
+impl DenseReplyMsg {
+    /// Decodes and checks that cost and entropy hold `cells` (T⁺·S·S) finite numbers each and
+    /// `occupied` exactly ⌈cells / 8⌉ bytes, its padding bits 0.
+    pub fn decode(bytes: &[u8], cells: usize) -> Result<Self, DecodeError> {
+        let r: Self = decode("dense reply", bytes)?;
+        if r.cost.len() != cells || r.entropy.len() != cells {
+            return Err(invalid(
+                "dense reply",
+                format!(
+                    "{} cost and {} entropy values, expected {cells} each",
+                    r.cost.len(),
+                    r.entropy.len()
+                ),
+            ));
+        }
+        if r.occupied.len() != cells.div_ceil(8) {
+            return Err(invalid(
+                "dense reply",
+                format!(
+                    "{} occupancy bytes, expected {} for {cells} cells",
+                    r.occupied.len(),
+                    cells.div_ceil(8)
+                ),
+            ));
+        }
+        if !cells.is_multiple_of(8) && r.occupied.last().is_some_and(|&b| b >> (cells % 8) != 0) {
+            return Err(invalid("dense reply", "occupancy padding bits are set"));
+        }
+        if !r.pose.is_finite() || r.cost.iter().chain(&r.entropy).any(|v| !v.is_finite()) {
+            return Err(invalid("dense reply", "a value is not finite"));
+        }
+        Ok(r)
+    }
+
+    /// One bit per cell (nonzero → 1), least significant bit first: the `occupied` layout.
+    pub fn pack_bits(cells: &[u8]) -> Vec<u8> {
+        cells
+            .chunks(8)
+            .map(|c| {
+                c.iter()
+                    .enumerate()
+                    .fold(0u8, |b, (i, &v)| b | (((v != 0) as u8) << i))
+            })
+            .collect()
+    }
+
+    /// `occupied` back as one 0 / 1 byte per cell, `cells` of them.
+    pub fn occupied_cells(&self, cells: usize) -> Vec<u8> {
+        (0..cells)
+            .map(|i| self.occupied.get(i / 8).map_or(0, |b| (b >> (i % 8)) & 1))
+            .collect()
+    }
+}
+
 impl PlanMsg {
     /// Decodes and checks that the ranking is a permutation of `candidates` indices.
     pub fn decode(bytes: &[u8], candidates: usize) -> Result<Self, DecodeError> {
@@ -233,6 +303,68 @@ mod tests {
         let bytes = encode(&reply(1200));
         assert!(bytes.len() > 9600 && bytes.len() < 9700, "{}", bytes.len());
         assert_eq!(ReplyMsg::decode(&bytes, 1200).unwrap(), reply(1200));
+    }
+
+    fn dense(cells: usize) -> DenseReplyMsg {
+        let bits: Vec<u8> = (0..cells)
+            .map(|i| (i % 7 == 0 || i % 5 == 1) as u8)
+            .collect();
+        DenseReplyMsg {
+            peer: 4,
+            at: FrameId {
+                episode: 2,
+                frame: 11,
+            },
+            pose: Pose2::new(-3.0, 7.5, -1.25).into(),
+            cost: (0..cells).map(|i| (i % 97) as f32 / 96.0).collect(),
+            entropy: (0..cells).map(|i| (i % 13) as f32 / 12.0).collect(),
+            occupied: DenseReplyMsg::pack_bits(&bits),
+        }
+    }
+
+    #[test]
+    fn a_dense_reply_round_trips_and_is_validated() {
+        // The bench's size: T⁺ = 5 frames of 96 × 96.
+        let cells = 5 * 96 * 96;
+        let d = dense(cells);
+        let bytes = encode(&d);
+        assert!(
+            bytes.len() > 8 * cells + cells / 8 && bytes.len() < 8 * cells + cells / 8 + 64,
+            "{}",
+            bytes.len()
+        );
+        assert_eq!(DenseReplyMsg::decode(&bytes, cells).unwrap(), d);
+        let bits: Vec<u8> = (0..cells)
+            .map(|i| (i % 7 == 0 || i % 5 == 1) as u8)
+            .collect();
+        assert_eq!(d.occupied_cells(cells), bits);
+        // A cell count that is not a multiple of 8: the padding must stay 0.
+        let odd = dense(21);
+        assert_eq!(odd.occupied.len(), 3);
+        assert_eq!(DenseReplyMsg::decode(&encode(&odd), 21).unwrap(), odd);
+        let mut padded = odd.clone();
+        padded.occupied[2] |= 0x80;
+        assert!(DenseReplyMsg::decode(&encode(&padded), 21).is_err());
+        // Wrong shapes, NaN, infinity, a non-finite pose and garbage are errors.
+        assert!(DenseReplyMsg::decode(&bytes, cells - 1).is_err());
+        let mut short = d.clone();
+        short.entropy.pop();
+        assert!(DenseReplyMsg::decode(&encode(&short), cells).is_err());
+        let mut few_bits = d.clone();
+        few_bits.occupied.pop();
+        assert!(DenseReplyMsg::decode(&encode(&few_bits), cells).is_err());
+        let mut nan = d.clone();
+        nan.cost[123] = f32::NAN;
+        assert!(DenseReplyMsg::decode(&encode(&nan), cells).is_err());
+        let mut inf = d.clone();
+        inf.entropy[cells - 1] = f32::INFINITY;
+        assert!(DenseReplyMsg::decode(&encode(&inf), cells).is_err());
+        let mut pose = d.clone();
+        pose.pose.theta = f64::NAN;
+        assert!(DenseReplyMsg::decode(&encode(&pose), cells).is_err());
+        assert!(DenseReplyMsg::decode(b"garbage bytes", cells).is_err());
+        // A sampled reply is not a dense one.
+        assert!(DenseReplyMsg::decode(&encode(&reply(1200)), 1200).is_err());
     }
 
     #[test]

@@ -126,6 +126,42 @@ impl CostMap {
         })
     }
 
+    /// A map received whole, B and C of all T⁺ frames as [`CostMap::occupied_planes`] and
+    /// [`CostMap::cost_planes`] give them (the dense baseline of `coordinator bench-exchange`).
+    /// D is not part of it: [`CostMap::distance`] of such a map is NaN. Checks the lengths,
+    /// that B is 0 or 1 and that C is finite.
+    pub(crate) fn from_planes(
+        grid: BevGrid,
+        params: CostParams,
+        occupancy: Occupancy,
+        occupied: Vec<u8>,
+        cost: Vec<f32>,
+    ) -> Result<Self, Error> {
+        params.validate()?;
+        let n = T_FUTURE * grid.cells();
+        if occupied.len() != n || cost.len() != n {
+            return Err(Error::InvalidCost(format!(
+                "{} occupancy and {} cost values, expected {n} = [{T_FUTURE}][{s}][{s}] each",
+                occupied.len(),
+                cost.len(),
+                s = grid.size
+            )));
+        }
+        if occupied.iter().any(|&b| b > 1) || cost.iter().any(|c| !c.is_finite()) {
+            return Err(Error::InvalidCost(
+                "occupancy must be 0 or 1 and every cost finite".into(),
+            ));
+        }
+        Ok(Self {
+            grid,
+            params,
+            occupancy,
+            occupied,
+            distance: vec![f32::NAN; n],
+            cost,
+        })
+    }
+
     /// Rebuilds every frame from `forecast` (eq. 2), without allocating when the grid is unchanged.
     pub fn update(&mut self, forecast: &Forecast, edt: &mut DistanceTransform) {
         let grid = *forecast.grid();
@@ -166,7 +202,7 @@ impl CostMap {
         &self.occupied[t * cells..(t + 1) * cells]
     }
 
-    /// D^t in metres.
+    /// D^t in metres (NaN in a map built by [`crate::Maps::from_planes`], which has no D).
     pub fn distance(&self, t: usize) -> &[f32] {
         let cells = self.grid.cells();
         &self.distance[t * cells..(t + 1) * cells]
@@ -176,6 +212,16 @@ impl CostMap {
     pub fn cost(&self, t: usize) -> &[f32] {
         let cells = self.grid.cells();
         &self.cost[t * cells..(t + 1) * cells]
+    }
+
+    /// C of all T⁺ frames, [T⁺][S][S] row-major.
+    pub fn cost_planes(&self) -> &[f32] {
+        &self.cost
+    }
+
+    /// B of all T⁺ frames, [T⁺][S][S] row-major, 1 = occupied.
+    pub fn occupied_planes(&self) -> &[u8] {
+        &self.occupied
     }
 
     #[cfg(test)]

@@ -3,6 +3,7 @@
 //! rounding or unnormalised input pushes outside [0, ln 3] is clamped back, and a cell with a
 //! NaN probability gets ln 3 (nothing is known about it).
 
+use crate::error::Error;
 use crate::forecast::Forecast;
 use mate_wire::defaults::T_FUTURE;
 use mate_wire::{BevGrid, Class};
@@ -65,6 +66,26 @@ impl EntropyMap {
         }
     }
 
+    /// A map received whole, U of all T⁺ frames as [`EntropyMap::data`] gives it (the dense
+    /// baseline of `coordinator bench-exchange`). Checks the length and that every value is
+    /// finite.
+    pub(crate) fn from_planes(grid: BevGrid, data: Vec<f32>) -> Result<Self, Error> {
+        let n = T_FUTURE * grid.cells();
+        if data.len() != n {
+            return Err(Error::InvalidCost(format!(
+                "{} entropy values, expected {n} = [{T_FUTURE}][{s}][{s}]",
+                data.len(),
+                s = grid.size
+            )));
+        }
+        if data.iter().any(|u| !u.is_finite()) {
+            return Err(Error::InvalidCost(
+                "every entropy value must be finite".into(),
+            ));
+        }
+        Ok(Self { grid, data })
+    }
+
     pub fn from_forecast(forecast: &Forecast) -> Self {
         let mut m = Self::new(*forecast.grid());
         m.update(forecast);
@@ -99,6 +120,7 @@ impl EntropyMap {
         &self.data[t * cells..(t + 1) * cells]
     }
 
+    /// U of all T⁺ frames, [T⁺][S][S] row-major.
     pub fn data(&self) -> &[f32] {
         &self.data
     }

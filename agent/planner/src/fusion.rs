@@ -10,6 +10,16 @@
 //!   ε = 0.01 by default: a weight in [ε, 1 + ε], so an unknown waypoint (U = ln 3) weighs ε and
 //!   a candidate nobody sees reduces to the plain mean of its costs. Scale-free: F stays in the
 //!   cost's range whatever the number of peers.
+//! - `waypoint-weighted-mean` (the default): per waypoint k the same weighted mean over the
+//!   contributors, F_i = Σ_k (Σ_a w C / Σ_a w). A threat that one peer sees at two waypoints
+//!   keeps its weight against the contributors that know that place, instead of being averaged
+//!   with every waypoint of every contributor as in `entropy-weighted-mean`. F ∈ [0, W].
+//!
+//! Ranking ([`rank_within`]): candidates within a tolerance of the best F are taken in dictionary
+//! order (keep speed first). With learned forecasts, most candidates of an instance differ only by
+//! small residues (edges of peers' blobs, far-range guesses); plain argsort lets that noise pick
+//! hard manoeuvres over keeping speed. Tolerance 0 is the paper's plain argsort. The measured
+//! effect of each rule and tolerance is in RESULTS.md.
 //!
 //! U is clamped to [0, ln 3] before use. A NaN sample makes its candidate's F NaN, and the
 //! ranking puts NaN after every number, so it never ranks first; [`crate::sampling::Reply::from_parts`]
@@ -23,25 +33,41 @@ use std::borrow::Borrow;
 use std::cmp::Ordering;
 use std::str::FromStr;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FusionRule {
     /// Eq. 6: Σ C / (U + ε).
     SumCostOverEntropy,
     /// Σ w C / Σ w with w = 1 − U / ln 3 + ε.
     EntropyWeightedMean,
+    /// Per waypoint the entropy-weighted mean over contributors, summed over waypoints.
+    #[default]
+    WaypointWeightedMean,
 }
 
 impl FusionRule {
-    pub const ALL: [FusionRule; 2] = [
+    pub const ALL: [FusionRule; 3] = [
         FusionRule::SumCostOverEntropy,
         FusionRule::EntropyWeightedMean,
+        FusionRule::WaypointWeightedMean,
     ];
 
     pub fn name(self) -> &'static str {
         match self {
             Self::SumCostOverEntropy => "sum-cost-over-entropy",
             Self::EntropyWeightedMean => "entropy-weighted-mean",
+            Self::WaypointWeightedMean => "waypoint-weighted-mean",
+        }
+    }
+
+    /// Rank tolerance of the rule ([`rank_within`]), in units of its F.
+    pub fn default_tolerance(self) -> f32 {
+        match self {
+            // The paper's argsort as written.
+            Self::SumCostOverEntropy => 0.0,
+            // Chosen on tuning seeds 500,000.. (RESULTS.md "Planner choices"), never the suite.
+            Self::EntropyWeightedMean => 0.2,
+            Self::WaypointWeightedMean => 0.6,
         }
     }
 
@@ -50,6 +76,7 @@ impl FusionRule {
         match self {
             Self::SumCostOverEntropy => 0.01,
             Self::EntropyWeightedMean => 0.01,
+            Self::WaypointWeightedMean => 0.01,
         }
     }
 }
@@ -102,7 +129,7 @@ pub fn fuse<R: Borrow<Reply>>(
     let mut num = vec![0f32; n * w];
     let mut den = match rule {
         FusionRule::SumCostOverEntropy => Vec::new(),
-        FusionRule::EntropyWeightedMean => vec![0f32; n * w],
+        FusionRule::EntropyWeightedMean | FusionRule::WaypointWeightedMean => vec![0f32; n * w],
     };
     for r in replies {
         let r = r.borrow();
@@ -113,7 +140,7 @@ pub fn fuse<R: Borrow<Reply>>(
                     *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
                 }
             }
-            FusionRule::EntropyWeightedMean => {
+            FusionRule::EntropyWeightedMean | FusionRule::WaypointWeightedMean => {
                 for (((a, d), &c), &u) in num.iter_mut().zip(den.iter_mut()).zip(c).zip(u) {
                     let wt = 1.0 - u.clamp(0.0, MAX_ENTROPY) * (1.0 / MAX_ENTROPY) + epsilon;
                     *a += wt * c;
@@ -127,6 +154,11 @@ pub fn fuse<R: Borrow<Reply>>(
         *o = match rule {
             FusionRule::SumCostOverEntropy => s,
             FusionRule::EntropyWeightedMean => s / den[i * w..(i + 1) * w].iter().sum::<f32>(),
+            FusionRule::WaypointWeightedMean => num[i * w..(i + 1) * w]
+                .iter()
+                .zip(&den[i * w..(i + 1) * w])
+                .map(|(a, d)| a / d)
+                .sum(),
         };
     }
     Ok(())
@@ -143,6 +175,21 @@ pub fn rank(scores: &[f32]) -> Vec<usize> {
             (a_nan, b_nan) => a_nan.cmp(&b_nan),
         }
     });
+    order
+}
+
+/// As [`rank`], then the candidates whose score is within `tolerance` of the best are put in
+/// index order (the dictionary's order: keep speed first, then ever harsher manoeuvres, see
+/// [`crate::dictionary`]). Differences smaller than the tolerance are forecast noise, not
+/// information; index order is the planner's prior for what to do when the costs do not tell.
+pub fn rank_within(scores: &[f32], tolerance: f32) -> Vec<usize> {
+    let mut order = rank(scores);
+    if let Some(&best) = order.first() {
+        let (best, tolerance) = (scores[best], tolerance.max(0.0));
+        // Sorted ascending with NaN last, so the near ties are a prefix.
+        let tied = order.partition_point(|&i| scores[i] - best <= tolerance);
+        order[..tied].sort_unstable();
+    }
     order
 }
 
@@ -175,12 +222,13 @@ impl Plan {
 pub fn plan<R: Borrow<Reply>>(
     rule: FusionRule,
     epsilon: f32,
+    tolerance: f32,
     replies: &[R],
 ) -> Result<Plan, Error> {
     let n = replies.first().map_or(0, |r| r.borrow().candidates());
     let mut scores = vec![0f32; n];
     fuse(rule, epsilon, replies, &mut scores)?;
-    let ranking = rank(&scores);
+    let ranking = rank_within(&scores, tolerance);
     Ok(Plan {
         rule,
         scores,
@@ -223,13 +271,35 @@ mod tests {
         );
         // An unknown waypoint (U = ln 3) weighs ε.
         assert!((w(MAX_ENTROPY) - eps).abs() < 1e-7);
+
+        // Per waypoint, then summed: one contributor's confident threat at waypoint 0 of
+        // candidate 1 is not diluted by the other waypoints.
+        fuse(FusionRule::WaypointWeightedMean, eps, &[&a, &b], &mut f).unwrap();
+        let k = |c0: f32, u0: f32, c1: f32, u1: f32| (w(u0) * c0 + w(u1) * c1) / (w(u0) + w(u1));
+        let p0 = k(1.0, 0.0, 0.25, 0.99) + k(0.5, 0.5, 0.0, 0.2);
+        let p1 = k(0.0, 1.0, 1.0, 0.09) + k(0.2, MAX_ENTROPY, 1.0, 0.49);
+        assert!(
+            (f[0] - p0).abs() < 1e-6 && (f[1] - p1).abs() < 1e-6,
+            "{f:?} vs {p0} {p1}"
+        );
+    }
+
+    #[test]
+    fn rank_tolerance_takes_near_ties_in_dictionary_order() {
+        let scores = [0.5, 0.1, 0.3, f32::NAN, 0.05, 2.0];
+        assert_eq!(rank_within(&scores, 0.0), vec![4, 1, 2, 0, 5, 3]);
+        // Within 0.3 of the best (0.05): 0.1, 0.3, 0.05 → index order 1, 2, 4.
+        assert_eq!(rank_within(&scores, 0.3), vec![1, 2, 4, 0, 5, 3]);
+        // An infinite tolerance is the dictionary order, NaN still last.
+        assert_eq!(rank_within(&scores, f32::INFINITY), vec![0, 1, 2, 4, 5, 3]);
+        assert!(rank_within(&[], 1.0).is_empty());
     }
 
     #[test]
     fn one_contributor_with_zero_entropy_ranks_by_summed_cost() {
         let r = reply(&[0.3, 0.3, 0.1, 0.0, 0.9, 0.0], &[0.0; 6], 2);
         for rule in FusionRule::ALL {
-            let p = plan(rule, rule.default_epsilon(), std::slice::from_ref(&r)).unwrap();
+            let p = plan(rule, rule.default_epsilon(), 0.0, std::slice::from_ref(&r)).unwrap();
             assert_eq!(p.ranking, vec![1, 0, 2], "{rule}");
             assert_eq!(p.best(), Some(1));
             assert_eq!(p.top_k(2), &[1, 0]);
@@ -368,8 +438,8 @@ mod tests {
         assert!(miss(0) < 1.0, "keep speed meets the crosser");
         for rule in FusionRule::ALL {
             let eps = rule.default_epsilon();
-            let before = plan(rule, eps, &[&own_reply, &quiet]).unwrap();
-            let after = plan(rule, eps, &[&own_reply, &warning]).unwrap();
+            let before = plan(rule, eps, 0.0, &[&own_reply, &quiet]).unwrap();
+            let after = plan(rule, eps, 0.0, &[&own_reply, &warning]).unwrap();
             let rank_of = |p: &Plan| p.ranking.iter().position(|&i| i == 0).unwrap();
             let (b, a) = (rank_of(&before), rank_of(&after));
             assert!(a > b && a >= 50, "{rule}: keep speed ranked {b} → {a}");

@@ -41,7 +41,7 @@ pub fn oracle_plan(
     let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
     let origin = Pose2::default();
     sample_reply(dict, &origin, &origin, &maps, &mut reply);
-    plan(rule, rule.default_epsilon(), &[reply])
+    plan(rule, rule.default_epsilon(), 0.0, &[reply])
 }
 
 #[cfg(test)]

@@ -37,14 +37,31 @@ pub struct Maps {
 impl Maps {
     /// Empty maps (no obstacle, maximum entropy) for `grid`.
     pub fn new(grid: BevGrid, params: CostParams, occupancy: Occupancy) -> Result<Self, Error> {
-        if grid.size < 2 || !(grid.resolution.is_finite() && grid.resolution > 0.0) {
-            return Err(Error::InvalidCost(format!(
-                "grid {grid:?} needs size ≥ 2 and a resolution > 0"
-            )));
-        }
+        check_grid(&grid)?;
         Ok(Self {
             cost: CostMap::new(grid, params, occupancy)?,
             entropy: EntropyMap::new(grid),
+        })
+    }
+
+    /// Maps received whole from a peer (the dense baseline of `coordinator bench-exchange`):
+    /// B, C and U of all T⁺ frames, [T⁺][S][S] row-major each, as
+    /// [`CostMap::occupied_planes`], [`CostMap::cost_planes`] and [`EntropyMap::data`] give
+    /// them, with the `params` and `occupancy` the peer built them with. Sampling them
+    /// ([`Responder::reply`], self-exclusion included) gives exactly the peer's reply. D is
+    /// not carried ([`CostMap::distance`] is NaN); shapes and finiteness are checked.
+    pub fn from_planes(
+        grid: BevGrid,
+        params: CostParams,
+        occupancy: Occupancy,
+        occupied: Vec<u8>,
+        cost: Vec<f32>,
+        entropy: Vec<f32>,
+    ) -> Result<Self, Error> {
+        check_grid(&grid)?;
+        Ok(Self {
+            cost: CostMap::from_planes(grid, params, occupancy, occupied, cost)?,
+            entropy: EntropyMap::from_planes(grid, entropy)?,
         })
     }
 
@@ -96,6 +113,15 @@ impl Maps {
             None => (self.cost.params().unknown_cost, MAX_ENTROPY),
         }
     }
+}
+
+fn check_grid(grid: &BevGrid) -> Result<(), Error> {
+    if grid.size < 2 || !(grid.resolution.is_finite() && grid.resolution > 0.0) {
+        return Err(Error::InvalidCost(format!(
+            "grid {grid:?} needs size ≥ 2 and a resolution > 0"
+        )));
+    }
+    Ok(())
 }
 
 /// The top-left cell of the 2 × 2 block a point interpolates in, and its fractions.
@@ -504,6 +530,84 @@ mod tests {
             }
         }
         assert!(seen_unknown, "fast candidates leave a peer's raster");
+    }
+
+    #[test]
+    fn maps_from_planes_answer_exactly_as_the_originals() {
+        let grid = BevGrid::default();
+        let cells = grid.cells();
+        // In the peer's frame: a vehicle where the querying ego is, and another one.
+        let ego_in_peer = Pose2::new(6.0, 2.0, 0.3);
+        let mut labels = vec![mate_wire::Class::Null as u8; T_FUTURE * cells];
+        for frame in labels.chunks_exact_mut(cells) {
+            let allo = mate_wire::Class::Allo as u8;
+            grid.fill_box(&ego_in_peer, 4.5, 1.8, allo, frame);
+            grid.fill_box(&Pose2::new(-8.0, -5.0, 1.0), 4.5, 1.8, allo, frame);
+        }
+        let forecast = Forecast::from_labels(grid, &labels).unwrap();
+        let mut edt = DistanceTransform::new();
+        let params = CostParams::default();
+        let m = Maps::build(&forecast, params, Occupancy::EgoAndAllo, &mut edt).unwrap();
+        let c = m.cost_map();
+        let planes = |m: &Maps| {
+            (
+                m.cost_map().occupied_planes().to_vec(),
+                m.cost_map().cost_planes().to_vec(),
+                m.entropy_map().data().to_vec(),
+            )
+        };
+        let (b, cost, u) = planes(&m);
+        assert_eq!(
+            (b.len(), cost.len(), u.len()),
+            (T_FUTURE * cells, T_FUTURE * cells, T_FUTURE * cells)
+        );
+        let copy = Maps::from_planes(
+            grid,
+            *c.params(),
+            c.occupancy(),
+            b.clone(),
+            cost.clone(),
+            u.clone(),
+        )
+        .unwrap();
+        assert!(copy.cost_map().distance(0).iter().all(|d| d.is_nan()));
+        let dict = Dictionary::new(DictionaryParams {
+            initial_speed: 8.5,
+            limits: Limits::default(),
+            substeps: 4,
+        })
+        .unwrap();
+        let peer = Pose2::new(50.0, 20.0, 0.7);
+        let ego = peer.compose(&ego_in_peer);
+        let (mut responder, mut a, mut z) = (Responder::new(), Reply::new(0, 0), Reply::new(0, 0));
+        for exclusion in [SelfExclusion::Off, SelfExclusion::default()] {
+            responder.reply(&dict, &ego, &peer, &m, &exclusion, &mut a);
+            responder.reply(&dict, &ego, &peer, &copy, &exclusion, &mut z);
+            assert_eq!(a, z, "{exclusion:?}");
+        }
+        // The exclusion did clear the ego's own blob, from the shipped B.
+        assert!(
+            responder
+                .overlay()
+                .patch(0)
+                .is_some_and(|p| p.cleared() > 0)
+        );
+        // Wrong shapes and values are refused.
+        let bad = |b: Vec<u8>, c: Vec<f32>, u: Vec<f32>| {
+            Maps::from_planes(grid, params, Occupancy::EgoAndAllo, b, c, u).is_err()
+        };
+        assert!(bad(b[1..].to_vec(), cost.clone(), u.clone()));
+        assert!(bad(b.clone(), cost[1..].to_vec(), u.clone()));
+        assert!(bad(b.clone(), cost.clone(), u[1..].to_vec()));
+        let mut two = b.clone();
+        two[5] = 2;
+        assert!(bad(two, cost.clone(), u.clone()));
+        let mut nan = u.clone();
+        nan[9] = f32::NAN;
+        assert!(bad(b.clone(), cost.clone(), nan));
+        let mut inf = cost.clone();
+        inf[3] = f32::INFINITY;
+        assert!(bad(b, inf, u));
     }
 
     #[test]

@@ -1,0 +1,152 @@
+//! `coordinator eval`: every family's suite over its n_com sweep, every planner on the same
+//! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]).
+
+pub mod engine;
+pub mod report;
+pub mod store;
+
+pub use engine::{Engine, EpisodeRecord, Planner};
+
+use anyhow::{Context, Result};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Instant;
+
+/// Runs the episodes of `seeds` that `store` does not hold yet on `threads` threads, appending
+/// each as it finishes, and returns every record of the suite in seed order.
+pub fn run_suite(
+    engine: &Engine,
+    seeds: &[u64],
+    store: &mut store::Store,
+    threads: usize,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<EpisodeRecord>> {
+    let todo: Vec<u64> = seeds.iter().copied().filter(|s| !store.has(*s)).collect();
+    let name = engine.scenario.name.clone();
+    if todo.len() < seeds.len() {
+        progress(&format!(
+            "{name}: {} of {} episodes already in {}, running {}",
+            seeds.len() - todo.len(),
+            seeds.len(),
+            store.path().display(),
+            todo.len()
+        ));
+    }
+    let started = Instant::now();
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel();
+    std::thread::scope(|scope| -> Result<()> {
+        for _ in 0..threads.max(1).min(todo.len().max(1)) {
+            let tx = tx.clone();
+            let (next, todo) = (&next, &todo);
+            scope.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&seed) = todo.get(i) else { break };
+                    let result = engine.episode(seed);
+                    let failed = result.is_err();
+                    if tx.send((seed, result)).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut done = 0;
+        for (seed, result) in rx {
+            let record = result.with_context(|| format!("{name}: episode seed {seed}"))?;
+            store.append(&record)?;
+            done += 1;
+            let elapsed = started.elapsed().as_secs_f64();
+            let eta = elapsed / done as f64 * (todo.len() - done) as f64;
+            progress(&format!(
+                "{name}: episode {done}/{} (seed {seed}, {} instances) {elapsed:.0} s, ~{eta:.0} s left",
+                todo.len(),
+                record.instances.len()
+            ));
+        }
+        Ok(())
+    })?;
+    store.records(seeds)
+}
+
+/// What `coordinator eval` was asked to do.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// Scenario files, one per family.
+    pub scenarios: Vec<std::path::PathBuf>,
+    pub out: std::path::PathBuf,
+    pub model: std::path::PathBuf,
+    /// Run only the first N seeds of each suite.
+    pub episodes: Option<usize>,
+    /// Another seed range than the suite's (tuning runs: keep them off the suite).
+    pub first_seed: Option<u64>,
+    pub threads: usize,
+    /// The `mate` planner's fusion rule and rank tolerance (None: the rule's default).
+    pub rule: mate_planner::FusionRule,
+    pub tolerance: Option<f32>,
+}
+
+/// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json and the tables as
+/// Markdown and CSV).
+pub fn evaluate(
+    opts: &EvalOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<report::FamilyResult>> {
+    let model_hash = store::hash_file(&opts.model)?;
+    let mut results = Vec::new();
+    for path in &opts.scenarios {
+        let sc = mate_sim::Scenario::load(path)?;
+        let mut suite = sc.suite;
+        if let Some(first) = opts.first_seed {
+            suite.first_seed = first;
+        }
+        let mut seeds = suite.seeds();
+        if let Some(n) = opts.episodes {
+            seeds.truncate(n);
+        }
+        let grid = sc.sensors.raster.grid();
+        let model = std::sync::Arc::new(mate_agent::Forecaster::load(
+            &opts.model,
+            grid,
+            sc.timing.t_past,
+            sc.timing.t_future,
+        )?);
+        let sweep = sc.communication.n_com.clone();
+        let engine = Engine::new(sc.clone(), sweep, model, opts.rule, opts.tolerance)?;
+        let dir = opts.out.join(&sc.name);
+        let header = store::Header {
+            family: sc.name.clone(),
+            scenario_hash: store::hash_file(path)?,
+            model_hash: model_hash.clone(),
+            sweep: engine.sweep.clone(),
+            planners: engine.planners().to_vec(),
+            rule: engine.config().rule,
+            tolerance: engine.config().tolerance,
+        };
+        let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
+        let records = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
+        let result = report::aggregate(&sc.name, &engine.sweep, engine.planners(), &records);
+        write_family(&dir, &result)?;
+        results.push(result);
+    }
+    Ok(results)
+}
+
+fn write_family(dir: &std::path::Path, r: &report::FamilyResult) -> Result<()> {
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    for (name, table) in [
+        ("collisions", r.collision_table()),
+        ("ablations", r.ablation_table()),
+        ("forecast", r.forecast_table()),
+        ("bandwidth", r.bandwidth_table()),
+        ("timing", r.timing_table()),
+    ] {
+        write(&format!("{name}.md"), table.markdown())?;
+        write(&format!("{name}.csv"), table.csv())?;
+    }
+    write("result.json", serde_json::to_string_pretty(r)?)
+}

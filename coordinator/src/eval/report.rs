@@ -1,0 +1,404 @@
+//! Aggregates a family's episodes into the evaluation tables (DESIGN.md "Metrics").
+//!
+//! Two comparisons across n_com, both printed:
+//! - the paper's: every communicating ego at each n_com (so each row averages over a different,
+//!   growing set of egos), Δ against the n_com = 1 row;
+//! - the paired one: the same instances planned by the ego alone (`ego-only`), Δ against that.
+//!   It removes the ego-set difference between rows, which at our suite sizes is as large as the
+//!   effect being measured.
+
+use super::engine::{EpisodeRecord, Planner, RankCurve, StageSeconds};
+use mate_agent::quality::{Confusion, QualityReport};
+use serde::Serialize;
+
+/// One n_com of one family.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub n_com: usize,
+    pub instances: u64,
+    /// Mean replies an ego fused.
+    pub replies_per_instance: f64,
+    /// Per planner (order of `FamilyResult::planners`): top-1 and top-k collision rates.
+    pub top1: Vec<f64>,
+    pub topk: Vec<f64>,
+    /// Top-1 rate of each planner on the instances of the first ego in the communication
+    /// order only (the same ego at every n_com).
+    pub first_ego_top1: Vec<f64>,
+    pub first_ego_instances: u64,
+    pub random: f64,
+    pub oracle: f64,
+    pub visible_oracle: f64,
+    pub floor: f64,
+    /// Planning egos per frame that had any (the links one frame of exchange uses).
+    pub egos_per_frame: f64,
+}
+
+/// Payload sizes as the runtime encodes them (postcard), for the dictionary's N × W.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Payload {
+    pub query_bytes: usize,
+    pub reply_bytes: usize,
+    /// f32 values in one reply (cost and entropy at every waypoint).
+    pub reply_values: usize,
+}
+
+impl Payload {
+    pub fn of(candidates: usize, waypoints: usize) -> Self {
+        use mate_wire::message::{FrameId, Query, ReplyMsg, encode};
+        let values = candidates * waypoints;
+        let at = FrameId {
+            episode: 99,
+            frame: 40,
+        };
+        let reply = ReplyMsg {
+            peer: 14,
+            at,
+            pose: mate_wire::Pose2::default().into(),
+            cost: vec![0.5; values],
+            entropy: vec![0.5; values],
+        };
+        let query = Query {
+            ego: 14,
+            at,
+            pose: mate_wire::Pose2::default().into(),
+            dictionary: u64::MAX / 3,
+        };
+        Self {
+            query_bytes: encode(&query).len(),
+            reply_bytes: encode(&reply).len(),
+            reply_values: 2 * values,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FamilyResult {
+    pub family: String,
+    pub seeds: [u64; 2],
+    pub episodes: usize,
+    pub planners: Vec<Planner>,
+    pub rows: Vec<Row>,
+    pub forecast: QualityReport,
+    pub forecast_samples: u64,
+    pub rank_curve: RankCurve,
+    pub seconds: StageSeconds,
+    pub payload: Payload,
+}
+
+pub fn aggregate(
+    family: &str,
+    sweep: &[usize],
+    planners: &[Planner],
+    records: &[EpisodeRecord],
+) -> FamilyResult {
+    let p = planners.len();
+    let mut rows: Vec<Row> = sweep
+        .iter()
+        .map(|&n_com| Row {
+            n_com,
+            instances: 0,
+            replies_per_instance: 0.0,
+            top1: vec![0.0; p],
+            topk: vec![0.0; p],
+            first_ego_top1: vec![0.0; p],
+            first_ego_instances: 0,
+            random: 0.0,
+            oracle: 0.0,
+            visible_oracle: 0.0,
+            floor: 0.0,
+            egos_per_frame: 0.0,
+        })
+        .collect();
+    let mut frames = vec![std::collections::BTreeSet::new(); sweep.len()];
+    let t_future = mate_wire::defaults::T_FUTURE;
+    let mut confusion = Confusion::new(t_future);
+    let mut rank_curve = RankCurve::default();
+    let mut seconds = StageSeconds::default();
+    let mut forecast_samples = 0;
+    for rec in records {
+        confusion.merge(&rec.confusion);
+        rank_curve.merge(&rec.rank_curve);
+        seconds.add(&rec.seconds);
+        for inst in &rec.instances {
+            // Every communicating ego is scored once per frame it plans in.
+            forecast_samples += 1;
+            for (si, row) in rows.iter_mut().enumerate() {
+                let (Some(Some(outcomes)), Some(Some(replies))) =
+                    (inst.outcomes.get(si), inst.replies.get(si))
+                else {
+                    continue;
+                };
+                row.instances += 1;
+                frames[si].insert((rec.seed, inst.frame));
+                row.replies_per_instance += *replies as f64;
+                row.random += inst.random as f64;
+                row.oracle += inst.oracle as u64 as f64;
+                row.visible_oracle += inst.visible_oracle as u64 as f64;
+                row.floor += inst.floor as u64 as f64;
+                let first = inst.rank == 0;
+                row.first_ego_instances += first as u64;
+                for (i, o) in outcomes.iter().enumerate().take(p) {
+                    row.top1[i] += o.top1 as u64 as f64;
+                    row.topk[i] += o.topk as f64;
+                    if first {
+                        row.first_ego_top1[i] += o.top1 as u64 as f64;
+                    }
+                }
+            }
+        }
+    }
+    for (row, frames) in rows.iter_mut().zip(&frames) {
+        row.egos_per_frame = row.instances as f64 / frames.len().max(1) as f64;
+        let n = row.instances.max(1) as f64;
+        row.replies_per_instance /= n;
+        row.random /= n;
+        row.oracle /= n;
+        row.visible_oracle /= n;
+        row.floor /= n;
+        for v in row.top1.iter_mut().chain(row.topk.iter_mut()) {
+            *v /= n;
+        }
+        let f = row.first_ego_instances.max(1) as f64;
+        for v in &mut row.first_ego_top1 {
+            *v /= f;
+        }
+    }
+    let seeds = [
+        records.iter().map(|r| r.seed).min().unwrap_or(0),
+        records.iter().map(|r| r.seed).max().unwrap_or(0),
+    ];
+    FamilyResult {
+        family: family.to_string(),
+        seeds,
+        episodes: records.len(),
+        planners: planners.to_vec(),
+        rows,
+        forecast: confusion.report(),
+        forecast_samples,
+        rank_curve,
+        seconds,
+        payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
+    }
+}
+
+fn pct(x: f64) -> String {
+    format!("{:.1}", 100.0 * x)
+}
+
+fn change(x: f64, base: f64) -> String {
+    if base > 0.0 {
+        format!("{:+.1}", 100.0 * (x - base) / base)
+    } else {
+        "–".into()
+    }
+}
+
+impl FamilyResult {
+    fn planner(&self, p: Planner) -> usize {
+        self.planners.iter().position(|&q| q == p).unwrap_or(0)
+    }
+
+    /// The collision table (rates in %), the paper's columns first.
+    pub fn collision_table(&self) -> Table {
+        let mate = self.planner(Planner::Mate);
+        let ego = self.planner(Planner::EgoOnly);
+        let base = self.rows.first().map_or(0.0, |r| r.top1[mate]);
+        let first_base = self.rows.first().map_or(0.0, |r| r.first_ego_top1[mate]);
+        let mut t = Table::new(&[
+            "n_com",
+            "instances",
+            "top-1",
+            "Δ vs n_com=1 %",
+            "top-10",
+            "random",
+            "oracle",
+            "visible oracle",
+            "floor",
+            "ego-only top-1 (same instances)",
+            "Δ vs ego-only %",
+            "first ego top-1",
+            "Δ first ego %",
+            "replies/ego",
+        ]);
+        for r in &self.rows {
+            t.push(vec![
+                r.n_com.to_string(),
+                r.instances.to_string(),
+                pct(r.top1[mate]),
+                change(r.top1[mate], base),
+                pct(r.topk[mate]),
+                pct(r.random),
+                pct(r.oracle),
+                pct(r.visible_oracle),
+                pct(r.floor),
+                pct(r.top1[ego]),
+                change(r.top1[mate], r.top1[ego]),
+                pct(r.first_ego_top1[mate]),
+                change(r.first_ego_top1[mate], first_base),
+                format!("{:.1}", r.replies_per_instance),
+            ]);
+        }
+        t
+    }
+
+    /// Top-1 (%) of every planner on the same instances.
+    pub fn ablation_table(&self) -> Table {
+        let mut head = vec!["n_com".to_string(), "instances".to_string()];
+        head.extend(self.planners.iter().map(|p| p.name().to_string()));
+        head.extend(["oracle".to_string(), "visible oracle".to_string()]);
+        let mut t = Table {
+            head,
+            rows: Vec::new(),
+        };
+        for r in &self.rows {
+            let mut cells = vec![r.n_com.to_string(), r.instances.to_string()];
+            cells.extend(r.top1.iter().map(|&x| pct(x)));
+            cells.extend([pct(r.oracle), pct(r.visible_oracle)]);
+            t.push(cells);
+        }
+        t
+    }
+
+    /// Payload bytes per reply, per ego per frame (its query and the replies it fused) and over
+    /// all links of one frame, with log2 of the per-ego figure (the scale the field compares).
+    pub fn bandwidth_table(&self) -> Table {
+        let p = &self.payload;
+        let mut t = Table::new(&[
+            "n_com",
+            "replies/ego",
+            "B/reply",
+            "floats/reply",
+            "B/ego/frame",
+            "log2 B/ego/frame",
+            "egos/frame",
+            "B/frame, all links",
+        ]);
+        for r in &self.rows {
+            let per_ego = p.query_bytes as f64 + r.replies_per_instance * p.reply_bytes as f64;
+            t.push(vec![
+                r.n_com.to_string(),
+                format!("{:.1}", r.replies_per_instance),
+                p.reply_bytes.to_string(),
+                p.reply_values.to_string(),
+                format!("{per_ego:.0}"),
+                format!("{:.1}", per_ego.max(1.0).log2()),
+                format!("{:.1}", r.egos_per_frame),
+                format!("{:.0}", per_ego * r.egos_per_frame),
+            ]);
+        }
+        t
+    }
+
+    /// Where the evaluation's time went (summed over both worker threads): per agent-frame
+    /// forecast (history, tract, softmax, maps), per instance exchange (every peer's replies in
+    /// both exclusion modes, every fusion of every n_com and planner) and scoring.
+    pub fn timing_table(&self) -> Table {
+        let s = &self.seconds;
+        let per = |x: f64, n: u64| format!("{:.2}", 1e3 * x / n.max(1) as f64);
+        let mut t = Table::new(&["stage", "total s", "count", "ms each"]);
+        for (name, secs, n) in [
+            (
+                "forecast + maps (per agent-frame)",
+                s.forecast,
+                s.agent_frames,
+            ),
+            (
+                "exchange + fusion, all planners (per instance)",
+                s.exchange,
+                s.instances,
+            ),
+            (
+                "collision scoring + oracles (per instance)",
+                s.scoring,
+                s.instances,
+            ),
+            (
+                "perfect-forecast maps (per instance)",
+                s.perfect_maps,
+                s.instances,
+            ),
+        ] {
+            t.push(vec![
+                name.into(),
+                format!("{secs:.1}"),
+                n.to_string(),
+                per(secs, n),
+            ]);
+        }
+        t
+    }
+
+    /// Mean class accuracy and mIoU (%) per future frame and their average.
+    pub fn forecast_table(&self) -> Table {
+        let q = &self.forecast;
+        let mut head = vec!["metric".to_string()];
+        head.extend((1..=q.accuracy.len()).map(|t| format!("t={t}")));
+        head.push("avg".into());
+        let mut t = Table {
+            head,
+            rows: Vec::new(),
+        };
+        for (name, values, avg) in [
+            ("mean accuracy", &q.accuracy, q.accuracy_avg),
+            ("mean IoU", &q.miou, q.miou_avg),
+        ] {
+            let mut cells = vec![name.to_string()];
+            cells.extend(values.iter().map(|&v| pct(v)));
+            cells.push(pct(avg));
+            t.push(cells);
+        }
+        t
+    }
+}
+
+/// A table that renders as Markdown and CSV.
+#[derive(Clone, Debug, Default)]
+pub struct Table {
+    pub head: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Table {
+    pub fn new(head: &[&str]) -> Self {
+        Self {
+            head: head.iter().map(|s| s.to_string()).collect(),
+            rows: Vec::new(),
+        }
+    }
+
+    pub fn push(&mut self, row: Vec<String>) {
+        self.rows.push(row);
+    }
+
+    pub fn markdown(&self) -> String {
+        let mut out = format!("| {} |\n", self.head.join(" | "));
+        out.push_str(&format!("|{}\n", "---|".repeat(self.head.len())));
+        for r in &self.rows {
+            out.push_str(&format!("| {} |\n", r.join(" | ")));
+        }
+        out
+    }
+
+    pub fn csv(&self) -> String {
+        let line = |cells: &[String]| {
+            cells
+                .iter()
+                .map(|c| {
+                    if c.contains([',', '"']) {
+                        format!("\"{}\"", c.replace('"', "\"\""))
+                    } else {
+                        c.clone()
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        let mut out = line(&self.head);
+        out.push('\n');
+        for r in &self.rows {
+            out.push_str(&line(r));
+            out.push('\n');
+        }
+        out
+    }
+}

@@ -1,0 +1,194 @@
+//! `DIR/<family>/episodes.jsonl`: a header line naming what the episodes were computed with,
+//! then one [`EpisodeRecord`] per line, appended and flushed as each episode finishes. A run
+//! that dies loses at most the episodes in flight; a restart reads what is there (dropping a
+//! torn last line) and runs only the rest. A header that does not match the current model,
+//! scenario file or sweep is an error rather than a silent mix of two configurations.
+
+use super::engine::{EpisodeRecord, Planner};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+/// What a set of episodes depends on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub family: String,
+    /// FNV-1a of the scenario file's bytes.
+    pub scenario_hash: String,
+    /// FNV-1a of the ONNX model's bytes.
+    pub model_hash: String,
+    pub sweep: Vec<usize>,
+    pub planners: Vec<Planner>,
+    /// The `mate` planner's fusion rule and rank tolerance.
+    pub rule: mate_planner::FusionRule,
+    pub tolerance: f32,
+}
+
+pub struct Store {
+    path: PathBuf,
+    file: File,
+    records: BTreeMap<u64, EpisodeRecord>,
+}
+
+pub fn hash_file(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(format!(
+        "{:016x}",
+        mate_planner::dictionary::fnv1a64(&bytes)
+    ))
+}
+
+impl Store {
+    /// Opens (or creates) `path` for `header`.
+    pub fn open(path: &Path, header: &Header) -> Result<Self> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let mut records = BTreeMap::new();
+        let mut keep_bytes = 0u64;
+        if path.exists() {
+            let reader = BufReader::new(
+                File::open(path).with_context(|| format!("opening {}", path.display()))?,
+            );
+            for (i, line) in reader.split(b'\n').enumerate() {
+                let line = line.with_context(|| format!("reading {}", path.display()))?;
+                if i == 0 {
+                    let found: Header = serde_json::from_slice(&line).with_context(|| {
+                        format!("{}: line 1 is not an evaluation header", path.display())
+                    })?;
+                    if &found != header {
+                        bail!(
+                            "{} holds episodes of another configuration\n  there: {}\n  now:   {}\n\
+                             delete it or pass another --out",
+                            path.display(),
+                            serde_json::to_string(&found)?,
+                            serde_json::to_string(header)?
+                        );
+                    }
+                } else {
+                    // A line cut short by a crash ends the usable part of the file.
+                    let Ok(rec) = serde_json::from_slice::<EpisodeRecord>(&line) else {
+                        break;
+                    };
+                    records.insert(rec.seed, rec);
+                }
+                keep_bytes += line.len() as u64 + 1;
+            }
+        }
+        let mut file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(path)
+            .with_context(|| format!("opening {} for writing", path.display()))?;
+        if keep_bytes == 0 {
+            file.set_len(0)?;
+            writeln!(file, "{}", serde_json::to_string(header)?)?;
+        } else {
+            file.set_len(keep_bytes)?;
+        }
+        let file = OpenOptions::new().append(true).open(path)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            records,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn has(&self, seed: u64) -> bool {
+        self.records.contains_key(&seed)
+    }
+
+    pub fn append(&mut self, rec: &EpisodeRecord) -> Result<()> {
+        let mut line = serde_json::to_vec(rec)?;
+        line.push(b'\n');
+        self.file
+            .write_all(&line)
+            .and_then(|_| self.file.sync_data())
+            .with_context(|| format!("appending to {}", self.path.display()))?;
+        self.records.insert(rec.seed, rec.clone());
+        Ok(())
+    }
+
+    /// The records of `seeds`, in that order; every one must be present.
+    pub fn records(&self, seeds: &[u64]) -> Result<Vec<EpisodeRecord>> {
+        seeds
+            .iter()
+            .map(|s| {
+                self.records
+                    .get(s)
+                    .cloned()
+                    .with_context(|| format!("{}: no episode for seed {s}", self.path.display()))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::engine::{RankCurve, StageSeconds};
+    use mate_agent::quality::Confusion;
+
+    fn record(seed: u64) -> EpisodeRecord {
+        EpisodeRecord {
+            seed,
+            instances: Vec::new(),
+            confusion: Confusion::new(5),
+            rank_curve: RankCurve::default(),
+            seconds: StageSeconds::default(),
+        }
+    }
+
+    fn header(sweep: Vec<usize>) -> Header {
+        Header {
+            family: "f".into(),
+            scenario_hash: "1".into(),
+            model_hash: "2".into(),
+            sweep,
+            planners: vec![Planner::Mate],
+            rule: Default::default(),
+            tolerance: 0.6,
+        }
+    }
+
+    #[test]
+    fn resumes_after_a_torn_line_and_refuses_another_configuration() {
+        let dir = std::env::temp_dir().join(format!("mate-store-{}", std::process::id()));
+        let path = dir.join("episodes.jsonl");
+        let _ = std::fs::remove_dir_all(&dir);
+        {
+            let mut s = Store::open(&path, &header(vec![1, 5])).unwrap();
+            s.append(&record(3)).unwrap();
+            s.append(&record(4)).unwrap();
+        }
+        // A crash mid-write leaves half a line.
+        let mut f = OpenOptions::new().append(true).open(&path).unwrap();
+        f.write_all(b"{\"seed\": 5, \"instan").unwrap();
+        drop(f);
+        {
+            let mut s = Store::open(&path, &header(vec![1, 5])).unwrap();
+            assert!(s.has(3) && s.has(4) && !s.has(5));
+            s.append(&record(5)).unwrap();
+            assert_eq!(s.records(&[5, 3]).unwrap()[0].seed, 5);
+            assert!(s.records(&[6]).is_err());
+        }
+        let s = Store::open(&path, &header(vec![1, 5])).unwrap();
+        assert!(s.has(5), "the torn line was cut before appending");
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 4);
+        let err = Store::open(&path, &header(vec![1, 10])).err().unwrap();
+        assert!(
+            format!("{err:#}").contains("another configuration"),
+            "{err:#}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
