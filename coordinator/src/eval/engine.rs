@@ -25,8 +25,9 @@ use mate_planner::{
 use mate_sim::scoring::{InstanceTruth, ScoreError, Scorer, TOP_K, observation_message};
 use mate_sim::segmentation::future_segmentation_of;
 use mate_sim::{GenerateError, GroundTruth, Observation, Scenario, Sensors};
-use mate_wire::Pose2;
+use mate_wire::defaults::T_FUTURE;
 use mate_wire::message::FrameId;
+use mate_wire::{Class, Pose2};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
@@ -210,6 +211,36 @@ pub struct EpisodeRecord {
     pub seconds: StageSeconds,
 }
 
+/// One planning instance as pictures show it (`bev.png`): the ego's forecast, own cost map and
+/// entropy map at the last forecast frame t = T⁺, its candidates and their fused cost under the
+/// `mate` planner at the largest n_com. Planes are S × S row-major in the ego's grid (row 0 far
+/// front, column 0 far left). Kept in memory only, not in `episodes.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Picture {
+    pub seed: u64,
+    pub frame: u32,
+    pub vehicle: u32,
+    pub n_com: usize,
+    /// Peer replies fused into `scores`.
+    pub replies: u32,
+    pub grid: mate_wire::BevGrid,
+    /// The forecast frame of the planes (0-based; T⁺ − 1).
+    pub t: usize,
+    /// max(P_ego, P_allo) at frame `t`.
+    pub forecast: Vec<f32>,
+    /// C^t of the ego's own map (others only, as the ego fuses it).
+    pub cost: Vec<f32>,
+    /// U^t.
+    pub entropy: Vec<f32>,
+    /// Ego-frame waypoint positions (x forward, y left, metres), candidate-major.
+    pub positions: Vec<[f32; 2]>,
+    pub waypoints: usize,
+    /// Fused cost F per candidate (may be infinite).
+    pub scores: Vec<f32>,
+    /// The `mate` planner's ranking (best first).
+    pub ranking: Vec<usize>,
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
     #[error(transparent)]
@@ -276,6 +307,29 @@ impl Engine {
 
     /// Runs episode `seed`.
     pub fn episode(&self, seed: u64) -> Result<EpisodeRecord, EngineError> {
+        Ok(self.run(seed, Capture::None)?.0)
+    }
+
+    /// Runs episode `seed` and captures the [`Picture`] of its first instance that has at
+    /// least one reply at the largest n_com.
+    pub fn episode_with_picture(
+        &self,
+        seed: u64,
+    ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
+        self.run(seed, Capture::Picture)
+    }
+
+    /// Only the [`Picture`] of episode `seed` (stops as soon as it has it).
+    pub fn picture(&self, seed: u64) -> Result<Option<Picture>, EngineError> {
+        Ok(self.run(seed, Capture::PictureOnly)?.1)
+    }
+
+    fn run(
+        &self,
+        seed: u64,
+        capture: Capture,
+    ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
+        let mut picture: Option<Picture> = None;
         let gt = GroundTruth::generate(&self.scenario, seed)?;
         let max_n = self.sweep.last().copied().unwrap_or(0);
         let comm = gt.communicating(max_n);
@@ -485,6 +539,32 @@ impl Engine {
                         });
                         if planner == Planner::Mate && Some(&n) == self.sweep.last() {
                             rank_curve.add(&fused.scores, &fused.ranking, &truth);
+                            if capture != Capture::None && picture.is_none() && !heard.is_empty() {
+                                let t = T_FUTURE - 1;
+                                let fc = own_state.forecast;
+                                let forecast = fc
+                                    .plane(t, Class::Ego)
+                                    .iter()
+                                    .zip(fc.plane(t, Class::Allo))
+                                    .map(|(a, b)| a.max(*b))
+                                    .collect();
+                                picture = Some(Picture {
+                                    seed,
+                                    frame: k as u32,
+                                    vehicle: vehicle as u32,
+                                    n_com: n,
+                                    replies: heard.len() as u32,
+                                    grid: *own_state.own.grid(),
+                                    t,
+                                    forecast,
+                                    cost: own_state.own.cost_map().cost(t).to_vec(),
+                                    entropy: own_state.own.entropy_map().frame(t).to_vec(),
+                                    positions: dict.positions_f32().to_vec(),
+                                    waypoints: w,
+                                    scores: fused.scores.clone(),
+                                    ranking: fused.ranking.clone(),
+                                });
+                            }
                         }
                     }
                     outcomes.push(Some(per_planner));
@@ -501,16 +581,31 @@ impl Engine {
                     replies,
                     outcomes,
                 });
+                if capture == Capture::PictureOnly && picture.is_some() {
+                    break;
+                }
+            }
+            if capture == Capture::PictureOnly && picture.is_some() {
+                break;
             }
         }
-        Ok(EpisodeRecord {
+        let record = EpisodeRecord {
             seed,
             instances: rows,
             confusion,
             rank_curve,
             seconds,
-        })
+        };
+        Ok((record, picture))
     }
+}
+
+/// Whether [`Engine::run`] captures a [`Picture`], and whether it stops once it has one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Capture {
+    None,
+    Picture,
+    PictureOnly,
 }
 
 #[cfg(test)]

@@ -2,10 +2,11 @@
 //! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]).
 
 pub mod engine;
+pub mod plot;
 pub mod report;
 pub mod store;
 
-pub use engine::{Engine, EpisodeRecord, Planner};
+pub use engine::{Engine, EpisodeRecord, Picture, Planner};
 
 use anyhow::{Context, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -13,14 +14,16 @@ use std::sync::mpsc;
 use std::time::Instant;
 
 /// Runs the episodes of `seeds` that `store` does not hold yet on `threads` threads, appending
-/// each as it finishes, and returns every record of the suite in seed order.
+/// each as it finishes, and returns every record of the suite in seed order, with the
+/// [`Picture`] of the first seed (recomputed if that episode was already stored).
 pub fn run_suite(
     engine: &Engine,
     seeds: &[u64],
     store: &mut store::Store,
     threads: usize,
     progress: &mut dyn FnMut(&str),
-) -> Result<Vec<EpisodeRecord>> {
+) -> Result<(Vec<EpisodeRecord>, Option<Picture>)> {
+    let first = seeds.first().copied();
     let todo: Vec<u64> = seeds.iter().copied().filter(|s| !store.has(*s)).collect();
     let name = engine.scenario.name.clone();
     if todo.len() < seeds.len() {
@@ -34,6 +37,7 @@ pub fn run_suite(
     }
     let started = Instant::now();
     let next = AtomicUsize::new(0);
+    let mut picture = None;
     let (tx, rx) = mpsc::channel();
     std::thread::scope(|scope| -> Result<()> {
         for _ in 0..threads.max(1).min(todo.len().max(1)) {
@@ -43,7 +47,11 @@ pub fn run_suite(
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&seed) = todo.get(i) else { break };
-                    let result = engine.episode(seed);
+                    let result = if Some(seed) == first {
+                        engine.episode_with_picture(seed)
+                    } else {
+                        engine.episode(seed).map(|r| (r, None))
+                    };
                     let failed = result.is_err();
                     if tx.send((seed, result)).is_err() || failed {
                         break;
@@ -54,7 +62,10 @@ pub fn run_suite(
         drop(tx);
         let mut done = 0;
         for (seed, result) in rx {
-            let record = result.with_context(|| format!("{name}: episode seed {seed}"))?;
+            let (record, pic) = result.with_context(|| format!("{name}: episode seed {seed}"))?;
+            if pic.is_some() {
+                picture = pic;
+            }
             store.append(&record)?;
             done += 1;
             let elapsed = started.elapsed().as_secs_f64();
@@ -67,7 +78,12 @@ pub fn run_suite(
         }
         Ok(())
     })?;
-    store.records(seeds)
+    if let Some(seed) = first.filter(|s| !todo.contains(s)) {
+        picture = engine
+            .picture(seed)
+            .with_context(|| format!("{name}: picture of episode seed {seed}"))?;
+    }
+    Ok((store.records(seeds)?, picture))
 }
 
 /// What `coordinator eval` was asked to do.
@@ -87,8 +103,8 @@ pub struct EvalOptions {
     pub tolerance: Option<f32>,
 }
 
-/// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json and the tables as
-/// Markdown and CSV).
+/// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
+/// Markdown and CSV and the plots as PNG, [`plot`]).
 pub fn evaluate(
     opts: &EvalOptions,
     progress: &mut dyn FnMut(&str),
@@ -125,15 +141,19 @@ pub fn evaluate(
             tolerance: engine.config().tolerance,
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
-        let records = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
+        let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
         let result = report::aggregate(&sc.name, &engine.sweep, engine.planners(), &records);
-        write_family(&dir, &result)?;
+        write_family(&dir, &result, picture.as_ref())?;
         results.push(result);
     }
     Ok(results)
 }
 
-fn write_family(dir: &std::path::Path, r: &report::FamilyResult) -> Result<()> {
+fn write_family(
+    dir: &std::path::Path,
+    r: &report::FamilyResult,
+    picture: Option<&Picture>,
+) -> Result<()> {
     let write = |name: &str, text: String| {
         let p = dir.join(name);
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
@@ -148,5 +168,6 @@ fn write_family(dir: &std::path::Path, r: &report::FamilyResult) -> Result<()> {
         write(&format!("{name}.md"), table.markdown())?;
         write(&format!("{name}.csv"), table.csv())?;
     }
-    write("result.json", serde_json::to_string_pretty(r)?)
+    write("result.json", serde_json::to_string_pretty(r)?)?;
+    plot::write_all(dir, r, picture)
 }

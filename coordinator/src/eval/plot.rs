@@ -1,0 +1,622 @@
+//! The evaluation's figures as PNG, next to the tables in `OUT/<family>/`:
+//! - `collision_vs_ncom.png`: top-1 collision rate of the main planners and the references
+//!   (random, oracle, visible oracle) against n_com ([`collision_vs_ncom`]);
+//! - `rank_vs_cost.png`: mean normalised fused cost and collision rate per rank position of the
+//!   `mate` planner at the largest n_com ([`rank_vs_cost`]);
+//! - `bev.png`: one planning instance, the ego's forecast, cost map and entropy map with its
+//!   candidates coloured by fused cost ([`bev`]).
+//!
+//! Text is drawn with DejaVu Sans, embedded in the binary (`assets/`), so no system font
+//! configuration is needed.
+
+use super::engine::{Picture, Planner};
+use super::report::{FamilyResult, Row};
+use anyhow::{Result, anyhow};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+use std::path::Path;
+use std::sync::OnceLock;
+
+static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+const FONT: &str = "sans-serif";
+
+/// Registers the embedded font with plotters (once per process).
+fn fonts() -> Result<()> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| register_font(FONT, FontStyle::Normal, DEJAVU_SANS).is_ok());
+    if ok {
+        Ok(())
+    } else {
+        Err(anyhow!("the embedded DejaVu Sans font does not load"))
+    }
+}
+
+fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+    move |e| anyhow!("drawing {}: {e:?}", path.display())
+}
+
+/// Writes every plot of a family into `dir` (`bev.png` only with a picture).
+pub fn write_all(dir: &Path, r: &FamilyResult, picture: Option<&Picture>) -> Result<()> {
+    collision_vs_ncom(r, &dir.join("collision_vs_ncom.png"))?;
+    rank_vs_cost(r, &dir.join("rank_vs_cost.png"))?;
+    if let Some(p) = picture {
+        bev(&r.family, p, &dir.join("bev.png"))?;
+    }
+    Ok(())
+}
+
+fn seeds_label(r: &FamilyResult) -> String {
+    format!(
+        "seeds {}–{}, {} episodes",
+        r.seeds[0], r.seeds[1], r.episodes
+    )
+}
+
+/// Top-1 collision rate (%) against n_com: mate, paper-eq6, ego-only, perfect-forecast,
+/// keep-speed, random, oracle and visible oracle.
+pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
+    fonts()?;
+    let e = err(path);
+    let rows: Vec<_> = r.rows.iter().filter(|row| row.instances > 0).collect();
+    let planner = |p: Planner| r.planners.iter().position(|&q| q == p);
+    // (name, colour, dashed, points)
+    type Series = (String, RGBColor, bool, Vec<(f64, f64)>);
+    let mut series: Vec<Series> = Vec::new();
+    for (p, color) in [
+        (Planner::Mate, RGBColor(214, 39, 40)),
+        (Planner::PaperEq6, RGBColor(255, 127, 14)),
+        (Planner::EgoOnly, RGBColor(31, 119, 180)),
+        (Planner::PerfectForecast, RGBColor(44, 160, 44)),
+        (Planner::KeepSpeed, RGBColor(148, 103, 189)),
+    ] {
+        let Some(i) = planner(p) else { continue };
+        let points = rows
+            .iter()
+            .map(|row| (row.n_com as f64, 100.0 * row.top1[i]))
+            .collect();
+        series.push((p.name().to_string(), color, false, points));
+    }
+    for (name, color, f) in [
+        (
+            "random",
+            RGBColor(127, 127, 127),
+            (|row| row.random) as fn(&Row) -> f64,
+        ),
+        ("oracle", RGBColor(0, 0, 0), |row| row.oracle),
+        ("visible oracle", RGBColor(23, 190, 207), |row| {
+            row.visible_oracle
+        }),
+    ] {
+        let points = rows
+            .iter()
+            .map(|row| (row.n_com as f64, 100.0 * f(row)))
+            .collect();
+        series.push((name.to_string(), color, true, points));
+    }
+    let x_min = rows.iter().map(|r| r.n_com).min().unwrap_or(1) as f64;
+    let x_max = rows.iter().map(|r| r.n_com).max().unwrap_or(1) as f64;
+    let pad = ((x_max - x_min) * 0.04).max(0.5);
+    let y_max = series
+        .iter()
+        .flat_map(|s| s.3.iter().map(|p| p.1))
+        .fold(1.0f64, f64::max)
+        // Headroom for the legend in the upper right.
+        * 1.55;
+
+    let root = BitMapBackend::new(path, (1000, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "{}: top-1 collision rate vs n_com ({})",
+                r.family,
+                seeds_label(r)
+            ),
+            (FONT, 24),
+        )
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d((x_min - pad)..(x_max + pad), 0.0..y_max)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("n_com (communicating vehicles)")
+        .y_desc("top-1 collision rate (%)")
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .x_labels(((x_max - x_min) as usize + 2).clamp(2, 20))
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(&e)?;
+    for (name, color, dashed, points) in &series {
+        let style = ShapeStyle::from(color).stroke_width(if *dashed { 2 } else { 3 });
+        if *dashed {
+            chart
+                .draw_series(DashedLineSeries::new(points.iter().copied(), 8, 5, style))
+                .map_err(&e)?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (8, 0)], style)
+                        + PathElement::new(vec![(12, 0), (20, 0)], style)
+                });
+        } else {
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), style))
+                .map_err(&e)?
+                .label(name.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|&p| Circle::new(p, 4, ShapeStyle::from(color).filled())),
+                )
+                .map_err(&e)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 16))
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// Mean normalised fused cost (top) and collision rate (bottom) per rank position, `mate` at
+/// the largest n_com.
+pub fn rank_vs_cost(r: &FamilyResult, path: &Path) -> Result<()> {
+    fonts()?;
+    let e = err(path);
+    let c = &r.rank_curve;
+    let n = c.instances.max(1) as f64;
+    let cost: Vec<(f64, f64)> = c
+        .cost_sum
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| ((i + 1) as f64, s / n))
+        .collect();
+    let coll: Vec<(f64, f64)> = c
+        .collisions
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| ((i + 1) as f64, 100.0 * k as f64 / n))
+        .collect();
+    let ranks = cost.len().max(1) as f64;
+    let n_com = r.rows.last().map_or(0, |row| row.n_com);
+
+    let root = BitMapBackend::new(path, (1000, 760)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let root = root
+        .titled(
+            &format!(
+                "{}: mate at n_com = {n_com}, per rank ({} instances, {})",
+                r.family,
+                c.instances,
+                seeds_label(r)
+            ),
+            (FONT, 24),
+        )
+        .map_err(&e)?;
+    let panels = root.split_evenly((2, 1));
+    let draw = |area: &DrawingArea<BitMapBackend, Shift>,
+                points: &[(f64, f64)],
+                y_desc: &str,
+                color: RGBColor,
+                x_desc: &str|
+     -> Result<()> {
+        let y_max = points.iter().map(|p| p.1).fold(0.0f64, f64::max);
+        let y_max = if y_max > 0.0 { y_max * 1.1 } else { 1.0 };
+        let mut chart = ChartBuilder::on(area)
+            .margin(14)
+            .x_label_area_size(if x_desc.is_empty() { 30 } else { 48 })
+            .y_label_area_size(72)
+            .build_cartesian_2d(0.5..ranks + 0.5, 0.0..y_max)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .label_style((FONT, 16))
+            .axis_desc_style((FONT, 18))
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(&e)?;
+        let style = ShapeStyle::from(color).stroke_width(2);
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), style))
+            .map_err(&e)?;
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|&p| Circle::new(p, 3, ShapeStyle::from(color).filled())),
+            )
+            .map_err(&e)?;
+        Ok(())
+    };
+    draw(
+        &panels[0],
+        &cost,
+        "mean fused cost F / max F",
+        RGBColor(31, 119, 180),
+        "",
+    )?;
+    draw(
+        &panels[1],
+        &coll,
+        "collision rate (%)",
+        RGBColor(214, 39, 40),
+        "rank of the candidate (1 = chosen)",
+    )?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// Linear interpolation through colour anchors, `v` in [0, 1].
+fn ramp(anchors: &[(u8, u8, u8)], v: f64) -> RGBColor {
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let x = v * (anchors.len() - 1) as f64;
+    let i = (x.floor() as usize).min(anchors.len() - 2);
+    let f = x - i as f64;
+    let (a, b) = (anchors[i], anchors[i + 1]);
+    let mix = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Background planes: dark blue (0) to pale yellow (1), kept light so trajectories stand out.
+const PLANE: [(u8, u8, u8); 4] = [
+    (20, 20, 40),
+    (70, 70, 110),
+    (170, 165, 150),
+    (250, 245, 210),
+];
+/// Trajectories: blue (low fused cost) through green and orange to red (high).
+const TRAJ: [(u8, u8, u8); 5] = [
+    (40, 120, 255),
+    (0, 200, 200),
+    (60, 210, 60),
+    (255, 170, 0),
+    (230, 20, 20),
+];
+
+/// One planning instance: forecast, cost map and entropy map of the ego (heading up, left on
+/// the left), each with the 80 candidates coloured by their fused cost; the chosen one in white.
+pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
+    fonts()?;
+    let e = err(path);
+    let s = p.grid.size;
+    if s == 0
+        || [&p.forecast, &p.cost, &p.entropy]
+            .iter()
+            .any(|v| v.len() != s * s)
+    {
+        return Err(anyhow!("picture planes are not {s} × {s}"));
+    }
+    let h = p.grid.half_extent();
+    let res = p.grid.resolution;
+    let scale = (400 / s).max(1) as u32;
+    let side = s as u32 * scale;
+    let (margin, top, bottom) = (20u32, 86u32, 110u32);
+    let label = 44u32;
+    let panel_w = side + label + margin;
+    let width = 3 * panel_w + margin;
+    let height = top + side + label + bottom;
+
+    let finite: Vec<f32> = p.scores.iter().copied().filter(|v| v.is_finite()).collect();
+    let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let (lo, hi) = if finite.is_empty() {
+        (0.0, 1.0)
+    } else {
+        (lo, hi)
+    };
+    let norm = |v: f32| {
+        if !v.is_finite() {
+            1.0
+        } else if hi > lo {
+            ((v - lo) / (hi - lo)) as f64
+        } else {
+            0.0
+        }
+    };
+    let n_cand = p.scores.len();
+    let w = p.waypoints.max(1);
+    // Worst first, so the cheapest lie on top; the chosen candidate last.
+    let mut order: Vec<usize> = (0..n_cand).collect();
+    order.sort_by(|&a, &b| norm(p.scores[b]).total_cmp(&norm(p.scores[a])));
+    let best = p.ranking.first().copied();
+    // Ego frame (x forward, y left) to the chart's (right, up).
+    let to_chart = |xy: &[f32; 2]| (-(xy[1] as f64), xy[0] as f64);
+    let path_of = |i: usize| -> Vec<(f64, f64)> {
+        let mut v = vec![(0.0, 0.0)];
+        v.extend(
+            p.positions
+                .get(i * w..(i + 1) * w)
+                .unwrap_or(&[])
+                .iter()
+                .map(to_chart),
+        );
+        v
+    };
+
+    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    root.draw(&Text::new(
+        format!(
+            "{family}: seed {}, frame {}, vehicle {} planning at n_com = {} ({} peer replies)",
+            p.seed, p.frame, p.vehicle, p.n_com, p.replies
+        ),
+        (margin as i32, 12),
+        (FONT, 24),
+    ))
+    .map_err(&e)?;
+    root.draw(&Text::new(
+        format!(
+            "heading up, {:.0} m × {:.0} m, {s} × {s} cells; maps at forecast frame t = {} of {}; \
+             {n_cand} candidates coloured by mate's fused cost, chosen one white",
+            2.0 * h,
+            2.0 * h,
+            p.t + 1,
+            mate_wire::defaults::T_FUTURE
+        ),
+        (margin as i32, 46),
+        (FONT, 16),
+    ))
+    .map_err(&e)?;
+    let max_entropy = mate_planner::entropy::MAX_ENTROPY as f64;
+    let planes: [(&str, &[f32], f64); 3] = [
+        ("forecast max(P_ego, P_allo)", &p.forecast, 1.0),
+        ("cost map C (own, others only)", &p.cost, 1.0),
+        ("entropy map U", &p.entropy, max_entropy),
+    ];
+    for (k, (title, plane, max)) in planes.iter().enumerate() {
+        let x0 = (margin + k as u32 * panel_w) as i32;
+        let area = root.clone().shrink(
+            (x0, top as i32 - 26),
+            (side + label + 10, side + label + 26),
+        );
+        let mut chart = ChartBuilder::on(&area)
+            .caption(*title, (FONT, 18))
+            .x_label_area_size(label - 4)
+            .y_label_area_size(label)
+            .build_cartesian_2d(-h..h, -h..h)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .label_style((FONT, 13))
+            .x_labels(5)
+            .y_labels(5)
+            .x_label_formatter(&|x| format!("{:.0}", 0.0 - x))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .x_desc("left (m)")
+            .y_desc("front (m)")
+            .axis_desc_style((FONT, 13))
+            .draw()
+            .map_err(&e)?;
+        chart
+            .draw_series((0..s * s).map(|i| {
+                let (r, c) = (i / s, i % s);
+                // Cell (r, c): forward (S/2 − r)·res at its top edge, left (S/2 − c)·res.
+                let top_edge = (s as f64 / 2.0 - r as f64) * res;
+                let left_edge = -(s as f64 / 2.0 - c as f64) * res;
+                Rectangle::new(
+                    [(left_edge, top_edge), (left_edge + res, top_edge - res)],
+                    ramp(&PLANE, plane[i] as f64 / max).filled(),
+                )
+            }))
+            .map_err(&e)?;
+        // The ego (drawn first: slow candidates are short and must stay visible).
+        chart
+            .draw_series(std::iter::once(Circle::new((0.0, 0.0), 4, WHITE.filled())))
+            .map_err(&e)?;
+        for &i in &order {
+            if Some(i) == best {
+                continue;
+            }
+            let color = ramp(&TRAJ, norm(p.scores[i]));
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    path_of(i),
+                    color.stroke_width(2),
+                )))
+                .map_err(&e)?;
+        }
+        if let Some(b) = best {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    path_of(b),
+                    BLACK.stroke_width(6),
+                )))
+                .map_err(&e)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    path_of(b),
+                    WHITE.stroke_width(3),
+                )))
+                .map_err(&e)?;
+        }
+    }
+    // Colour bars: trajectory cost and plane value.
+    let bar_y = (top + side + label + 30) as i32;
+    let bar = |x0: i32, anchors: &[(u8, u8, u8)], left: String, right: String, name: &str| {
+        let len = 300;
+        for j in 0..len {
+            root.draw(&Rectangle::new(
+                [(x0 + j, bar_y), (x0 + j + 1, bar_y + 18)],
+                ramp(anchors, j as f64 / (len - 1) as f64).filled(),
+            ))?;
+        }
+        root.draw(&Rectangle::new(
+            [(x0, bar_y), (x0 + len, bar_y + 18)],
+            BLACK.stroke_width(1),
+        ))?;
+        root.draw(&Text::new(name.to_string(), (x0, bar_y - 24), (FONT, 16)))?;
+        root.draw(&Text::new(left, (x0, bar_y + 24), (FONT, 14)))?;
+        let right_w = root
+            .estimate_text_size(&right, &TextStyle::from((FONT, 14).into_font()))?
+            .0 as i32;
+        root.draw(&Text::new(
+            right,
+            (x0 + len - right_w, bar_y + 24),
+            (FONT, 14),
+        ))
+    };
+    let inf = p.scores.iter().filter(|v| !v.is_finite()).count();
+    bar(
+        margin as i32 + label as i32,
+        &TRAJ,
+        format!("{lo:.3}"),
+        format!("{hi:.3}"),
+        &if inf > 0 {
+            format!("trajectory: fused cost F ({inf} infinite, drawn red)")
+        } else {
+            "trajectory: fused cost F".to_string()
+        },
+    )
+    .map_err(&e)?;
+    bar(
+        (margin + panel_w + label) as i32,
+        &PLANE,
+        "0".into(),
+        format!("1 (entropy: ln 3 = {max_entropy:.2})"),
+        "map value (probability, cost, entropy)",
+    )
+    .map_err(&e)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::engine::{RankCurve, StageSeconds};
+    use crate::eval::report::Payload;
+    use mate_agent::quality::Confusion;
+    use mate_wire::BevGrid;
+
+    fn family() -> FamilyResult {
+        let planners = Planner::ALL.to_vec();
+        let p = planners.len();
+        let rows = [1usize, 5, 10, 15]
+            .iter()
+            .enumerate()
+            .map(|(i, &n_com)| Row {
+                n_com,
+                instances: 100 * (i as u64 + 1),
+                replies_per_instance: i as f64,
+                top1: (0..p).map(|j| 0.3 - 0.02 * (i + j) as f64).collect(),
+                topk: vec![0.3; p],
+                first_ego_top1: vec![0.2; p],
+                first_ego_instances: 50,
+                random: 0.4,
+                oracle: 0.05,
+                visible_oracle: 0.15,
+                floor: 0.01,
+                egos_per_frame: 1.0 + i as f64,
+            })
+            .collect();
+        let rank_curve = RankCurve {
+            instances: 10,
+            cost_sum: (0..80).map(|r| 0.1 * r as f64).collect(),
+            collisions: (0..80).map(|r| r / 10).collect(),
+        };
+        FamilyResult {
+            family: "synthetic".into(),
+            seeds: [1000, 1009],
+            episodes: 10,
+            planners,
+            rows,
+            forecast: Confusion::new(mate_wire::defaults::T_FUTURE).report(),
+            forecast_samples: 0,
+            rank_curve,
+            seconds: StageSeconds::default(),
+            payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
+        }
+    }
+
+    fn picture() -> Picture {
+        let grid = BevGrid::default();
+        let s = grid.size;
+        let plane = |f: &dyn Fn(usize, usize) -> f32| {
+            (0..s * s).map(|i| f(i / s, i % s)).collect::<Vec<f32>>()
+        };
+        let w = 10;
+        let n = 80;
+        let positions = (0..n)
+            .flat_map(|i| {
+                let a = (i as f32 / n as f32 - 0.5) * 1.5;
+                (1..=w).map(move |k| [2.0 * k as f32 * a.cos(), 2.0 * k as f32 * a.sin()])
+            })
+            .collect();
+        let mut scores: Vec<f32> = (0..n).map(|i| ((i as f32) - 40.0).abs()).collect();
+        scores[3] = f32::INFINITY;
+        let mut ranking: Vec<usize> = (0..n).collect();
+        ranking.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+        Picture {
+            seed: 1000,
+            frame: 12,
+            vehicle: 3,
+            n_com: 15,
+            replies: 4,
+            grid,
+            t: 4,
+            forecast: plane(&|r, c| ((r / 8 + c / 8) % 2) as f32),
+            cost: plane(&|r, _| r as f32 / s as f32),
+            entropy: plane(&|_, c| c as f32 / s as f32 * 1.0986),
+            positions,
+            waypoints: w,
+            scores,
+            ranking,
+        }
+    }
+
+    fn decode(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        assert!(bytes.len() > 1000, "{} is nearly empty", path.display());
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        // Not a blank image: some pixels are neither white nor one colour.
+        let first = &buf[..3];
+        assert!(buf.chunks(3).any(|px| px != first));
+        (info.width, info.height)
+    }
+
+    #[test]
+    fn plots_are_png_files_that_decode() {
+        let dir = std::env::temp_dir().join(format!("mate-plot-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_all(&dir, &family(), Some(&picture())).unwrap();
+        assert_eq!(decode(&dir.join("collision_vs_ncom.png")), (1000, 640));
+        assert_eq!(decode(&dir.join("rank_vs_cost.png")), (1000, 760));
+        let (w, h) = decode(&dir.join("bev.png"));
+        assert!(w > 3 * 96 * 4 && h > 96 * 4, "{w} × {h}");
+        // Without a picture there is no bev.png; empty rows still draw.
+        let empty = dir.join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        let mut r = family();
+        r.rows.clear();
+        r.rank_curve = RankCurve::default();
+        write_all(&empty, &r, None).unwrap();
+        assert!(empty.join("collision_vs_ncom.png").exists());
+        assert!(!empty.join("bev.png").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
