@@ -73,6 +73,29 @@ impl Children {
     }
 }
 
+/// Drop and Ctrl-C kill the children, but a coordinator killed with SIGKILL runs no code: on
+/// Linux the kernel then sends each child SIGKILL itself (PR_SET_PDEATHSIG).
+#[cfg(target_os = "linux")]
+fn die_with_parent(cmd: &mut Command) {
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died before the prctl took effect.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_cmd: &mut Command) {}
+
 impl Drop for Children {
     fn drop(&mut self) {
         self.kill_all();
@@ -80,8 +103,9 @@ impl Drop for Children {
 }
 
 fn spawn(program: &Path, args: &[String], stdout: Stdio) -> Result<Child, LaunchError> {
-    Command::new(program)
-        .args(args)
+    let mut cmd = Command::new(program);
+    die_with_parent(&mut cmd);
+    cmd.args(args)
         .stdin(Stdio::null())
         .stdout(stdout)
         .stderr(Stdio::inherit())

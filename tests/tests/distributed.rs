@@ -206,3 +206,66 @@ fn a_killed_agent_is_reported_and_the_run_completes() {
         "no plan of the dead agent after its death"
     );
 }
+
+/// Gone, or a zombie nobody reaps (the child of a dead parent, re-parented to init).
+#[cfg(target_os = "linux")]
+fn is_dead(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+        .is_none_or(|state| state == "Z" || state == "X")
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn children_die_with_a_coordinator_killed_by_sigkill() {
+    let Some(model) = model() else {
+        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
+        return;
+    };
+    let out = scratch("sigkill");
+    let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
+    let mut child = std::process::Command::new(bin_dir().join("coordinator"))
+        .args([
+            "run",
+            SCENARIO,
+            "--episodes",
+            "3",
+            "--n-com",
+            "3",
+            "--out",
+            &out_s,
+            "--model",
+            &model_s,
+        ])
+        .current_dir(mate_e2e::workspace())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.contains("episode 1/3") {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(TIMEOUT)
+        .expect("the first episode never ended");
+    let children = children_matching(pid, &[]);
+    assert_eq!(children.len(), 4, "sim-server and 3 agents: {children:?}");
+    child.kill().unwrap(); // SIGKILL: the coordinator runs no cleanup of its own
+    child.wait().unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !children.iter().all(|&c| is_dead(c)) && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let alive: Vec<u32> = children.into_iter().filter(|&c| !is_dead(c)).collect();
+    assert!(alive.is_empty(), "orphans still running: {alive:?}");
+}
