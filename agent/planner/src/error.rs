@@ -57,7 +57,7 @@ pub enum Error {
     NoContributions,
 
     #[error(
-        "unknown fusion rule {0:?}; expected \"sum-cost-over-entropy\" or \"entropy-weighted-mean\""
+        "unknown fusion rule {0:?}; expected \"waypoint-weighted-mean\", \"entropy-weighted-mean\" or \"sum-cost-over-entropy\""
     )]
     UnknownFusionRule(String),
 

@@ -14,7 +14,7 @@
 //! the same.
 
 use mate_agent::quality::Confusion;
-use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
@@ -22,9 +22,9 @@ use mate_planner::{
     DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply, Responder,
     SelfExclusion,
 };
-use mate_sim::scoring::{InstanceTruth, ScoreError, Scorer, TOP_K, observation_message};
+use mate_sim::scoring::{InstanceTruth, Scorer, TOP_K, observation_message};
 use mate_sim::segmentation::future_segmentation_of;
-use mate_sim::{GenerateError, GroundTruth, Observation, Scenario, Sensors};
+use mate_sim::{GroundTruth, Observation, Scenario, Sensors};
 use mate_wire::defaults::T_FUTURE;
 use mate_wire::message::FrameId;
 use mate_wire::{Class, Pose2};
@@ -241,17 +241,8 @@ pub struct Picture {
     pub ranking: Vec<usize>,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum EngineError {
-    #[error(transparent)]
-    Vehicle(#[from] VehicleError),
-    #[error(transparent)]
-    Generate(#[from] GenerateError),
-    #[error(transparent)]
-    Score(#[from] ScoreError),
-    #[error(transparent)]
-    Planner(#[from] mate_planner::Error),
-}
+/// The reference run's error: both wrap the same vehicle, generation, scoring and planner errors.
+pub use crate::reference::ReferenceError as EngineError;
 
 /// The fixed parts of an evaluation of one family.
 pub struct Engine {

@@ -121,6 +121,17 @@ pub fn evaluate(
         if let Some(n) = opts.episodes {
             seeds.truncate(n);
         }
+        // The file's own suite was checked when it loaded; an override must not reach the
+        // seeds the forecaster was trained or validated on either.
+        if let Some(&last) = seeds.last()
+            && last >= mate_sim::scenario::FIRST_TRAINING_SEED
+        {
+            anyhow::bail!(
+                "--first-seed: seeds up to {last} reach the forecaster's training and validation \
+                 seeds (from {}); pick a range below it",
+                mate_sim::scenario::FIRST_TRAINING_SEED
+            );
+        }
         let grid = sc.sensors.raster.grid();
         let model = std::sync::Arc::new(mate_agent::Forecaster::load(
             &opts.model,
