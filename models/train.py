@@ -60,6 +60,19 @@ def evaluate(net, x, y, t_future, batch=64):
     return conf
 
 
+def report_reproduction(row, old):
+    """Prints this epoch's validation metrics beside the recorded run's, in percentage points."""
+    if old is None:
+        print(f"epoch {row['epoch']}: not in the record", file=sys.stderr)
+        return
+    d_acc = 100 * (row["val_accuracy_avg"] - old["val_accuracy_avg"])
+    d_miou = 100 * (row["val_miou_avg"] - old["val_miou_avg"])
+    print(f"reproduction epoch {row['epoch']}: accuracy {100 * row['val_accuracy_avg']:.2f} % "
+          f"(recorded {100 * old['val_accuracy_avg']:.2f}, {d_acc:+.2f} pp), mIoU "
+          f"{100 * row['val_miou_avg']:.2f} % (recorded {100 * old['val_miou_avg']:.2f}, {d_miou:+.2f} pp)",
+          file=sys.stderr)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sim-server", default="target/release/sim-server")
@@ -75,7 +88,17 @@ def main():
     p.add_argument("--export-arg", action="append", default=[], help="extra argument for sim-server export")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default="models/forecaster.onnx")
+    p.add_argument("--check-against", metavar="JSON",
+                   help="reproducibility check: rerun with the same arguments, compare every epoch's "
+                        "validation metrics with this record's history, export nothing")
+    p.add_argument("--stop-after", type=int, metavar="K",
+                   help="with --check-against: stop after K epochs (the schedule still spans --epochs)")
     args = p.parse_args()
+    recorded = None
+    if args.check_against:
+        with open(args.check_against) as f:
+            recorded = {row["epoch"]: row for row in json.load(f)["history"]}
+    last_epoch = min(args.epochs, args.stop_after or args.epochs)
 
     torch.manual_seed(0)
     np.random.seed(0)
@@ -91,7 +114,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         vx, vy = generate(args, args.val_seed, args.val_episodes, tmp)
         print(f"validation: {len(vx)} samples", file=sys.stderr)
-        for epoch in range(args.epochs):
+        for epoch in range(last_epoch):
             x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp)
             order = np.random.permutation(len(x))
             net.train()
@@ -116,10 +139,14 @@ def main():
             history.append(row)
             print(f"epoch {epoch + 1}/{args.epochs} loss {row['train_loss']:.4f} "
                   f"val acc {acc.mean():.3f} mIoU {miou.mean():.3f} ({time.time() - started:.0f} s)", file=sys.stderr)
+            if recorded is not None:
+                report_reproduction(row, recorded.get(epoch + 1))
             score = acc.mean() + miou.mean()
             if best is None or score > best[0]:
                 best = (score, {k: v.clone() for k, v in net.state_dict().items()}, acc, miou, epoch + 1)
 
+    if recorded is not None:
+        return
     _, state, acc, miou, best_epoch = best
     net.load_state_dict(state)
     net.eval()

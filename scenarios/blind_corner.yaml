@@ -7,6 +7,10 @@
 # (y = -4.5) is paced the same way and hidden by the south-east building. A roadside unit on
 # the north-east corner (static infrastructure, communicates second) sees all four arms.
 # A trailing car follows the ego, a second car follows the right crosser, one car oncoming.
+# Calibration (RESULTS.md "Calibration"): every mobile car changes speed every 1.5 s and the
+# crossing cars are paced within ±0.8 s of the ego, so keeping speed no longer replays the
+# collision-free ground truth (on the first calibration, with 3 s knots and ±1.2 s, keeping
+# speed collided on 0.8 % of the ego's instances, against MATE's 6 %).
 name: blind_corner
 description: Junction between buildings; crossers and a pedestrian hidden until late.
 seed: 0
@@ -26,7 +30,7 @@ groups:
     kind: car
     comm_priority: 0
     speed: [6.0, 10.0]
-    speed_change_every: 3.0
+    speed_change_every: 1.5
     start: {box: {center: [1.75, -35], size: [0.4, 10]}}
     goal: {box: {center: [1.75, 44], size: [0.4, 6]}}
   - name: roadside_unit
@@ -37,33 +41,37 @@ groups:
     kind: car
     comm_priority: 2
     speed: [7.0, 10.0]
+    speed_change_every: 1.5
     start: {box: {center: [-40, -1.75], size: [10, 0.4]}}
     goal: {box: {center: [44, -1.75], size: [6, 0.4]}}
-    pace: {with: ego, at: [1.75, -1.75], offset: [-1.2, 1.2]}
+    pace: {with: ego, at: [1.75, -1.75], offset: [-0.8, 0.8]}
   - name: from_right
     kind: car
     comm_priority: 3
     speed: [7.0, 10.0]
+    speed_change_every: 1.5
     start: {box: {center: [40, 1.75], size: [10, 0.4]}}
     goal: {box: {center: [-44, 1.75], size: [6, 0.4]}}
-    pace: {with: ego, at: [1.75, 1.75], offset: [-1.5, 1.5]}
+    pace: {with: ego, at: [1.75, 1.75], offset: [-0.8, 0.8]}
   - name: trailing
     kind: car
     comm_priority: 4
     speed: [6.0, 10.0]
-    speed_change_every: 3.0
+    speed_change_every: 1.5
     start: {box: {center: [1.75, -52], size: [0.4, 8]}}
     goal: {box: {center: [1.75, 33], size: [0.4, 6]}}
   - name: oncoming
     kind: car
     comm_priority: 5
     speed: [6.0, 10.0]
+    speed_change_every: 1.5
     start: {box: {center: [-1.75, 40], size: [0.4, 10]}}
     goal: {box: {center: [-1.75, -44], size: [0.4, 6]}}
   - name: follower
     kind: car
     comm_priority: 6
     speed: [7.0, 10.0]
+    speed_change_every: 1.5
     start: {box: {center: [56, 1.75], size: [8, 0.4]}}
     goal: {box: {center: [-33, 1.75], size: [6, 0.4]}}
   - name: pedestrian

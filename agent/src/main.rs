@@ -83,15 +83,8 @@ struct RunArgs {
     /// Self-exclusion of the querying ego in peers' maps: off | footprint.
     #[arg(long, default_value = "footprint")]
     exclusion: String,
-    /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
-    /// (paper eq. 6).
-    #[arg(long, default_value = "waypoint-weighted-mean")]
-    fusion: String,
-    /// Rank tolerance: candidates whose fused cost is within this of the best are taken in
-    /// dictionary order (keep speed first). Defaults to the rule's (0.6 for waypoint-weighted-mean,
-    /// 0.2 for entropy-weighted-mean, 0 for eq. 6).
-    #[arg(long)]
-    tolerance: Option<f32>,
+    #[command(flatten)]
+    planner: mate_agent::args::PlannerArgs,
     #[command(flatten)]
     net: mate_wire::net::CommonArgs,
 }
@@ -246,11 +239,8 @@ fn run_agent(a: RunArgs) -> Result<()> {
     mate_wire::net::init_logging();
     let sc = Scenario::load(&a.scenario)?;
     let exclusion = a.exclusion.parse().context("--exclusion")?;
-    let rule = a.fusion.parse().context("--fusion")?;
-    let mut cfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
-    if let Some(t) = a.tolerance {
-        cfg.tolerance = t;
-    }
+    let mut cfg = VehicleConfig::from_scenario(&sc, exclusion, a.planner.fusion);
+    a.planner.apply(&mut cfg);
     let forecaster = Forecaster::load(&a.model, cfg.grid, sc.timing.t_past, sc.timing.t_future)?;
     // One inference before joining, so the first planning frame does not pay for tract's
     // first-run allocations with every agent at once.

@@ -12,10 +12,10 @@ use tokio::process::{Child, Command};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
-    #[error("starting {}: {source}", program.display())]
+    #[error("starting {}: {error}", program.display())]
     Spawn {
         program: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("sim-server failed ({status}); its messages are above")]
     SimFailed { status: String },
@@ -111,9 +111,9 @@ fn spawn(program: &Path, args: &[String], stdout: Stdio) -> Result<Child, Launch
         .stderr(Stdio::inherit())
         .kill_on_drop(true)
         .spawn()
-        .map_err(|source| LaunchError::Spawn {
+        .map_err(|error| LaunchError::Spawn {
             program: program.to_owned(),
-            source,
+            error,
         })
 }
 

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mate_agent::Forecaster;
+use mate_agent::args::PlannerArgs;
 use mate_agent::vehicle::VehicleConfig;
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::launch::{self, LaunchConfig};
@@ -81,12 +82,9 @@ struct EvalArgs {
     /// Episodes evaluated in parallel.
     #[arg(long, default_value_t = 2)]
     threads: usize,
-    /// Fusion rule of the `mate` planner (see `agent run --help`).
-    #[arg(long, default_value = "waypoint-weighted-mean")]
-    fusion: String,
-    /// Rank tolerance of the `mate` planner; defaults to the rule's.
-    #[arg(long)]
-    tolerance: Option<f32>,
+    /// The `mate` planner's fusion rule, rank tolerance and cost.
+    #[command(flatten)]
+    planner: PlannerArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -121,14 +119,12 @@ struct RunArgs {
     /// An ego's wait for its peers' replies, ms.
     #[arg(long, default_value_t = 1000)]
     query_deadline_ms: u64,
-    /// Self-exclusion (off | footprint) and fusion rule, passed to every agent.
+    /// Self-exclusion (off | footprint), passed to every agent.
     #[arg(long, default_value = "footprint")]
     exclusion: String,
-    #[arg(long, default_value = "waypoint-weighted-mean")]
-    fusion: String,
-    /// Rank tolerance (see `agent run --help`); defaults to the rule's.
-    #[arg(long)]
-    tolerance: Option<f32>,
+    /// Fusion rule, rank tolerance and cost, passed to every agent.
+    #[command(flatten)]
+    planner: PlannerArgs,
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -246,11 +242,8 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
     };
     if a.in_process {
         let exclusion = a.exclusion.parse().context("--exclusion")?;
-        let rule = a.fusion.parse().context("--fusion")?;
-        let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, rule);
-        if let Some(t) = a.tolerance {
-            vcfg.tolerance = t;
-        }
+        let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, a.planner.fusion);
+        a.planner.apply(&mut vcfg);
         let model = Arc::new(Forecaster::load(
             &a.model,
             vcfg.grid,
@@ -308,20 +301,10 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
                 out_dir: out.clone(),
                 frame_deadline_ms: a.frame_deadline_ms,
                 query_deadline_ms: a.query_deadline_ms,
-                agent_args: vec![
-                    "--exclusion".into(),
-                    a.exclusion.clone(),
-                    "--fusion".into(),
-                    a.fusion.clone(),
-                ]
-                .into_iter()
-                .chain(
-                    a.tolerance
-                        .map(|t| ["--tolerance".to_string(), t.to_string()])
-                        .into_iter()
-                        .flatten(),
-                )
-                .collect(),
+                agent_args: ["--exclusion".to_string(), a.exclusion.clone()]
+                    .into_iter()
+                    .chain(a.planner.to_args())
+                    .collect(),
             };
             let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
             for (slot, how) in &outcome.dead {
@@ -379,8 +362,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         episodes: a.episodes,
         first_seed: a.first_seed,
         threads: a.threads,
-        rule: a.fusion.parse().context("--fusion")?,
-        tolerance: a.tolerance,
+        planner: a.planner.clone(),
     };
     let started = Instant::now();
     let results = eval::evaluate(&opts, &mut |l| eprintln!("{l}"))?;

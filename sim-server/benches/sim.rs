@@ -1,4 +1,4 @@
-//! Measures the simulator's two hot paths on CrissCross (20 vehicles, open area):
+//! Measures the simulator's hot paths on CrissCross (`scenarios/crisscross.yaml`, 30 vehicles):
 //! - `render/agent_frame`: one agent's lidar scan + BEV lidar raster + BEV segmentation at a
 //!   busy mid-episode frame, for every agent in turn (throughput in agent-frames per second);
 //! - `generate/crisscross`: one collision-free CrissCross ground truth, seeds cycling.

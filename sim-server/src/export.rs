@@ -48,11 +48,8 @@ impl Default for ExportOptions {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("{path}: {error}")]
+    Io { path: String, error: std::io::Error },
     #[error(transparent)]
     Generate(#[from] GenerateError),
     #[error("{file}: {message}")]
@@ -115,9 +112,9 @@ pub fn export(
     }
     let io = |path: &Path| {
         let path = path.display().to_string();
-        move |source| ExportError::Io {
+        move |error| ExportError::Io {
             path: path.clone(),
-            source,
+            error,
         }
     };
     std::fs::create_dir_all(out).map_err(io(out))?;

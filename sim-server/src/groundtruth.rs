@@ -113,15 +113,12 @@ pub enum GenerateError {
 /// Why a `gt.json` could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum GroundTruthError {
-    #[error("{file}: {source}")]
-    Io {
-        file: String,
-        source: std::io::Error,
-    },
-    #[error("{file}: line {} column {}: {source}", source.line(), source.column())]
+    #[error("{file}: {error}")]
+    Io { file: String, error: std::io::Error },
+    #[error("{file}: line {} column {}: {error}", error.line(), error.column())]
     Json {
         file: String,
-        source: serde_json::Error,
+        error: serde_json::Error,
     },
     #[error("{file}: {message}")]
     Inconsistent { file: String, message: String },
@@ -194,9 +191,9 @@ impl GroundTruth {
 
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), GroundTruthError> {
         let path = path.as_ref();
-        std::fs::write(path, self.to_json()).map_err(|source| GroundTruthError::Io {
+        std::fs::write(path, self.to_json()).map_err(|error| GroundTruthError::Io {
             file: path.display().to_string(),
-            source,
+            error,
         })
     }
 
@@ -204,18 +201,18 @@ impl GroundTruth {
     pub fn load(path: impl AsRef<Path>) -> Result<GroundTruth, GroundTruthError> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| GroundTruthError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| GroundTruthError::Io {
             file: file.clone(),
-            source,
+            error,
         })?;
         Self::from_json(&text, &file)
     }
 
     pub fn from_json(text: &str, file: &str) -> Result<GroundTruth, GroundTruthError> {
         let gt: GroundTruth =
-            serde_json::from_str(text).map_err(|source| GroundTruthError::Json {
+            serde_json::from_str(text).map_err(|error| GroundTruthError::Json {
                 file: file.to_string(),
-                source,
+                error,
             })?;
         let bad = |message: String| GroundTruthError::Inconsistent {
             file: file.to_string(),

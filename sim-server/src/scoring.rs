@@ -80,6 +80,18 @@ pub struct InstanceScore {
     pub floor: bool,
 }
 
+/// The reference planners' cost: d_safe = 4 m, wider than the learned planner's 2 m default.
+/// With exact maps the wider margin is the stronger reference (on the suites, with 2 m the
+/// oracle collided on 3.6 / 1.7 / 6.9 % of BlindCorner / RedLight / CrissCross instances at
+/// n_com = 1, with 4 m on 1.7 / 0.4 / 5.5 %), and the reference must not move when the
+/// planner's cost is tuned.
+pub const ORACLE_COST: CostParams = CostParams {
+    theta: 0.5,
+    lethal_distance: 1.0,
+    safe_distance: 4.0,
+    unknown_cost: 0.5,
+};
+
 /// Scores rankings against the ground truth. Holds the dictionary set every agent holds.
 pub struct Scorer {
     set: DictionarySet,
@@ -91,7 +103,7 @@ impl Scorer {
     pub fn new() -> Result<Self, ScoreError> {
         Ok(Self {
             set: DictionarySet::new(DictionarySetParams::default())?,
-            params: CostParams::default(),
+            params: ORACLE_COST,
             rule: FusionRule::SumCostOverEntropy,
         })
     }
@@ -126,13 +138,14 @@ impl Scorer {
         let times: Vec<f64> = (0..w).map(waypoint_time).collect();
         let scorer = CollisionScorer::new(gt, agent, gt.frame_time(frame), &times);
         let mut poses: Vec<Pose2> = Vec::with_capacity(w);
-        let collides: Vec<bool> = (0..n)
+        let partner: Vec<Option<u32>> = (0..n)
             .map(|i| {
                 poses.clear();
                 poses.extend(dict.trajectory(i).iter().map(|wp| wp.pose));
-                scorer.collides(&poses)
+                scorer.first_collision(&poses).map(|(_, id)| id as u32)
             })
             .collect();
+        let collides: Vec<bool> = partner.iter().map(Option::is_some).collect();
         let grid = gt.sensors.raster.grid();
         let oracle = oracle_plan(
             dict,
@@ -148,6 +161,7 @@ impl Scorer {
             oracle: hit(oracle.best()),
             visible_oracle: hit(visible_oracle.best()),
             collides,
+            partner,
         })
     }
 }
@@ -157,6 +171,8 @@ impl Scorer {
 pub struct InstanceTruth {
     /// Per candidate: its rollout overlaps another vehicle's true footprint.
     pub collides: Vec<bool>,
+    /// Per candidate: the vehicle its rollout hits first (None when it is clear).
+    pub partner: Vec<Option<u32>>,
     pub oracle: bool,
     pub visible_oracle: bool,
 }

@@ -119,7 +119,7 @@ fn run_bad(text: &str) -> String {
 #[test]
 fn bad_scenario_files_exit_nonzero_with_one_message() {
     let good = std::fs::read_to_string(scenario("crisscross.yaml")).unwrap();
-    let e = run_bad(&good.replace("    count: 20", "    count: 20\n    colour: red"));
+    let e = run_bad(&good.replace("    count: 30", "    count: 30\n    colour: red"));
     assert!(
         e.contains("line ") && e.contains("column ") && e.contains("unknown field `colour`"),
         "{e}"
@@ -129,9 +129,9 @@ fn bad_scenario_files_exit_nonzero_with_one_message() {
         e.contains("field `groups[0].speed`: expected [low, high]"),
         "{e}"
     );
-    let e = run_bad(&good.replace("n_com: [1, 5, 10, 15]", "n_com: [1, 5, 10, 25]"));
+    let e = run_bad(&good.replace("n_com: [1, 5, 10, 15]", "n_com: [1, 5, 10, 35]"));
     assert!(
-        e.contains("field `communication.n_com[3]`: expected 1 to 20"),
+        e.contains("field `communication.n_com[3]`: expected 1 to 30"),
         "{e}"
     );
     let e = run_bad(&good.replace("kind: car", "kind: tank"));

@@ -89,7 +89,9 @@ fn ground_truth_is_collision_free_and_goal_reaching_over_many_seeds() {
 #[test]
 fn shipped_families_match_the_paper() {
     let cc = load("crisscross");
-    assert_eq!(cc.agent_count(), 20);
+    // The paper has 20 agents; 30 is the calibration (RESULTS.md "Calibration"): with 20,
+    // random candidates collided on 17 %, far from the paper's 41 %.
+    assert_eq!(cc.agent_count(), 30);
     assert_eq!(cc.communication.n_com, vec![1, 5, 10, 15]);
     for name in ["red_light", "blind_corner"] {
         let sc = load(name);

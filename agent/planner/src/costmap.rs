@@ -7,8 +7,10 @@
 //!
 //! 1 inside obstacles and within `d_lethal` of one, falling linearly to 0 at `d_safe`, 0 beyond.
 //! Defaults d_lethal = 1.0 m (a car's half-width plus half a cell: closer is a collision from any
-//! side) and d_safe = 4.0 m (a car's half-diagonal, 2.4 m, plus half a cell and a 1.3 m margin),
-//! θ = 0.5. Lower is better, so the argsort ranks the candidates that stay clear first. The
+//! side) and d_safe = 2.0 m, θ = 0.5. d_safe was 4.0 m (a car's half-diagonal plus a margin)
+//! until a tuning run (RESULTS.md, "Planner choices") showed that it charges every candidate
+//! that passes a vehicle in the next lane (3.5 m between centres), which pushed egos out of
+//! their lane into oncoming traffic; 2.0 m had the lowest mean top-1 there. Lower is better, so the argsort ranks the candidates that stay clear first. The
 //! cost has compact support (exactly 0 beyond d_safe): that is what lets
 //! [`crate::exclusion`] recompute it in a window instead of over the whole grid.
 
@@ -39,7 +41,7 @@ impl Default for CostParams {
         Self {
             theta: 0.5,
             lethal_distance: 1.0,
-            safe_distance: 4.0,
+            safe_distance: 2.0,
             unknown_cost: 0.5,
         }
     }
@@ -242,8 +244,8 @@ mod tests {
         assert_eq!(p.cost_of_distance(-3.0), 1.0);
         assert_eq!(p.cost_of_distance(0.0), 1.0);
         assert_eq!(p.cost_of_distance(1.0), 1.0);
-        assert_eq!(p.cost_of_distance(2.5), 0.5);
-        assert_eq!(p.cost_of_distance(4.0), 0.0);
+        assert_eq!(p.cost_of_distance(1.5), 0.5);
+        assert_eq!(p.cost_of_distance(2.0), 0.0);
         assert_eq!(p.cost_of_distance(crate::distance::NO_OBSTACLE), 0.0);
         assert!(
             CostParams {

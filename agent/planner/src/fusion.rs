@@ -443,9 +443,11 @@ mod tests {
             let rank_of = |p: &Plan| p.ranking.iter().position(|&i| i == 0).unwrap();
             let (b, a) = (rank_of(&before), rank_of(&after));
             assert!(a > b && a >= 50, "{rule}: keep speed ranked {b} → {a}");
+            // Clear of the crosser: its half-length plus the ego's half-width is 3.15 m, and
+            // the cost is 0 from d_safe = 2 m off its box.
             for &i in after.top_k(5) {
                 assert!(
-                    miss(i) > 4.0,
+                    miss(i) > 3.4,
                     "{rule}: candidate {i} in the top 5 passes {} m from the crosser",
                     miss(i)
                 );

@@ -13,6 +13,7 @@
 //! produce the `mate` planner's rankings for one n_com; a test checks that this engine gives
 //! the same.
 
+use mate_agent::args::PlannerArgs;
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
@@ -57,6 +58,11 @@ pub enum Planner {
 }
 
 impl Planner {
+    /// Position in [`Planner::ALL`] (and in every instance's outcomes).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
     pub const ALL: [Planner; 7] = [
         Planner::Mate,
         Planner::PaperEq6,
@@ -130,11 +136,29 @@ impl StageSeconds {
 }
 
 /// What one planner did on one instance at one n_com.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Outcome {
     pub top1: bool,
     /// Colliding share of the top-k ([`TOP_K`]).
     pub topk: f32,
+    /// The scenario group of the vehicle the top-1 candidate hits first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partner: Option<String>,
+}
+
+impl Outcome {
+    fn of(truth: &InstanceTruth, ranking: &[u16], gt: &GroundTruth) -> Self {
+        let (top1, topk) = truth.top1_topk(ranking, TOP_K);
+        let partner = ranking
+            .first()
+            .and_then(|&i| truth.partner[i as usize])
+            .map(|id| gt.agents[id as usize].group.clone());
+        Self {
+            top1,
+            topk: topk as f32,
+            partner,
+        }
+    }
 }
 
 /// One ego at one frame, scored for every n_com at which it communicates.
@@ -267,16 +291,13 @@ impl Engine {
         scenario: Scenario,
         mut sweep: Vec<usize>,
         model: Arc<dyn ForecastModel>,
-        rule: FusionRule,
-        tolerance: Option<f32>,
+        planner: &PlannerArgs,
     ) -> Result<Self, EngineError> {
         sweep.sort_unstable();
         sweep.dedup();
         let mut vehicle_cfg =
-            VehicleConfig::from_scenario(&scenario, SelfExclusion::default(), rule);
-        if let Some(t) = tolerance {
-            vehicle_cfg.tolerance = t;
-        }
+            VehicleConfig::from_scenario(&scenario, SelfExclusion::default(), planner.fusion);
+        planner.apply(&mut vehicle_cfg);
         Ok(Self {
             scenario,
             sweep,
@@ -301,8 +322,9 @@ impl Engine {
         Ok(self.run(seed, Capture::None)?.0)
     }
 
-    /// Runs episode `seed` and captures the [`Picture`] of its first instance that has at
-    /// least one reply at the largest n_com.
+    /// Runs episode `seed` and captures a [`Picture`] at the largest n_com: the first instance
+    /// where the exchange avoided a collision the ego-only map chose, else the first instance
+    /// with at least one reply.
     pub fn episode_with_picture(
         &self,
         seed: u64,
@@ -310,7 +332,7 @@ impl Engine {
         self.run(seed, Capture::Picture)
     }
 
-    /// Only the [`Picture`] of episode `seed` (stops as soon as it has it).
+    /// Only the [`Picture`] of episode `seed` (stops at the first telling instance).
     pub fn picture(&self, seed: u64) -> Result<Option<Picture>, EngineError> {
         Ok(self.run(seed, Capture::PictureOnly)?.1)
     }
@@ -320,7 +342,9 @@ impl Engine {
         seed: u64,
         capture: Capture,
     ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
+        // `picture` is a telling instance, `fallback` the first with a reply (see below).
         let mut picture: Option<Picture> = None;
+        let mut fallback: Option<Picture> = None;
         let gt = GroundTruth::generate(&self.scenario, seed)?;
         let max_n = self.sweep.last().copied().unwrap_or(0);
         let comm = gt.communicating(max_n);
@@ -498,13 +522,10 @@ impl Engine {
                         peers.iter().filter(|p| p.rank < sizes[si]).collect();
                     replies.push(Some(heard.len() as u32));
                     let mut per_planner = Vec::with_capacity(Planner::ALL.len());
+                    let mut mate_at_largest = None;
                     for planner in Planner::ALL {
                         if planner == Planner::KeepSpeed {
-                            let (top1, topk) = truth.top1_topk(&identity, TOP_K);
-                            per_planner.push(Outcome {
-                                top1,
-                                topk: topk as f32,
-                            });
+                            per_planner.push(Outcome::of(&truth, &identity, &gt));
                             continue;
                         }
                         let mode = planner.exclusion() as usize;
@@ -523,38 +544,48 @@ impl Engine {
                         let (rule, tolerance) = planner.fusion(cfg);
                         let fused = plan(rule, rule.default_epsilon(), tolerance, &contributions)?;
                         let ranking: Vec<u16> = fused.ranking.iter().map(|&i| i as u16).collect();
-                        let (top1, topk) = truth.top1_topk(&ranking, TOP_K);
-                        per_planner.push(Outcome {
-                            top1,
-                            topk: topk as f32,
-                        });
+                        per_planner.push(Outcome::of(&truth, &ranking, &gt));
                         if planner == Planner::Mate && Some(&n) == self.sweep.last() {
                             rank_curve.add(&fused.scores, &fused.ranking, &truth);
                             if capture != Capture::None && picture.is_none() && !heard.is_empty() {
-                                let t = T_FUTURE - 1;
-                                let fc = own_state.forecast;
-                                let forecast = fc
-                                    .plane(t, Class::Ego)
-                                    .iter()
-                                    .zip(fc.plane(t, Class::Allo))
-                                    .map(|(a, b)| a.max(*b))
-                                    .collect();
-                                picture = Some(Picture {
-                                    seed,
-                                    frame: k as u32,
-                                    vehicle: vehicle as u32,
-                                    n_com: n,
-                                    replies: heard.len() as u32,
-                                    grid: *own_state.own.grid(),
-                                    t,
-                                    forecast,
-                                    cost: own_state.own.cost_map().cost(t).to_vec(),
-                                    entropy: own_state.own.entropy_map().frame(t).to_vec(),
-                                    positions: dict.positions_f32().to_vec(),
-                                    waypoints: w,
-                                    scores: fused.scores.clone(),
-                                    ranking: fused.ranking.clone(),
-                                });
+                                mate_at_largest = Some(fused);
+                            }
+                        }
+                    }
+                    // The picture: preferably an instance where the exchange avoided the
+                    // collision the ego's own map would have chosen, else the first with a reply.
+                    if let Some(fused) = mate_at_largest.take() {
+                        let top1 = |p: Planner| per_planner[p.index()].top1;
+                        let telling = !top1(Planner::Mate) && top1(Planner::EgoOnly);
+                        if telling || fallback.is_none() {
+                            let t = T_FUTURE - 1;
+                            let fc = own_state.forecast;
+                            let forecast = fc
+                                .plane(t, Class::Ego)
+                                .iter()
+                                .zip(fc.plane(t, Class::Allo))
+                                .map(|(a, b)| a.max(*b))
+                                .collect();
+                            let shot = Picture {
+                                seed,
+                                frame: k as u32,
+                                vehicle: vehicle as u32,
+                                n_com: n,
+                                replies: heard.len() as u32,
+                                grid: *own_state.own.grid(),
+                                t,
+                                forecast,
+                                cost: own_state.own.cost_map().cost(t).to_vec(),
+                                entropy: own_state.own.entropy_map().frame(t).to_vec(),
+                                positions: dict.positions_f32().to_vec(),
+                                waypoints: w,
+                                scores: fused.scores,
+                                ranking: fused.ranking,
+                            };
+                            if telling {
+                                picture = Some(shot);
+                            } else {
+                                fallback = Some(shot);
                             }
                         }
                     }
@@ -587,7 +618,7 @@ impl Engine {
             rank_curve,
             seconds,
         };
-        Ok((record, picture))
+        Ok((record, picture.or(fallback)))
     }
 }
 
@@ -641,8 +672,7 @@ groups:
     #[test]
     fn mate_matches_the_reference_run_and_ablations_are_paired() {
         let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
-        let engine =
-            Engine::new(sc.clone(), vec![3, 1], model(), FusionRule::default(), None).unwrap();
+        let engine = Engine::new(sc.clone(), vec![3, 1], model(), &PlannerArgs::default()).unwrap();
         assert_eq!(engine.sweep, vec![1, 3]);
         let seed = 7;
         let rec = engine.episode(seed).unwrap();
@@ -671,15 +701,16 @@ groups:
             // At n_com = 1 nobody answers, so exchange equals the ego alone.
             if let Some(o) = &inst.outcomes[0] {
                 assert_eq!(inst.replies[0], Some(0));
-                let ego_only = Planner::ALL
-                    .iter()
-                    .position(|&p| p == Planner::EgoOnly)
-                    .unwrap();
-                assert_eq!(o[0], o[ego_only]);
+                assert_eq!(o[0], o[Planner::EgoOnly.index()]);
             }
             // Every planner was scored on every instance it exists at.
+            // and a top-1 collision names the group it hit (the only one here).
             for o in inst.outcomes.iter().flatten() {
                 assert_eq!(o.len(), Planner::ALL.len());
+                for outcome in o {
+                    let expected = outcome.top1.then(|| "traffic".to_string());
+                    assert_eq!(outcome.partner, expected);
+                }
             }
         }
         assert!(rec.seconds.instances as usize == rec.instances.len());

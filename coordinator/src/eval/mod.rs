@@ -98,9 +98,8 @@ pub struct EvalOptions {
     /// Another seed range than the suite's (tuning runs: keep them off the suite).
     pub first_seed: Option<u64>,
     pub threads: usize,
-    /// The `mate` planner's fusion rule and rank tolerance (None: the rule's default).
-    pub rule: mate_planner::FusionRule,
-    pub tolerance: Option<f32>,
+    /// The `mate` planner's fusion rule, rank tolerance and cost (unset: the defaults).
+    pub planner: mate_agent::args::PlannerArgs,
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
@@ -140,7 +139,7 @@ pub fn evaluate(
             sc.timing.t_future,
         )?);
         let sweep = sc.communication.n_com.clone();
-        let engine = Engine::new(sc.clone(), sweep, model, opts.rule, opts.tolerance)?;
+        let engine = Engine::new(sc.clone(), sweep, model, &opts.planner)?;
         let dir = opts.out.join(&sc.name);
         let header = store::Header {
             family: sc.name.clone(),
@@ -150,6 +149,7 @@ pub fn evaluate(
             planners: engine.planners().to_vec(),
             rule: engine.config().rule,
             tolerance: engine.config().tolerance,
+            cost: engine.config().cost,
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
         let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
@@ -172,6 +172,7 @@ fn write_family(
     for (name, table) in [
         ("collisions", r.collision_table()),
         ("ablations", r.ablation_table()),
+        ("partners", r.partner_table()),
         ("forecast", r.forecast_table()),
         ("bandwidth", r.bandwidth_table()),
         ("timing", r.timing_table()),

@@ -523,6 +523,7 @@ mod tests {
                 topk: vec![0.3; p],
                 first_ego_top1: vec![0.2; p],
                 first_ego_instances: 50,
+                partners: vec![Default::default(); p],
                 random: 0.4,
                 oracle: 0.05,
                 visible_oracle: 0.15,

@@ -10,6 +10,7 @@
 use super::engine::{EpisodeRecord, Planner, RankCurve, StageSeconds};
 use mate_agent::quality::{Confusion, QualityReport};
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 /// One n_com of one family.
 #[derive(Clone, Debug, Serialize)]
@@ -25,6 +26,8 @@ pub struct Row {
     /// order only (the same ego at every n_com).
     pub first_ego_top1: Vec<f64>,
     pub first_ego_instances: u64,
+    /// Per planner: top-1 collision rate split by the scenario group of the vehicle hit.
+    pub partners: Vec<BTreeMap<String, f64>>,
     pub random: f64,
     pub oracle: f64,
     pub visible_oracle: f64,
@@ -102,6 +105,7 @@ pub fn aggregate(
             topk: vec![0.0; p],
             first_ego_top1: vec![0.0; p],
             first_ego_instances: 0,
+            partners: vec![BTreeMap::new(); p],
             random: 0.0,
             oracle: 0.0,
             visible_oracle: 0.0,
@@ -140,6 +144,9 @@ pub fn aggregate(
                 for (i, o) in outcomes.iter().enumerate().take(p) {
                     row.top1[i] += o.top1 as u64 as f64;
                     row.topk[i] += o.topk as f64;
+                    if let Some(group) = &o.partner {
+                        *row.partners[i].entry(group.clone()).or_default() += 1.0;
+                    }
                     if first {
                         row.first_ego_top1[i] += o.top1 as u64 as f64;
                     }
@@ -156,6 +163,9 @@ pub fn aggregate(
         row.visible_oracle /= n;
         row.floor /= n;
         for v in row.top1.iter_mut().chain(row.topk.iter_mut()) {
+            *v /= n;
+        }
+        for v in row.partners.iter_mut().flat_map(|m| m.values_mut()) {
             *v /= n;
         }
         let f = row.first_ego_instances.max(1) as f64;
@@ -255,6 +265,45 @@ impl FamilyResult {
             cells.extend(r.top1.iter().map(|&x| pct(x)));
             cells.extend([pct(r.oracle), pct(r.visible_oracle)]);
             t.push(cells);
+        }
+        t
+    }
+
+    /// What the top-1 collisions hit: per n_com and planner, the rate (%) split by the
+    /// scenario group of the vehicle hit first (the columns sum to top-1).
+    pub fn partner_table(&self) -> Table {
+        let shown = [
+            Planner::Mate,
+            Planner::EgoOnly,
+            Planner::PerfectForecast,
+            Planner::KeepSpeed,
+        ];
+        let groups: std::collections::BTreeSet<&String> = self
+            .rows
+            .iter()
+            .flat_map(|r| r.partners.iter().flat_map(|m| m.keys()))
+            .collect();
+        let mut head = vec![
+            "n_com".to_string(),
+            "planner".to_string(),
+            "top-1".to_string(),
+        ];
+        head.extend(groups.iter().map(|g| format!("hits {g}")));
+        let mut t = Table {
+            head,
+            rows: Vec::new(),
+        };
+        for r in &self.rows {
+            for p in shown.iter().filter(|p| self.planners.contains(p)) {
+                let i = self.planner(*p);
+                let mut cells = vec![r.n_com.to_string(), p.name().to_string(), pct(r.top1[i])];
+                cells.extend(
+                    groups
+                        .iter()
+                        .map(|g| pct(r.partners[i].get(*g).copied().unwrap_or(0.0))),
+                );
+                t.push(cells);
+            }
         }
         t
     }
@@ -400,5 +449,59 @@ impl Table {
             out.push('\n');
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::engine::{InstanceRow, Outcome};
+
+    fn outcome(partner: Option<&str>) -> Outcome {
+        Outcome {
+            top1: partner.is_some(),
+            topk: 0.0,
+            partner: partner.map(str::to_string),
+        }
+    }
+
+    #[test]
+    fn partner_table_splits_top1_by_the_group_hit() {
+        let planners = Planner::ALL.to_vec();
+        // Four instances at one n_com: mate hits the trailing car once and a crosser once.
+        let instances = [Some("trailing"), Some("crosser"), None, None]
+            .iter()
+            .enumerate()
+            .map(|(k, hit)| InstanceRow {
+                frame: k as u32,
+                vehicle: 0,
+                rank: 0,
+                random: 0.5,
+                oracle: false,
+                visible_oracle: false,
+                floor: false,
+                replies: vec![Some(0)],
+                outcomes: vec![Some(planners.iter().map(|_| outcome(*hit)).collect())],
+            })
+            .collect();
+        let rec = EpisodeRecord {
+            seed: 3,
+            instances,
+            confusion: Confusion::new(5),
+            rank_curve: RankCurve::default(),
+            seconds: StageSeconds::default(),
+        };
+        let r = aggregate("f", &[1], &planners, &[rec]);
+        let t = r.partner_table();
+        assert_eq!(
+            t.head,
+            ["n_com", "planner", "top-1", "hits crosser", "hits trailing"]
+        );
+        assert_eq!(t.rows[0], ["1", "mate", "50.0", "25.0", "25.0"]);
+        assert_eq!(
+            t.rows.len(),
+            4,
+            "mate, ego-only, perfect-forecast, keep-speed"
+        );
     }
 }

@@ -25,6 +25,8 @@ pub struct Header {
     /// The `mate` planner's fusion rule and rank tolerance.
     pub rule: mate_planner::FusionRule,
     pub tolerance: f32,
+    /// The cost of every planner (`--safe-distance`).
+    pub cost: mate_planner::CostParams,
 }
 
 pub struct Store {
@@ -156,6 +158,7 @@ mod tests {
             planners: vec![Planner::Mate],
             rule: Default::default(),
             tolerance: 0.6,
+            cost: Default::default(),
         }
     }
 
