@@ -94,6 +94,8 @@ def main():
     p.add_argument("--stop-after", type=int, metavar="K",
                    help="with --check-against: stop after K epochs (the schedule still spans --epochs)")
     args = p.parse_args()
+    if args.stop_after is not None and not args.check_against:
+        p.error("--stop-after only with --check-against (a shortened run must not export a model)")
     recorded = None
     if args.check_against:
         with open(args.check_against) as f:

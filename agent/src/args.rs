@@ -18,8 +18,20 @@ pub struct PlannerArgs {
     pub tolerance: Option<f32>,
     /// Distance from a waypoint to the nearest occupied cell at and beyond which its cost is
     /// 0, metres (the cost rises linearly to 1 at the lethal distance, 1 m). Default 2.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_safe_distance)]
     pub safe_distance: Option<f32>,
+}
+
+/// A finite distance beyond the lethal one, so that the cost ramp exists.
+fn parse_safe_distance(s: &str) -> Result<f32, String> {
+    let lethal = mate_planner::CostParams::default().lethal_distance;
+    match s.parse::<f32>() {
+        Ok(d) if d.is_finite() && d > lethal => Ok(d),
+        Ok(d) => Err(format!(
+            "{d} m: must be finite and above the lethal distance, {lethal} m"
+        )),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 impl PlannerArgs {
@@ -44,5 +56,34 @@ impl PlannerArgs {
             args.extend(["--safe-distance".to_string(), d.to_string()]);
         }
         args
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        planner: PlannerArgs,
+    }
+
+    #[test]
+    fn safe_distance_must_exceed_the_lethal_distance_and_round_trips_to_agent_args() {
+        for bad in ["0.5", "1", "NaN", "inf", "two"] {
+            let e = Cli::try_parse_from(["x", "--safe-distance", bad])
+                .err()
+                .unwrap();
+            assert!(e.to_string().contains("--safe-distance"), "{bad}: {e}");
+        }
+        let cli =
+            Cli::try_parse_from(["x", "--tolerance", "0.3", "--safe-distance", "2.5"]).unwrap();
+        let args = cli.planner.to_args();
+        let again = Cli::try_parse_from(std::iter::once("x".to_string()).chain(args)).unwrap();
+        assert_eq!(again.planner.safe_distance, Some(2.5));
+        assert_eq!(again.planner.tolerance, Some(0.3));
+        assert_eq!(again.planner.fusion, FusionRule::WaypointWeightedMean);
     }
 }

@@ -7,7 +7,8 @@
 //! - [`eval`]: `agent eval-forecast`, the forecaster scored on held-out CoBEV-Sim episodes.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
 //!   shared by the agent process and the coordinator's in-process reference run.
-//! - [`args`]: the `--fusion`/`--tolerance` arguments every planning binary shares.
+//! - [`args`]: the `--fusion`/`--tolerance`/`--safe-distance` arguments every planning binary
+//!   shares.
 //! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryable, querier, liveliness).
 
 pub mod args;

@@ -10,9 +10,10 @@
 //! side) and d_safe = 2.0 m, θ = 0.5. d_safe was 4.0 m (a car's half-diagonal plus a margin)
 //! until a tuning run (RESULTS.md, "Planner choices") showed that it charges every candidate
 //! that passes a vehicle in the next lane (3.5 m between centres), which pushed egos out of
-//! their lane into oncoming traffic; 2.0 m had the lowest mean top-1 there. Lower is better, so the argsort ranks the candidates that stay clear first. The
-//! cost has compact support (exactly 0 beyond d_safe): that is what lets
-//! [`crate::exclusion`] recompute it in a window instead of over the whole grid.
+//! their lane into oncoming traffic; 2.0 m had the lowest mean top-1 there. Lower is better,
+//! so the argsort ranks the candidates that stay clear first. The cost has compact support
+//! (exactly 0 beyond d_safe): that is what lets [`crate::exclusion`] recompute it in a window
+//! instead of over the whole grid.
 
 use crate::distance::DistanceTransform;
 use crate::error::Error;
