@@ -83,8 +83,8 @@ pub struct InstanceScore {
 /// The reference planners' cost: d_safe = 4 m, wider than the learned planner's 2 m default.
 /// With exact maps the wider margin is the stronger reference (on the suites, with 2 m the
 /// oracle collided on 3.6 / 1.7 / 6.9 % of BlindCorner / RedLight / CrissCross instances at
-/// n_com = 1, with 4 m on 1.7 / 0.4 / 5.5 %), and the reference must not move when the
-/// planner's cost is tuned.
+/// n_com = 1, with 4 m on 1.7 / 0.4 / 5.5 %; the 2 m run was an intermediate build), and the
+/// reference must not move when the planner's cost is tuned.
 pub const ORACLE_COST: CostParams = CostParams {
     theta: 0.5,
     lethal_distance: 1.0,
