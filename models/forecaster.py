@@ -7,10 +7,17 @@ Output  : [B, T_FUTURE*3, S, S] logits, channel t*3 + c for future frame t+1 and
           the softmax over each cell's 3 classes: tract 0.23 ran an in-graph softmax over the
           class axis of the 5-D view in ~50 ms, five times the whole network.
 
-The network is a small U-Net: three stride-2 stages down to S/8 with dilated convolutions
-there (a vehicle at 14 m/s moves 35 m = 70 cells in the 2.5 s horizon, so the receptive field
-must span the raster), nearest upsampling back, and a full-resolution head that also sees the
-input. About 85 M multiply-adds per frame, sized for the 5 ms budget at tract's ~25 M MAC/ms.
+Two architectures (train.py --arch):
+- "patch" (shipped): space-to-depth by 4 (a stride-4 4x4 convolution) to 24x24, a small U-Net
+  at 24x24 and 12x12 with dilated convolutions, and depth-to-space by 4 back to 96x96 (each
+  low-resolution cell predicts its 4x4 block). Every convolution then has 48 to 240 output
+  channels: tract's matrix kernels run 16 output rows at a time and pack the im2col operand
+  once per column panel, so layers with 15-16 output channels at full resolution (the U-Net's
+  head) ran at ~16 G multiply-adds/s against ~60 for 240 (`agent bench-forecast --profile`).
+- "unet" (the earlier model): three stride-2 stages to 12x12, nearest upsampling back, and a
+  full-resolution head that also sees the input.
+Both reach across the raster within the horizon (a car at 14 m/s moves 35 m = 70 cells in
+2.5 s): the receptive field spans more than 96 cells.
 """
 
 import numpy as np
@@ -29,7 +36,7 @@ def conv(cin, cout, stride=1, dilation=1):
     )
 
 
-class Forecaster(nn.Module):
+class UNetForecaster(nn.Module):
     def __init__(self, t_past=5, t_future=5, widths=(16, 32, 64), head=16):
         super().__init__()
         c1, c2, c3 = widths
@@ -51,6 +58,31 @@ class Forecaster(nn.Module):
         d1 = self.dec1(torch.cat([F.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
         full = torch.cat([F.interpolate(d1, scale_factor=2.0, mode="nearest"), x], 1)
         return self.out(self.mix(full))
+
+
+class PatchForecaster(nn.Module):
+    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4):
+        super().__init__()
+        c1, c2 = widths
+        self.t_future = t_future
+        self.stem = nn.Sequential(
+            nn.Conv2d(2 * t_past, c1, patch, stride=patch, bias=False), nn.BatchNorm2d(c1), nn.ReLU(inplace=True)
+        )
+        self.enc1 = conv(c1, c1)
+        self.enc2 = nn.Sequential(conv(c1, c2, stride=2), conv(c2, c2, dilation=2), conv(c2, c2, dilation=4))
+        self.dec1 = conv(c2 + c1, c1)
+        self.out = nn.Conv2d(c1, t_future * CLASSES * patch * patch, 3, padding=1)
+        # DepthToSpace: output channel k takes low-resolution channels k*patch^2 .. +patch^2.
+        self.to_full = nn.PixelShuffle(patch)
+
+    def forward(self, x):
+        e1 = self.enc1(self.stem(x))
+        e2 = self.enc2(e1)
+        d1 = self.dec1(torch.cat([F.interpolate(e2, scale_factor=2.0, mode="nearest"), e1], 1))
+        return self.to_full(self.out(d1))
+
+
+ARCHITECTURES = {"patch": PatchForecaster, "unet": UNetForecaster}
 
 
 def multiply_adds(net, size=96, t_past=5):

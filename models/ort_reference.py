@@ -7,7 +7,8 @@ requirements-ort.txt).
            the same inputs through tract and compares. Inputs are a realistic sample
            (--inputs X.npy from `sim-server export`) or, without it, seeded random 0/1 grids.
   bench:   python models/ort_reference.py bench --model models/forecaster.onnx [--runs N] [--input F]
-           Prints one JSON line {"median_ms": ..., "runs": N} for one thread.
+           Prints one JSON line {"median_ms": ..., "median_ms_extended": ..., "runs": N} for one
+           thread: all graph optimisations (the default), and all but the NCHWc layout transform.
 """
 
 import argparse
@@ -19,10 +20,11 @@ import numpy as np
 import onnxruntime as ort
 
 
-def session(model):
+def session(model, level="ORT_ENABLE_ALL"):
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = getattr(ort.GraphOptimizationLevel, level)
     return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
 
 
@@ -44,22 +46,32 @@ def parity(args):
         json.dump({"input": list(inputs.shape), "output": list(outputs.shape), "onnxruntime": ort.__version__}, f)
 
 
-def bench(args):
-    s = session(args.model)
+def median_ms(s, x, runs):
     name = s.get_inputs()[0].name
+    for _ in range(10):
+        s.run(None, {name: x})
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        s.run(None, {name: x})
+        times.append((time.perf_counter() - t) * 1e3)
+    return float(np.median(times))
+
+
+def bench(args):
     if args.input:
         x = np.fromfile(args.input, dtype="<f4").reshape(1, 10, 96, 96)
     else:
         rng = np.random.default_rng(0)
         x = (rng.random((1, 10, 96, 96)) < 0.05).astype(np.float32)
-    for _ in range(10):
-        s.run(None, {name: x})
-    times = []
-    for _ in range(args.runs):
-        t = time.perf_counter()
-        s.run(None, {name: x})
-        times.append((time.perf_counter() - t) * 1e3)
-    print(json.dumps({"median_ms": float(np.median(times)), "runs": args.runs, "onnxruntime": ort.__version__}))
+    # The default level (all) includes the NCHWc layout transform: direct convolution kernels
+    # on channel-blocked tensors. "Extended" stops before it and runs im2col + GEMM, as tract does.
+    print(json.dumps({
+        "median_ms": median_ms(session(args.model), x, args.runs),
+        "median_ms_extended": median_ms(session(args.model, "ORT_ENABLE_EXTENDED"), x, args.runs),
+        "runs": args.runs,
+        "onnxruntime": ort.__version__,
+    }))
 
 
 def main():

@@ -86,6 +86,8 @@ def main():
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--class-weights", type=float, nargs=3, default=[1.0, 2.0, 3.0])
     p.add_argument("--export-arg", action="append", default=[], help="extra argument for sim-server export")
+    p.add_argument("--arch", choices=sorted(fc.ARCHITECTURES), default="patch",
+                   help="network (forecaster.py): patch, shipped; unet, the earlier model")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default="models/forecaster.onnx")
     p.add_argument("--check-against", metavar="JSON",
@@ -105,7 +107,7 @@ def main():
     torch.manual_seed(0)
     np.random.seed(0)
     torch.set_num_threads(args.threads)
-    net = fc.Forecaster()
+    net = fc.ARCHITECTURES[args.arch]()
     t_future = net.t_future
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
@@ -160,6 +162,7 @@ def main():
         "torch": torch.__version__,
         "input": {"name": "bev_history", "shape": [1, 10, 96, 96]},
         "output": {"name": "occupancy_logits", "shape": [1, t_future * fc.CLASSES, 96, 96], "layout": "channel = t*3 + class", "classes": ["null", "ego", "allo"]},
+        "arch": args.arch,
         "parameters": sum(p.numel() for p in net.parameters()),
         "multiply_adds": fc.multiply_adds(net),
         "families": args.families,

@@ -129,6 +129,53 @@ impl Forecaster {
     pub fn t_future(&self) -> usize {
         self.t_future
     }
+
+    /// Time spent in each node of the optimised plan over `runs` inference runs on `input`,
+    /// most expensive first (the bench's `--profile`).
+    pub fn profile(&self, input: &[f32], runs: usize) -> Result<Vec<NodeTime>, ForecasterError> {
+        let run = |e: TractError| ForecasterError::Run(format!("{e:#}"));
+        let tensor = Tensor::from_shape(&self.input_shape, input).map_err(run)?;
+        let model = self.plan.model();
+        let mut per_node = vec![0.0f64; model.nodes().len()];
+        for _ in 0..runs.max(1) {
+            let mut state = self.plan.spawn().map_err(run)?;
+            state
+                .run_plan_with_eval(
+                    tvec!(tensor.clone().into()),
+                    |ctx, op_state, node, inputs| {
+                        let start = std::time::Instant::now();
+                        let out = tract_onnx::tract_core::plan::eval(ctx, op_state, node, inputs);
+                        per_node[node.id] += start.elapsed().as_secs_f64();
+                        out
+                    },
+                )
+                .map_err(run)?;
+            clear_upper_simd_state();
+        }
+        let mut nodes: Vec<NodeTime> = model
+            .nodes()
+            .iter()
+            .map(|node| NodeTime {
+                node: node.name.clone(),
+                op: node.op().name().to_string(),
+                ms: per_node[node.id] * 1e3 / runs.max(1) as f64,
+                info: node.op().info().unwrap_or_default().join("; "),
+            })
+            .collect();
+        nodes.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+        Ok(nodes)
+    }
+}
+
+/// One node's share of an inference run.
+#[derive(Debug, Clone)]
+pub struct NodeTime {
+    pub node: String,
+    pub op: String,
+    /// tract's description of the node; for a matrix product, its m, k, n and kernel.
+    pub info: String,
+    /// Mean milliseconds per run.
+    pub ms: f64,
 }
 
 /// tract's AVX kernels can return with the upper halves of the YMM registers dirty; every

@@ -60,6 +60,9 @@ enum Command {
         /// when not given.
         #[arg(long)]
         python: Option<PathBuf>,
+        /// Also print tract's time per node of the optimised plan (one more pass of `--runs` runs).
+        #[arg(long)]
+        profile: bool,
     },
 }
 
@@ -122,7 +125,8 @@ fn run(cli: Cli) -> Result<()> {
             scenario,
             runs,
             python,
-        } => bench_forecast(model, scenario, runs, python),
+            profile,
+        } => bench_forecast(model, scenario, runs, python, profile),
     }
 }
 
@@ -131,6 +135,7 @@ fn bench_forecast(
     scenario: PathBuf,
     runs: usize,
     python: Option<PathBuf>,
+    profile: bool,
 ) -> Result<()> {
     let sc = Scenario::load(&scenario)?;
     let grid = sc.sensors.raster.grid();
@@ -226,7 +231,30 @@ fn bench_forecast(
             .as_f64()
             .context("onnxruntime bench printed no median_ms")?;
         println!("{:<28}{:>10.2}", "onnxruntime, logits", ort_ms);
+        if let Some(extended_ms) = report["median_ms_extended"].as_f64() {
+            // onnxruntime without its NCHWc layout transform: im2col + GEMM, like tract.
+            println!("{:<28}{:>10.2}", "onnxruntime, no NCHWc", extended_ms);
+        }
         println!("tract / onnxruntime (logits) = {:.2}", logits_ms / ort_ms);
+    }
+    if profile {
+        let nodes = forecaster.profile(&input, runs)?;
+        let total: f64 = nodes.iter().map(|t| t.ms).sum();
+        let shown: Vec<_> = nodes.iter().filter(|t| t.ms >= 0.005).collect();
+        let width = shown.iter().map(|t| t.node.len()).max().unwrap_or(4) + 2;
+        println!("\ntract per node, mean over {} runs", runs.max(1));
+        println!(
+            "{:<width$}{:<18}{:>8}{:>8}",
+            "node", "operator", "ms", "share"
+        );
+        for t in shown {
+            let share = 100.0 * t.ms / total.max(f64::MIN_POSITIVE);
+            println!("{:<width$}{:<18}{:>8.3}{:>7.1}%", t.node, t.op, t.ms, share);
+            if !t.info.is_empty() {
+                println!("    {}", t.info);
+            }
+        }
+        println!("{:<width$}{:<18}{:>8.3}", "total", "", total);
     }
     Ok(())
 }

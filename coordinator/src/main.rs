@@ -7,7 +7,7 @@ use mate_agent::args::PlannerArgs;
 use mate_agent::vehicle::VehicleConfig;
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::launch::{self, LaunchConfig};
-use mate_coordinator::summary::{self, ConfigSummary, Summary};
+use mate_coordinator::summary::{self, ConfigSummary, PlannerSettings, Summary};
 use mate_coordinator::{eval, reference};
 use mate_sim::Scenario;
 use mate_wire::net::{CommonArgs, free_loopback_endpoint};
@@ -240,10 +240,10 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
     } else {
         "distributed"
     };
+    let exclusion = a.exclusion.parse().context("--exclusion")?;
+    let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, a.planner.fusion);
+    a.planner.apply(&mut vcfg);
     if a.in_process {
-        let exclusion = a.exclusion.parse().context("--exclusion")?;
-        let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, a.planner.fusion);
-        a.planner.apply(&mut vcfg);
         let model = Arc::new(Forecaster::load(
             &a.model,
             vcfg.grid,
@@ -326,6 +326,7 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
         seed,
         episodes: a.episodes,
         mode: mode.into(),
+        planner: PlannerSettings::new(&a.model, &vcfg),
         configs,
     };
     write_json(&out.join("summary.json"), &summary)?;

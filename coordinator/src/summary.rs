@@ -1,6 +1,8 @@
 //! The figures of a run, one [`ConfigSummary`] per n_com, and the table printed from them.
 
 use mate_agent::node::NodeReport;
+use mate_agent::vehicle::VehicleConfig;
+use mate_planner::{CostParams, FusionRule, SelfExclusion};
 use mate_sim::serve::ServeReport;
 use serde::{Deserialize, Serialize};
 
@@ -12,7 +14,31 @@ pub struct Summary {
     pub episodes: usize,
     /// "distributed" or "in-process".
     pub mode: String,
+    /// What every agent planned with, so a summary says which planner produced its figures.
+    pub planner: PlannerSettings,
     pub configs: Vec<ConfigSummary>,
+}
+
+/// The model and the planner settings of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlannerSettings {
+    pub model: String,
+    pub fusion: FusionRule,
+    pub tolerance: f32,
+    pub exclusion: SelfExclusion,
+    pub cost: CostParams,
+}
+
+impl PlannerSettings {
+    pub fn new(model: &std::path::Path, cfg: &VehicleConfig) -> Self {
+        Self {
+            model: model.display().to_string(),
+            fusion: cfg.rule,
+            tolerance: cfg.tolerance,
+            exclusion: cfg.exclusion,
+            cost: cfg.cost,
+        }
+    }
 }
 
 /// One n_com of the sweep. Rates are fractions of `instances`.
@@ -113,6 +139,16 @@ pub fn table(s: &Summary) -> String {
         s.seed + s.episodes.saturating_sub(1) as u64,
         s.episodes
     );
+    let p = &s.planner;
+    out.push_str(&format!(
+        "model {}, fusion {}, tolerance {}, d_safe {} m, d_lethal {} m, self-exclusion {}\n\n",
+        p.model,
+        p.fusion,
+        p.tolerance,
+        p.cost.safe_distance,
+        p.cost.lethal_distance,
+        p.exclusion.name()
+    ));
     out.push_str("| n_com | instances | top-1 | Δ top-1 vs first | top-10 | random | oracle | visible oracle | floor | replies | payload B/reply | wire tx B | wire rx B | lost | p50 ms | p99 ms |\n");
     out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let base = s.configs.first().map(|c| c.top1_collision_rate);

@@ -51,6 +51,15 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
     let dist = coordinator(&dist_dir, &model, &[]);
     let reference = coordinator(&ref_dir, &model, &["--in-process"]);
     assert_eq!(dist["scenario"], "blind_corner");
+    assert_eq!(
+        dist["planner"], reference["planner"],
+        "both modes plan alike"
+    );
+    assert_eq!(
+        dist["planner"]["cost"]["safe_distance"], 2.0,
+        "{}",
+        dist["planner"]
+    );
     let (dc, rc) = (
         dist["configs"].as_array().unwrap(),
         reference["configs"].as_array().unwrap(),

@@ -7,13 +7,22 @@
 //!   a confident cell is ~0 (exactly 0 for the oracle's one-hot maps), so ε bounds one
 //!   waypoint's weight at 1/ε = 100 times that of a waypoint at U = 1 nat.
 //! - `entropy-weighted-mean`: F_i = Σ_a Σ_k w C / Σ_a Σ_k w with w = 1 − U / ln 3 + ε,
-//!   ε = 0.01 by default: a weight in [ε, 1 + ε], so an unknown waypoint (U = ln 3) weighs ε and
-//!   a candidate nobody sees reduces to the plain mean of its costs. Scale-free: F stays in the
-//!   cost's range whatever the number of peers.
+//!   ε = 0.01 by default: a weight in [ε, 1 + ε]. Scale-free: F stays in the cost's range
+//!   whatever the number of peers.
 //! - `waypoint-weighted-mean` (the default): per waypoint k the same weighted mean over the
 //!   contributors, F_i = Σ_k (Σ_a w C / Σ_a w). A threat that one peer sees at two waypoints
 //!   keeps its weight against the contributors that know that place, instead of being averaged
 //!   with every waypoint of every contributor as in `entropy-weighted-mean`. F ∈ [0, W].
+//!
+//! Unknown waypoints in the weighted means: a contributor reports U = ln 3 (and the unknown
+//! cost, 0.5) for a waypoint outside its raster. Such a contribution counts only where no
+//! contributor knows the waypoint, and then with weight ε, so a waypoint nobody sees costs the
+//! mean of the unknown costs: unknown is not free. Where somebody knows it, the unknown
+//! contributions drop out. With weight ε everywhere, as before, every peer out of range of a
+//! candidate leaked 0.5·ε / w_ego into each of its waypoints: most where the ego's own map was
+//! least sure, so the argsort followed the ego's confidence instead of the cost. On CrissCross
+//! (peers up to the 60 m radio range, rasters of 24 m) that made plain argsort pick swerves in
+//! 82 % of instances at n_com = 5 and collide on 25 %, against 11 % for the ego's map alone.
 //!
 //! Ranking ([`rank_within`]): candidates within a tolerance of the best F are taken in dictionary
 //! order (keep speed first). With learned forecasts, most candidates of an instance differ only by
@@ -127,38 +136,48 @@ pub fn fuse<R: Borrow<Reply>>(
     }
     // Accumulate per waypoint across replies (contiguous, vectorises), reduce per candidate last.
     let mut num = vec![0f32; n * w];
-    let mut den = match rule {
-        FusionRule::SumCostOverEntropy => Vec::new(),
-        FusionRule::EntropyWeightedMean | FusionRule::WaypointWeightedMean => vec![0f32; n * w],
-    };
-    for r in replies {
-        let r = r.borrow();
-        let (c, u) = (r.cost(), r.entropy());
-        match rule {
-            FusionRule::SumCostOverEntropy => {
-                for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
-                    *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
-                }
+    if rule == FusionRule::SumCostOverEntropy {
+        for r in replies {
+            let (c, u) = (r.borrow().cost(), r.borrow().entropy());
+            for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
+                *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
             }
-            FusionRule::EntropyWeightedMean | FusionRule::WaypointWeightedMean => {
-                for (((a, d), &c), &u) in num.iter_mut().zip(den.iter_mut()).zip(c).zip(u) {
-                    let wt = 1.0 - u.clamp(0.0, MAX_ENTROPY) * (1.0 / MAX_ENTROPY) + epsilon;
-                    *a += wt * c;
-                    *d += wt;
-                }
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = num[i * w..(i + 1) * w].iter().sum();
+        }
+        return Ok(());
+    }
+    // The weighted means: contributions that know the waypoint (U < ln 3) in num/den; unknown
+    // ones (outside the contributor's raster, U = ln 3) only as their cost sum and count, used
+    // where nobody knows the waypoint (module docs).
+    let mut den = vec![0f32; n * w];
+    let mut unknown_sum = vec![0f32; n * w];
+    let mut unknown_count = vec![0f32; n * w];
+    for r in replies {
+        let (c, u) = (r.borrow().cost(), r.borrow().entropy());
+        for (k, (&c, &u)) in c.iter().zip(u).enumerate() {
+            let u = u.clamp(0.0, MAX_ENTROPY);
+            if u < MAX_ENTROPY {
+                let wt = 1.0 - u * (1.0 / MAX_ENTROPY) + epsilon;
+                num[k] += wt * c;
+                den[k] += wt;
+            } else {
+                unknown_sum[k] += c;
+                unknown_count[k] += 1.0;
             }
         }
     }
+    for k in 0..n * w {
+        if den[k] == 0.0 {
+            (num[k], den[k]) = (epsilon * unknown_sum[k], epsilon * unknown_count[k]);
+        }
+    }
     for (i, o) in out.iter_mut().enumerate() {
-        let s: f32 = num[i * w..(i + 1) * w].iter().sum();
+        let (a, d) = (&num[i * w..(i + 1) * w], &den[i * w..(i + 1) * w]);
         *o = match rule {
-            FusionRule::SumCostOverEntropy => s,
-            FusionRule::EntropyWeightedMean => s / den[i * w..(i + 1) * w].iter().sum::<f32>(),
-            FusionRule::WaypointWeightedMean => num[i * w..(i + 1) * w]
-                .iter()
-                .zip(&den[i * w..(i + 1) * w])
-                .map(|(a, d)| a / d)
-                .sum(),
+            FusionRule::WaypointWeightedMean => a.iter().zip(d).map(|(a, d)| a / d).sum(),
+            _ => a.iter().sum::<f32>() / d.iter().sum::<f32>(),
         };
     }
     Ok(())
@@ -239,6 +258,7 @@ pub fn plan<R: Borrow<Reply>>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::costmap::CostParams;
 
     fn reply(cost: &[f32], entropy: &[f32], w: usize) -> Reply {
         Reply::from_parts(cost.len() / w, w, cost.to_vec(), entropy.to_vec()).unwrap()
@@ -263,25 +283,59 @@ mod tests {
         let w = |u: f32| 1.0 - u / MAX_ENTROPY + eps;
         let m0 =
             (w(0.0) * 1.0 + w(0.5) * 0.5 + w(0.99) * 0.25) / (w(0.0) + w(0.5) + w(0.99) + w(0.2));
-        let m1 = (w(MAX_ENTROPY) * 0.2 + w(0.09) + w(0.49))
-            / (w(1.0) + w(MAX_ENTROPY) + w(0.09) + w(0.49));
+        // a's unknown waypoint (U = ln 3) drops out: b knows that waypoint.
+        let m1 = (w(0.09) + w(0.49)) / (w(1.0) + w(0.09) + w(0.49));
         assert!(
             (f[0] - m0).abs() < 1e-6 && (f[1] - m1).abs() < 1e-6,
             "{f:?} vs {m0} {m1}"
         );
-        // An unknown waypoint (U = ln 3) weighs ε.
-        assert!((w(MAX_ENTROPY) - eps).abs() < 1e-7);
 
         // Per waypoint, then summed: one contributor's confident threat at waypoint 0 of
         // candidate 1 is not diluted by the other waypoints.
         fuse(FusionRule::WaypointWeightedMean, eps, &[&a, &b], &mut f).unwrap();
         let k = |c0: f32, u0: f32, c1: f32, u1: f32| (w(u0) * c0 + w(u1) * c1) / (w(u0) + w(u1));
         let p0 = k(1.0, 0.0, 0.25, 0.99) + k(0.5, 0.5, 0.0, 0.2);
-        let p1 = k(0.0, 1.0, 1.0, 0.09) + k(0.2, MAX_ENTROPY, 1.0, 0.49);
+        let p1 = k(0.0, 1.0, 1.0, 0.09) + 1.0;
         assert!(
             (f[0] - p0).abs() < 1e-6 && (f[1] - p1).abs() < 1e-6,
             "{f:?} vs {p0} {p1}"
         );
+    }
+
+    #[test]
+    fn unknown_waypoints_count_only_where_nobody_knows_them() {
+        // One candidate × two waypoints. The ego is unsure but clear at both; a peer out of
+        // range of both reports them unknown; a second peer knows waypoint 1 is clear.
+        let unknown = CostParams::default().unknown_cost;
+        let ego = reply(&[0.0, 0.0], &[0.9, 0.9], 2);
+        let far = reply(&[unknown, unknown], &[MAX_ENTROPY, MAX_ENTROPY], 2);
+        let near = reply(&[unknown, 0.0], &[MAX_ENTROPY, 0.1], 2);
+        for rule in [
+            FusionRule::EntropyWeightedMean,
+            FusionRule::WaypointWeightedMean,
+        ] {
+            let mut alone = [0f32; 1];
+            let mut with_peers = [0f32; 1];
+            fuse(rule, 0.01, &[&ego], &mut alone).unwrap();
+            fuse(rule, 0.01, &[&ego, &far, &near], &mut with_peers).unwrap();
+            assert_eq!(alone, [0.0], "{rule}");
+            assert_eq!(
+                with_peers,
+                [0.0],
+                "{rule}: peers that do not see a waypoint add nothing"
+            );
+            // Nobody knows the waypoints: they cost the unknown cost each.
+            fuse(rule, 0.01, &[&far, &far], &mut with_peers).unwrap();
+            let expected = if rule == FusionRule::WaypointWeightedMean {
+                2.0 * unknown
+            } else {
+                unknown
+            };
+            assert!(
+                (with_peers[0] - expected).abs() < 1e-6,
+                "{rule}: {with_peers:?}"
+            );
+        }
     }
 
     #[test]
