@@ -156,16 +156,17 @@ pub fn fuse<R: Borrow<Reply>>(
     let mut unknown_count = vec![0f32; n * w];
     for r in replies {
         let (c, u) = (r.borrow().cost(), r.borrow().entropy());
-        for (k, (&c, &u)) in c.iter().zip(u).enumerate() {
+        // Branch-free, so the loop vectorises: `known` is 1 or 0.
+        let sums = num.iter_mut().zip(den.iter_mut());
+        let unknowns = unknown_sum.iter_mut().zip(unknown_count.iter_mut());
+        for (((a, d), (us, uc)), (&c, &u)) in sums.zip(unknowns).zip(c.iter().zip(u)) {
             let u = u.clamp(0.0, MAX_ENTROPY);
-            if u < MAX_ENTROPY {
-                let wt = 1.0 - u * (1.0 / MAX_ENTROPY) + epsilon;
-                num[k] += wt * c;
-                den[k] += wt;
-            } else {
-                unknown_sum[k] += c;
-                unknown_count[k] += 1.0;
-            }
+            let known = (u < MAX_ENTROPY) as u32 as f32;
+            let wt = known * (1.0 - u * (1.0 / MAX_ENTROPY) + epsilon);
+            *a += wt * c;
+            *d += wt;
+            *us += (1.0 - known) * c;
+            *uc += 1.0 - known;
         }
     }
     for k in 0..n * w {
