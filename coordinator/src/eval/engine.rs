@@ -703,8 +703,8 @@ groups:
                 assert_eq!(inst.replies[0], Some(0));
                 assert_eq!(o[0], o[Planner::EgoOnly.index()]);
             }
-            // Every planner was scored on every instance it exists at.
-            // and a top-1 collision names the group it hit (the only one here).
+            // Every planner was scored on every instance it exists at, and a top-1 collision
+            // names the group it hit (the only one here).
             for o in inst.outcomes.iter().flatten() {
                 assert_eq!(o.len(), Planner::ALL.len());
                 for outcome in o {
