@@ -2,9 +2,9 @@
 //! (which passes them on to its agents) and `coordinator eval` (for its `mate` planner).
 
 use crate::vehicle::VehicleConfig;
-use mate_planner::FusionRule;
+use mate_planner::{FusionRule, SelfExclusion};
 
-/// `--fusion`, `--tolerance` and `--safe-distance`.
+/// `--fusion`, `--tolerance`, `--safe-distance` and the footprint self-exclusion's box.
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct PlannerArgs {
     /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
@@ -12,14 +12,31 @@ pub struct PlannerArgs {
     #[arg(long, default_value = "waypoint-weighted-mean")]
     pub fusion: FusionRule,
     /// Rank tolerance: candidates whose fused cost is within this of the best are taken in
-    /// dictionary order (keep speed first). Defaults to the rule's (0.6 for
-    /// waypoint-weighted-mean, 0.2 for entropy-weighted-mean, 0 for eq. 6).
+    /// dictionary order (keep speed first). Defaults to the rule's (0.2 for the two weighted
+    /// means, 0 = plain argsort for eq. 6).
     #[arg(long)]
     pub tolerance: Option<f32>,
     /// Distance from a waypoint to the nearest occupied cell at and beyond which its cost is
     /// 0, metres (the cost rises linearly to 1 at the lethal distance, 1 m). Default 2.
     #[arg(long, value_parser = parse_safe_distance)]
     pub safe_distance: Option<f32>,
+    /// Footprint self-exclusion: growth of the cleared box on every side of the querying car,
+    /// metres. Default 1.
+    #[arg(long, value_parser = parse_growth)]
+    pub exclusion_margin: Option<f64>,
+    /// Footprint self-exclusion: further growth front and back per second of look-ahead, m/s.
+    /// Default 2.
+    #[arg(long, value_parser = parse_growth)]
+    pub exclusion_growth: Option<f64>,
+}
+
+/// A finite growth ≥ 0.
+fn parse_growth(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
+        Ok(g) => Err(format!("{g}: must be finite and at least 0")),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// A finite distance beyond the lethal one, so that the cost ramp exists.
@@ -35,7 +52,8 @@ fn parse_safe_distance(s: &str) -> Result<f32, String> {
 }
 
 impl PlannerArgs {
-    /// Sets the rule, the tolerance and the cost's safe distance of `cfg`.
+    /// Sets the rule, the tolerance, the cost's safe distance and (when the self-exclusion is
+    /// the footprint box) its growth in `cfg`.
     pub fn apply(&self, cfg: &mut VehicleConfig) {
         cfg.rule = self.fusion;
         cfg.tolerance = self
@@ -43,6 +61,10 @@ impl PlannerArgs {
             .unwrap_or_else(|| self.fusion.default_tolerance());
         if let Some(d) = self.safe_distance {
             cfg.cost.safe_distance = d;
+        }
+        if let SelfExclusion::Footprint(fx) = &mut cfg.exclusion {
+            fx.margin = self.exclusion_margin.unwrap_or(fx.margin);
+            fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
         }
     }
 
@@ -54,6 +76,12 @@ impl PlannerArgs {
         }
         if let Some(d) = self.safe_distance {
             args.extend(["--safe-distance".to_string(), d.to_string()]);
+        }
+        if let Some(m) = self.exclusion_margin {
+            args.extend(["--exclusion-margin".to_string(), m.to_string()]);
+        }
+        if let Some(g) = self.exclusion_growth {
+            args.extend(["--exclusion-growth".to_string(), g.to_string()]);
         }
         args
     }
@@ -71,19 +99,36 @@ mod tests {
     }
 
     #[test]
-    fn safe_distance_must_exceed_the_lethal_distance_and_round_trips_to_agent_args() {
+    fn planner_args_are_validated_and_round_trip_to_agent_args() {
         for bad in ["0.5", "1", "NaN", "inf", "two"] {
             let e = Cli::try_parse_from(["x", "--safe-distance", bad])
                 .err()
                 .unwrap();
             assert!(e.to_string().contains("--safe-distance"), "{bad}: {e}");
         }
-        let cli =
-            Cli::try_parse_from(["x", "--tolerance", "0.3", "--safe-distance", "2.5"]).unwrap();
+        for bad in ["-0.5", "NaN", "inf"] {
+            let arg = format!("--exclusion-margin={bad}");
+            let e = Cli::try_parse_from(["x", arg.as_str()]).err().unwrap();
+            assert!(e.to_string().contains("--exclusion-margin"), "{bad}: {e}");
+        }
+        let cli = Cli::try_parse_from([
+            "x",
+            "--tolerance",
+            "0.3",
+            "--safe-distance",
+            "2.5",
+            "--exclusion-margin",
+            "1.5",
+            "--exclusion-growth",
+            "0",
+        ])
+        .unwrap();
         let args = cli.planner.to_args();
         let again = Cli::try_parse_from(std::iter::once("x".to_string()).chain(args)).unwrap();
         assert_eq!(again.planner.safe_distance, Some(2.5));
         assert_eq!(again.planner.tolerance, Some(0.3));
+        assert_eq!(again.planner.exclusion_margin, Some(1.5));
+        assert_eq!(again.planner.exclusion_growth, Some(0.0));
         assert_eq!(again.planner.fusion, FusionRule::WaypointWeightedMean);
     }
 }

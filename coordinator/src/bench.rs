@@ -192,7 +192,7 @@ pub fn dense_answer(v: &Vehicle, q: &Query) -> Option<DenseReplyMsg> {
         pose: fs.pose.into(),
         cost: c.cost_planes().to_vec(),
         entropy: fs.served.entropy_map().data().to_vec(),
-        occupied: DenseReplyMsg::pack_bits(c.occupied_planes()),
+        occupied: DenseReplyMsg::pack_cells(c.occupied_planes()),
     })
 }
 
@@ -590,8 +590,8 @@ mod tests {
             })
             .collect();
         assert_eq!(dense, sampled);
-        // Two f32 planes per cell plus a bit: ~39× the sampled reply.
-        assert!(dense_bytes > 8 * cells + cells / 8 && dense_bytes < 8 * cells + cells / 8 + 64);
+        // Two f32 planes per cell plus two bits: ~39× the sampled reply.
+        assert!(dense_bytes > 8 * cells + cells / 4 && dense_bytes < 8 * cells + cells / 4 + 64);
         assert!(message::encode(&sampled[0]).len() < 9700);
 
         // Self-exclusion did act on the extra peer's reply: without it, that reply differs.

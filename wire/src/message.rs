@@ -81,9 +81,10 @@ pub struct ReplyMsg {
 /// peer → ego, the dense baseline of `coordinator bench-exchange --dense` (not used by runs):
 /// instead of sampling, the peer ships its whole maps of the frame and the ego samples them
 /// itself. C^{1:T⁺} and U^{1:T⁺} are [T⁺][S][S] row-major f32; `occupied` is B^{1:T⁺} in the
-/// same order, one bit per cell, least significant bit first ([`DenseReplyMsg::pack_bits`]),
-/// which the ego needs to redo the peer's self-exclusion. Postcard lays f32 out as 4 bytes and
-/// u8 as 1, so the payload is 8·T⁺·S² + T⁺·S²/8 bytes plus a header of about 40.
+/// same order, two bits per cell (another vehicle, the peer itself), four cells per byte, least
+/// significant bits first ([`DenseReplyMsg::pack_cells`]), which the ego needs to redo the
+/// peer's self-exclusion. Postcard lays f32 out as 4 bytes and u8 as 1, so the payload is
+/// 8·T⁺·S² + T⁺·S²/4 bytes plus a header of about 40.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DenseReplyMsg {
     pub peer: u32,
@@ -200,9 +201,12 @@ impl ReplyMsg {
     }
 }
 
+/// Cells of B per byte of [`DenseReplyMsg::occupied`].
+const CELLS_PER_BYTE: usize = 4;
+
 impl DenseReplyMsg {
     /// Decodes and checks that cost and entropy hold `cells` (T⁺·S·S) finite numbers each and
-    /// `occupied` exactly ⌈cells / 8⌉ bytes, its padding bits 0.
+    /// `occupied` exactly ⌈cells / 4⌉ bytes, its padding bits 0.
     pub fn decode(bytes: &[u8], cells: usize) -> Result<Self, DecodeError> {
         let r: Self = decode("dense reply", bytes)?;
         if r.cost.len() != cells || r.entropy.len() != cells {
@@ -215,17 +219,18 @@ impl DenseReplyMsg {
                 ),
             ));
         }
-        if r.occupied.len() != cells.div_ceil(8) {
+        if r.occupied.len() != cells.div_ceil(CELLS_PER_BYTE) {
             return Err(invalid(
                 "dense reply",
                 format!(
                     "{} occupancy bytes, expected {} for {cells} cells",
                     r.occupied.len(),
-                    cells.div_ceil(8)
+                    cells.div_ceil(CELLS_PER_BYTE)
                 ),
             ));
         }
-        if !cells.is_multiple_of(8) && r.occupied.last().is_some_and(|&b| b >> (cells % 8) != 0) {
+        let tail = cells % CELLS_PER_BYTE;
+        if tail != 0 && r.occupied.last().is_some_and(|&b| b >> (2 * tail) != 0) {
             return Err(invalid("dense reply", "occupancy padding bits are set"));
         }
         if !r.pose.is_finite() || r.cost.iter().chain(&r.entropy).any(|v| !v.is_finite()) {
@@ -234,22 +239,26 @@ impl DenseReplyMsg {
         Ok(r)
     }
 
-    /// One bit per cell (nonzero → 1), least significant bit first: the `occupied` layout.
-    pub fn pack_bits(cells: &[u8]) -> Vec<u8> {
+    /// The low two bits of every cell, four cells per byte, least significant first: the
+    /// `occupied` layout.
+    pub fn pack_cells(cells: &[u8]) -> Vec<u8> {
         cells
-            .chunks(8)
+            .chunks(CELLS_PER_BYTE)
             .map(|c| {
                 c.iter()
                     .enumerate()
-                    .fold(0u8, |b, (i, &v)| b | (((v != 0) as u8) << i))
+                    .fold(0u8, |b, (i, &v)| b | ((v & 3) << (2 * i)))
             })
             .collect()
     }
 
-    /// `occupied` back as one 0 / 1 byte per cell, `cells` of them.
+    /// `occupied` back as one byte (0..=3) per cell, `cells` of them.
     pub fn occupied_cells(&self, cells: usize) -> Vec<u8> {
         (0..cells)
-            .map(|i| self.occupied.get(i / 8).map_or(0, |b| (b >> (i % 8)) & 1))
+            .map(|i| {
+                let byte = self.occupied.get(i / CELLS_PER_BYTE).copied().unwrap_or(0);
+                (byte >> (2 * (i % CELLS_PER_BYTE))) & 3
+            })
             .collect()
     }
 }
@@ -305,10 +314,13 @@ mod tests {
         assert_eq!(ReplyMsg::decode(&bytes, 1200).unwrap(), reply(1200));
     }
 
+    fn cell_values(cells: usize) -> Vec<u8> {
+        (0..cells)
+            .map(|i| (i % 7 == 0) as u8 | (((i % 5 == 1) as u8) << 1))
+            .collect()
+    }
+
     fn dense(cells: usize) -> DenseReplyMsg {
-        let bits: Vec<u8> = (0..cells)
-            .map(|i| (i % 7 == 0 || i % 5 == 1) as u8)
-            .collect();
         DenseReplyMsg {
             peer: 4,
             at: FrameId {
@@ -318,7 +330,7 @@ mod tests {
             pose: Pose2::new(-3.0, 7.5, -1.25).into(),
             cost: (0..cells).map(|i| (i % 97) as f32 / 96.0).collect(),
             entropy: (0..cells).map(|i| (i % 13) as f32 / 12.0).collect(),
-            occupied: DenseReplyMsg::pack_bits(&bits),
+            occupied: DenseReplyMsg::pack_cells(&cell_values(cells)),
         }
     }
 
@@ -329,21 +341,18 @@ mod tests {
         let d = dense(cells);
         let bytes = encode(&d);
         assert!(
-            bytes.len() > 8 * cells + cells / 8 && bytes.len() < 8 * cells + cells / 8 + 64,
+            bytes.len() > 8 * cells + cells / 4 && bytes.len() < 8 * cells + cells / 4 + 64,
             "{}",
             bytes.len()
         );
         assert_eq!(DenseReplyMsg::decode(&bytes, cells).unwrap(), d);
-        let bits: Vec<u8> = (0..cells)
-            .map(|i| (i % 7 == 0 || i % 5 == 1) as u8)
-            .collect();
-        assert_eq!(d.occupied_cells(cells), bits);
-        // A cell count that is not a multiple of 8: the padding must stay 0.
+        assert_eq!(d.occupied_cells(cells), cell_values(cells));
+        // A cell count that is not a multiple of 4: the padding must stay 0.
         let odd = dense(21);
-        assert_eq!(odd.occupied.len(), 3);
+        assert_eq!(odd.occupied.len(), 6);
         assert_eq!(DenseReplyMsg::decode(&encode(&odd), 21).unwrap(), odd);
         let mut padded = odd.clone();
-        padded.occupied[2] |= 0x80;
+        padded.occupied[5] |= 0x80;
         assert!(DenseReplyMsg::decode(&encode(&padded), 21).is_err());
         // Wrong shapes, NaN, infinity, a non-finite pose and garbage are errors.
         assert!(DenseReplyMsg::decode(&bytes, cells - 1).is_err());

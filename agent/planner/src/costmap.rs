@@ -84,20 +84,29 @@ pub enum Occupancy {
     AlloOnly,
 }
 
-/// B^t for one frame into `out` (1 = occupied). NaN probabilities compare false: free in B,
-/// but their cells carry maximum entropy in U.
+/// A cell of B^t: 0 is free, any other value occupied. Bit [`OTHER`]: P_allo > θ, another
+/// vehicle. Bit [`SELF`]: P_ego > θ, the map's own vehicle (only under
+/// [`Occupancy::EgoAndAllo`]). A peer's self-exclusion clears only cells that are `OTHER` and
+/// nothing else: the peer's own predicted footprint is never the querying ego, and clearing it
+/// told an ego close behind the peer that the peer's place was free.
+pub const OTHER: u8 = 1;
+/// See [`OTHER`].
+pub const SELF: u8 = 2;
+
+/// B^t for one frame into `out` ([`OTHER`], [`SELF`]). NaN probabilities compare false: free
+/// in B, but their cells carry maximum entropy in U.
 pub fn binarize(forecast: &Forecast, t: usize, theta: f32, occupancy: Occupancy, out: &mut [u8]) {
     let allo = forecast.plane(t, Class::Allo);
     match occupancy {
         Occupancy::EgoAndAllo => {
             let ego = forecast.plane(t, Class::Ego);
             for ((o, &e), &a) in out.iter_mut().zip(ego).zip(allo) {
-                *o = (e.max(a) > theta) as u8;
+                *o = ((a > theta) as u8 * OTHER) | ((e > theta) as u8 * SELF);
             }
         }
         Occupancy::AlloOnly => {
             for (o, &a) in out.iter_mut().zip(allo) {
-                *o = (a > theta) as u8;
+                *o = (a > theta) as u8 * OTHER;
             }
         }
     }
@@ -132,7 +141,7 @@ impl CostMap {
     /// A map received whole, B and C of all T⁺ frames as [`CostMap::occupied_planes`] and
     /// [`CostMap::cost_planes`] give them (the dense baseline of `coordinator bench-exchange`).
     /// D is not part of it: [`CostMap::distance`] of such a map is NaN. Checks the lengths,
-    /// that B is 0 or 1 and that C is finite.
+    /// that B holds only the [`OTHER`] and [`SELF`] bits and that C is finite.
     pub(crate) fn from_planes(
         grid: BevGrid,
         params: CostParams,
@@ -150,9 +159,9 @@ impl CostMap {
                 s = grid.size
             )));
         }
-        if occupied.iter().any(|&b| b > 1) || cost.iter().any(|c| !c.is_finite()) {
+        if occupied.iter().any(|&b| b > OTHER | SELF) || cost.iter().any(|c| !c.is_finite()) {
             return Err(Error::InvalidCost(
-                "occupancy must be 0 or 1 and every cost finite".into(),
+                "occupancy cells may hold only the OTHER and SELF bits, and every cost must be finite".into(),
             ));
         }
         Ok(Self {
@@ -199,7 +208,7 @@ impl CostMap {
         self.occupancy
     }
 
-    /// B^t (`t` 0-based), 1 = occupied.
+    /// B^t (`t` 0-based), cells as [`OTHER`] says.
     pub fn occupied(&self, t: usize) -> &[u8] {
         let cells = self.grid.cells();
         &self.occupied[t * cells..(t + 1) * cells]
@@ -222,7 +231,7 @@ impl CostMap {
         &self.cost
     }
 
-    /// B of all T⁺ frames, [T⁺][S][S] row-major, 1 = occupied.
+    /// B of all T⁺ frames, [T⁺][S][S] row-major, cells as [`OTHER`] says.
     pub fn occupied_planes(&self) -> &[u8] {
         &self.occupied
     }
@@ -279,10 +288,11 @@ mod tests {
         let f = Forecast::new(grid, data).unwrap();
         let mut b = [0u8; 4];
         binarize(&f, 0, 0.5, Occupancy::EgoAndAllo, &mut b);
-        assert_eq!(b, [1, 1, 0, 0]);
+        assert_eq!(b, [SELF, OTHER, 0, 0]);
         binarize(&f, 0, 0.5, Occupancy::AlloOnly, &mut b);
-        assert_eq!(b, [0, 1, 0, 0]);
+        assert_eq!(b, [0, OTHER, 0, 0]);
+        // Below θ = 0.5 a cell can be both.
         binarize(&f, 0, 0.35, Occupancy::EgoAndAllo, &mut b);
-        assert_eq!(b, [1, 1, 1, 0]);
+        assert_eq!(b, [SELF, OTHER, SELF | OTHER, 0]);
     }
 }

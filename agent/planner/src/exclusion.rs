@@ -4,17 +4,24 @@
 //!
 //! - On the peer, per query and frame t (τ = t · 0.5 s): the ego is extrapolated at constant
 //!   velocity from the pose in the query, at the speed its dictionary id implies (the bin
-//!   centre), straight ahead. Cells of B^t whose centres lie in the ego's footprint grown by
-//!   `margin` on every side and by `along_growth · τ` more front and back (speed-bin and
-//!   forecast error grow with τ) are cleared, and the cost is recomputed.
+//!   centre), straight ahead. Cells of B^t that hold another vehicle ([`OTHER`] only) and whose
+//!   centres lie in the ego's footprint grown by `margin` on every side and by
+//!   `along_growth · τ` more front and back (speed-bin and forecast error grow with τ) are
+//!   cleared, and the cost is recomputed. The peer's own predicted footprint (its ego class,
+//!   [`crate::costmap::SELF`]) is never cleared: it cannot be the querying ego, and clearing it
+//!   told an ego following the peer that the peer's place was free.
 //! - On the ego itself, its own map uses [`Occupancy::AlloOnly`]: its forecast already splits
 //!   off the ego class, so nothing needs guessing.
 //!
 //! Why clear B rather than mask the sampled costs: the ego's blob also raises the cost of every
 //! cell within d_safe of it, which only a new distance field removes; and clearing cells leaves
 //! every other obstacle's cost exact. The price is that a real vehicle inside the grown box
-//! (one driving bumper to bumper with the ego) is cleared too; `margin` and `along_growth`
-//! trade that against leftovers of the ego's own blob, to be measured against the oracle.
+//! (one driving bumper to bumper with the ego, or close beside it) is cleared too; `margin`
+//! and `along_growth` trade that against leftovers of the ego's own blob. Measured: with the
+//! box of a car plus 0.5 m and 1 m/s, leftovers beside the box made plain argsort on
+//! CrissCross pick swerves and collide more with every peer added. A margin of 2 m removed
+//! that, but it also cleared crossers on a collision course; the default 1 m keeps them and
+//! leaves some leftovers, which the rank tolerance absorbs (RESULTS.md, "Planner choices").
 //!
 //! Cost: exact without a whole-grid SDF per query. cost(D) is 0 beyond d_safe, so clearing a
 //! box changes the cost only within d_safe of it, and those cells only depend on obstacles
@@ -22,9 +29,9 @@
 //! "bbox(R) + 2·⌈d_safe/res⌉ + 1 cells" gives the exact new cost of the inner window
 //! "bbox(R) + ⌈d_safe/res⌉ + 1 cells" (an overlay; only its rows get the EDT's row pass);
 //! waypoints whose 2 × 2 interpolation block lies in it read the overlay. Frames whose box holds
-//! no occupied cell cost nothing. Entropy is left as is.
+//! no other vehicle's cell cost nothing. Entropy is left as is.
 
-use crate::costmap::{CostMap, Occupancy};
+use crate::costmap::{CostMap, OTHER, Occupancy};
 use crate::distance::{DistanceTransform, Seeds};
 use crate::error::Error;
 use crate::sampling::Corner;
@@ -94,10 +101,14 @@ pub struct FootprintExclusion {
     pub length: f64,
     /// Width of the querying vehicle (default 1.8 m).
     pub width: f64,
-    /// Growth on every side, m (default one cell, 0.5 m).
+    /// Growth on every side, m (default 1.0: a peer's learned blob of the ego is wider than
+    /// the car). Wider boxes clear more of that blob but also more of a vehicle crossing the
+    /// ego's path: above ~1 m, what is left of a crosser on a collision course lies beyond
+    /// d_safe of the path and the peer's warning vanishes (the fusion test
+    /// `a_peers_reply_moves_the_ego_off_a_collision_course` fails from 1.2 m).
     pub margin: f64,
-    /// Further growth front and back per second of look-ahead, m/s (default 1.0: the speed
-    /// bin's ±0.5 m/s plus as much again for the forecast).
+    /// Further growth front and back per second of look-ahead, m/s (default 2.0: the speed
+    /// bin's ±0.5 m/s, speed changes within the horizon, and the blob's spread along the path).
     pub along_growth: f64,
 }
 
@@ -106,8 +117,10 @@ impl Default for FootprintExclusion {
         Self {
             length: 4.5,
             width: 1.8,
-            margin: 0.5,
-            along_growth: 1.0,
+            // Tuned on seeds 500,000.. (RESULTS.md, "Planner choices") with the margin capped
+            // by the collision-course test (field docs).
+            margin: 1.0,
+            along_growth: 2.0,
         }
     }
 }
@@ -238,7 +251,7 @@ impl Overlay {
             let (mut rr0, mut rr1, mut rc0, mut rc1) = (usize::MAX, 0, usize::MAX, 0);
             for r in br0..=br1 {
                 for col in bc0..=bc1 {
-                    if occupied[r * size + col] != 0 && inside(r, col) {
+                    if occupied[r * size + col] == OTHER && inside(r, col) {
                         (rr0, rr1, rc0, rc1) = (rr0.min(r), rr1.max(r), rc0.min(col), rc1.max(col));
                         patch.cleared += 1;
                     }
@@ -263,7 +276,7 @@ impl Overlay {
             for r in rr0..=rr1 {
                 for col in rc0..=rc1 {
                     let m = &mut self.mask[(r - ir0) * iw + (col - ic0)];
-                    if *m != 0 && inside(r, col) {
+                    if *m == OTHER && inside(r, col) {
                         *m = 0;
                     }
                 }
@@ -303,19 +316,47 @@ mod tests {
     use mate_wire::BevGrid;
     use mate_wire::defaults::{CLASSES, WAYPOINTS};
 
+    type Boxes = Vec<(Pose2, f64, f64)>;
+
+    fn dictionary(initial_speed: f64) -> Dictionary {
+        Dictionary::new(DictionaryParams {
+            initial_speed,
+            limits: Limits::default(),
+            substeps: 4,
+        })
+        .unwrap()
+    }
+
     /// A forecast with `allo` boxes per frame (centre pose in the grid's frame, length, width).
-    fn forecast_with(grid: BevGrid, boxes: impl Fn(usize) -> Vec<(Pose2, f64, f64)>) -> Forecast {
+    fn forecast_with(grid: BevGrid, boxes: impl Fn(usize) -> Boxes) -> Forecast {
+        forecast_of(grid, boxes, |_| Vec::new())
+    }
+
+    /// A forecast with `allo` boxes and boxes of the map's own vehicle (`ego` class, which wins
+    /// where both overlap) per frame.
+    fn forecast_of(
+        grid: BevGrid,
+        allo: impl Fn(usize) -> Boxes,
+        own: impl Fn(usize) -> Boxes,
+    ) -> Forecast {
         let cells = grid.cells();
         let mut data = vec![0f32; T_FUTURE * CLASSES * cells];
         for t in 0..T_FUTURE {
             let mut mask = vec![0u8; cells];
-            for (p, l, w) in boxes(t) {
+            for (p, l, w) in allo(t) {
                 grid.fill_box(&p, l, w, 1, &mut mask);
             }
+            for (p, l, w) in own(t) {
+                grid.fill_box(&p, l, w, 2, &mut mask);
+            }
             for i in 0..cells {
-                let allo = if mask[i] != 0 { 0.9 } else { 0.02 };
-                data[(t * CLASSES) * cells + i] = 1.0 - allo - 0.01;
-                data[(t * CLASSES + 1) * cells + i] = 0.01;
+                let (ego, allo) = match mask[i] {
+                    1 => (0.01, 0.9),
+                    2 => (0.9, 0.01),
+                    _ => (0.01, 0.02),
+                };
+                data[(t * CLASSES) * cells + i] = 1.0 - ego - allo;
+                data[(t * CLASSES + 1) * cells + i] = ego;
                 data[(t * CLASSES + 2) * cells + i] = allo;
             }
         }
@@ -341,12 +382,7 @@ mod tests {
             (18.5, Pose2::new(0.0, 0.0, 1.0), Pose2::new(-6.0, -8.0, 0.9)),
         ];
         for (v, ego, peer) in cases {
-            let dict = Dictionary::new(DictionaryParams {
-                initial_speed: v,
-                limits: Limits::default(),
-                substeps: 4,
-            })
-            .unwrap();
+            let dict = dictionary(v);
             let rel = relative_transform(&ego, &peer);
             // The peer sees the ego driving on (as allo), a crosser near its path, a parked truck.
             let f = forecast_with(grid, |t| {
@@ -388,7 +424,9 @@ mod tests {
                 let mut boxmask = vec![0u8; grid.cells()];
                 grid.fill_box(&centre, 2.0 * hl, 2.0 * hw, 1, &mut boxmask);
                 for (o, m) in b.iter_mut().zip(&boxmask) {
-                    *o &= 1 - m;
+                    if *o == crate::costmap::OTHER && *m != 0 {
+                        *o = 0;
+                    }
                 }
                 let mut d = vec![0f32; grid.cells()];
                 edt.signed(grid.size, grid.size, &b, grid.resolution as f32, &mut d);
@@ -412,12 +450,7 @@ mod tests {
     #[test]
     fn exclusion_removes_the_ego_from_its_keep_speed_candidate_only() {
         let grid = BevGrid::default();
-        let dict = Dictionary::new(DictionaryParams {
-            initial_speed: 5.5,
-            limits: Limits::default(),
-            substeps: 4,
-        })
-        .unwrap();
+        let dict = dictionary(5.5);
         let ego = Pose2::new(0.0, 0.0, 0.0);
         let peer = Pose2::new(5.0, 12.0, -0.7);
         let rel = relative_transform(&ego, &peer);
@@ -459,6 +492,40 @@ mod tests {
             SelfExclusion::default().own_occupancy(),
             Occupancy::AlloOnly
         );
+    }
+
+    #[test]
+    fn a_peer_never_clears_its_own_footprint() {
+        // The ego drives at the peer, which stands 7 m ahead in its lane: the grown box around
+        // the ego's extrapolated path covers the peer, whose own forecast holds it as `ego`.
+        let grid = BevGrid::default();
+        let dict = dictionary(5.5);
+        let ego = Pose2::new(0.0, 0.0, 0.0);
+        let peer = Pose2::new(7.0, 0.0, 0.0);
+        let rel = relative_transform(&ego, &peer);
+        let v = dict.initial_speed();
+        let ego_blob = |t: usize| {
+            let tau = (t + 1) as f64 * FRAME_DT;
+            vec![(rel.compose(&Pose2::new(v * tau, 0.0, 0.0)), 4.5, 1.8)]
+        };
+        let itself = |_| vec![(Pose2::new(0.0, 0.0, 0.0), 4.5, 1.8)];
+        let mut edt = DistanceTransform::new();
+        let mut responder = Responder::new();
+        let mut reply_to = |f: &Forecast| {
+            let maps = Maps::build(f, CostParams::default(), Occupancy::EgoAndAllo, &mut edt);
+            let mut r = Reply::new(0, 0);
+            let exclusion = SelfExclusion::default();
+            responder.reply(&dict, &ego, &peer, &maps.unwrap(), &exclusion, &mut r);
+            r
+        };
+        let with_blob = reply_to(&forecast_of(grid, ego_blob, itself));
+        let peer_only = reply_to(&forecast_of(grid, |_| Vec::new(), itself));
+        // The ego's blob is cleared, the peer is not: as if the peer had only seen itself.
+        for (i, (a, b)) in with_blob.cost().iter().zip(peer_only.cost()).enumerate() {
+            assert!((a - b).abs() < 1e-6, "waypoint {i}: {a} against {b}");
+        }
+        let keep = with_blob.cost()[..WAYPOINTS].iter().sum::<f32>();
+        assert!(keep > 5.0, "keep speed runs into the peer: {keep}");
     }
 
     #[test]

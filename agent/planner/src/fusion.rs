@@ -25,10 +25,11 @@
 //! 82 % of instances at n_com = 5 and collide on 25 %, against 11 % for the ego's map alone.
 //!
 //! Ranking ([`rank_within`]): candidates within a tolerance of the best F are taken in dictionary
-//! order (keep speed first). With learned forecasts, most candidates of an instance differ only by
-//! small residues (edges of peers' blobs, far-range guesses); plain argsort lets that noise pick
-//! hard manoeuvres over keeping speed. Tolerance 0 is the paper's plain argsort. The measured
-//! effect of each rule and tolerance is in RESULTS.md.
+//! order (keep speed first). Tolerance 0 is the paper's plain argsort. Peers' replies still
+//! hold leftovers of the querying ego's own learned blob beside the self-exclusion box
+//! ([`crate::exclusion`]); on near-free candidates that residue would decide a plain argsort
+//! and pick hard manoeuvres over keeping speed. A tolerance of a fifth of one waypoint's full
+//! cost is enough to absorb it (tuning in RESULTS.md, "Planner choices").
 //!
 //! U is clamped to [0, ln 3] before use. A NaN sample makes its candidate's F NaN, and the
 //! ranking puts NaN after every number, so it never ranks first; [`crate::sampling::Reply::from_parts`]
@@ -75,8 +76,11 @@ impl FusionRule {
             // The paper's argsort as written.
             Self::SumCostOverEntropy => 0.0,
             // Chosen on tuning seeds 500,000.. (RESULTS.md "Planner choices"), never the suite.
+            // Not re-tuned since the self-exclusion changed.
             Self::EntropyWeightedMean => 0.2,
-            Self::WaypointWeightedMean => 0.6,
+            // Re-tuned with the wider self-exclusion box (0.6 before): 0.1 had the lowest
+            // mean top-1 and 0 collapses on CrissCross; 0.2 keeps a step from that edge.
+            Self::WaypointWeightedMean => 0.2,
         }
     }
 
@@ -497,7 +501,11 @@ mod tests {
             let after = plan(rule, eps, 0.0, &[&own_reply, &warning]).unwrap();
             let rank_of = |p: &Plan| p.ranking.iter().position(|&i| i == 0).unwrap();
             let (b, a) = (rank_of(&before), rank_of(&after));
-            assert!(a > b && a >= 50, "{rule}: keep speed ranked {b} → {a}");
+            // Keep speed ends in the bottom 30 of 80. Under eq. 6 it starts there without the
+            // warning (its far waypoints are off both rasters, which eq. 6 charges), so only
+            // the means must move it down.
+            assert!(a >= 50, "{rule}: keep speed ranked {b} → {a}");
+            assert!(a > b || b >= 50, "{rule}: keep speed ranked {b} → {a}");
             // Clear of the crosser: its half-length plus the ego's half-width is 3.15 m, and
             // the cost is 0 from d_safe = 2 m off its box.
             for &i in after.top_k(5) {

@@ -599,9 +599,9 @@ mod tests {
         assert!(bad(b[1..].to_vec(), cost.clone(), u.clone()));
         assert!(bad(b.clone(), cost[1..].to_vec(), u.clone()));
         assert!(bad(b.clone(), cost.clone(), u[1..].to_vec()));
-        let mut two = b.clone();
-        two[5] = 2;
-        assert!(bad(two, cost.clone(), u.clone()));
+        let mut four = b.clone();
+        four[5] = 4;
+        assert!(bad(four, cost.clone(), u.clone()));
         let mut nan = u.clone();
         nan[9] = f32::NAN;
         assert!(bad(b.clone(), cost.clone(), nan));

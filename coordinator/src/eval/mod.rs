@@ -150,6 +150,7 @@ pub fn evaluate(
             rule: engine.config().rule,
             tolerance: engine.config().tolerance,
             cost: engine.config().cost,
+            exclusion: engine.config().exclusion,
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
         let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;

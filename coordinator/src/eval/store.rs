@@ -2,7 +2,8 @@
 //! then one [`EpisodeRecord`] per line, appended and flushed as each episode finishes. A run
 //! that dies loses at most the episodes in flight; a restart reads what is there (dropping a
 //! torn last line) and runs only the rest. A header that does not match the current model,
-//! scenario file or sweep is an error rather than a silent mix of two configurations.
+//! scenario file, sweep or planner settings is an error rather than a silent mix of two
+//! configurations.
 
 use super::engine::{EpisodeRecord, Planner};
 use anyhow::{Context, Result, bail};
@@ -27,6 +28,8 @@ pub struct Header {
     pub tolerance: f32,
     /// The cost of every planner (`--safe-distance`).
     pub cost: mate_planner::CostParams,
+    /// The peers' self-exclusion of every planner but `no-exclusion`.
+    pub exclusion: mate_planner::SelfExclusion,
 }
 
 pub struct Store {
@@ -159,6 +162,7 @@ mod tests {
             rule: Default::default(),
             tolerance: 0.6,
             cost: Default::default(),
+            exclusion: Default::default(),
         }
     }
 
