@@ -4,7 +4,8 @@
 use crate::vehicle::VehicleConfig;
 use mate_planner::{FusionRule, SelfExclusion};
 
-/// `--fusion`, `--tolerance`, `--safe-distance` and the footprint self-exclusion's box.
+/// `--fusion`, `--tolerance`, the cost's `--safe-distance` and `--footprint-offset`, and the
+/// footprint self-exclusion's box.
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct PlannerArgs {
     /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
@@ -20,18 +21,23 @@ pub struct PlannerArgs {
     /// 0, metres (the cost rises linearly to 1 at the lethal distance, 1 m). Default 2.
     #[arg(long, value_parser = parse_safe_distance)]
     pub safe_distance: Option<f32>,
+    /// The cost is also sampled this far ahead of and behind each waypoint along its heading
+    /// (the car's front and rear), and the waypoint costs the largest of the three, metres.
+    /// 0 samples the centre only, as the paper does. Default 0.
+    #[arg(long, value_parser = parse_non_negative)]
+    pub footprint_offset: Option<f64>,
     /// Footprint self-exclusion: growth of the cleared box on every side of the querying car,
     /// metres. Default 1.
-    #[arg(long, value_parser = parse_growth)]
+    #[arg(long, value_parser = parse_non_negative)]
     pub exclusion_margin: Option<f64>,
     /// Footprint self-exclusion: further growth front and back per second of look-ahead, m/s.
     /// Default 2.
-    #[arg(long, value_parser = parse_growth)]
+    #[arg(long, value_parser = parse_non_negative)]
     pub exclusion_growth: Option<f64>,
 }
 
-/// A finite growth ≥ 0.
-fn parse_growth(s: &str) -> Result<f64, String> {
+/// A finite length or growth ≥ 0.
+fn parse_non_negative(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
         Ok(g) => Err(format!("{g}: must be finite and at least 0")),
@@ -62,6 +68,9 @@ impl PlannerArgs {
         if let Some(d) = self.safe_distance {
             cfg.cost.safe_distance = d;
         }
+        if let Some(o) = self.footprint_offset {
+            cfg.cost.footprint_offset = o as f32;
+        }
         if let SelfExclusion::Footprint(fx) = &mut cfg.exclusion {
             fx.margin = self.exclusion_margin.unwrap_or(fx.margin);
             fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
@@ -76,6 +85,9 @@ impl PlannerArgs {
         }
         if let Some(d) = self.safe_distance {
             args.extend(["--safe-distance".to_string(), d.to_string()]);
+        }
+        if let Some(o) = self.footprint_offset {
+            args.extend(["--footprint-offset".to_string(), o.to_string()]);
         }
         if let Some(m) = self.exclusion_margin {
             args.extend(["--exclusion-margin".to_string(), m.to_string()]);
@@ -121,6 +133,8 @@ mod tests {
             "1.5",
             "--exclusion-growth",
             "0",
+            "--footprint-offset",
+            "1.5",
         ])
         .unwrap();
         let args = cli.planner.to_args();
@@ -129,6 +143,7 @@ mod tests {
         assert_eq!(again.planner.tolerance, Some(0.3));
         assert_eq!(again.planner.exclusion_margin, Some(1.5));
         assert_eq!(again.planner.exclusion_growth, Some(0.0));
+        assert_eq!(again.planner.footprint_offset, Some(1.5));
         assert_eq!(again.planner.fusion, FusionRule::WaypointWeightedMean);
     }
 }

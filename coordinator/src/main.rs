@@ -85,6 +85,13 @@ struct EvalArgs {
     /// The `mate` planner's fusion rule, rank tolerance and cost.
     #[command(flatten)]
     planner: PlannerArgs,
+    /// The reference oracles' d_safe, metres (default: mate_sim::scoring::ORACLE_COST's). For
+    /// checking how strong the reference is with another cost; the tables are for the default.
+    #[arg(long)]
+    oracle_safe_distance: Option<f32>,
+    /// The reference oracles' footprint offset, metres (default: ORACLE_COST's).
+    #[arg(long)]
+    oracle_footprint_offset: Option<f32>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -335,6 +342,16 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--oracle-safe-distance` and `--oracle-footprint-offset` over ORACLE_COST.
+fn oracle_cost(a: &EvalArgs) -> Result<mate_planner::CostParams> {
+    let mut cost = mate_sim::scoring::ORACLE_COST;
+    cost.safe_distance = a.oracle_safe_distance.unwrap_or(cost.safe_distance);
+    cost.footprint_offset = a.oracle_footprint_offset.unwrap_or(cost.footprint_offset);
+    cost.validate()
+        .context("--oracle-safe-distance / --oracle-footprint-offset")?;
+    Ok(cost)
+}
+
 fn eval_cmd(a: EvalArgs) -> Result<()> {
     let mut scenarios = Vec::new();
     for p in &a.paths {
@@ -364,6 +381,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         first_seed: a.first_seed,
         threads: a.threads,
         planner: a.planner.clone(),
+        oracle_cost: oracle_cost(&a)?,
     };
     let started = Instant::now();
     let results = eval::evaluate(&opts, &mut |l| eprintln!("{l}"))?;

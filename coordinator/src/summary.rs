@@ -141,12 +141,13 @@ pub fn table(s: &Summary) -> String {
     );
     let p = &s.planner;
     out.push_str(&format!(
-        "model {}, fusion {}, tolerance {}, d_safe {} m, d_lethal {} m, self-exclusion {}\n\n",
+        "model {}, fusion {}, tolerance {}, d_safe {} m, d_lethal {} m, footprint offset {} m, self-exclusion {}\n\n",
         p.model,
         p.fusion,
         p.tolerance,
         p.cost.safe_distance,
         p.cost.lethal_distance,
+        p.cost.footprint_offset,
         p.exclusion.name()
     ));
     out.push_str("| n_com | instances | top-1 | Δ top-1 vs first | top-10 | random | oracle | visible oracle | floor | replies | payload B/reply | wire tx B | wire rx B | lost | p50 ms | p99 ms |\n");

@@ -80,16 +80,19 @@ pub struct InstanceScore {
     pub floor: bool,
 }
 
-/// The reference planners' cost: d_safe = 4 m, wider than the learned planner's 2 m default.
-/// With exact maps the wider margin is the stronger reference (on the suites, with 2 m the
-/// oracle collided on 3.6 / 1.7 / 6.9 % of BlindCorner / RedLight / CrissCross instances at
-/// n_com = 1, with 4 m on 1.7 / 0.4 / 5.5 %; the 2 m run was an intermediate build), and the
-/// reference must not move when the planner's cost is tuned.
+/// The reference planners' cost: the footprint cost (1.5 m circles, as the planner's) with
+/// d_safe = 1.25 m. With exact maps a tight margin is the stronger reference. On the tuning
+/// seeds (`coordinator eval --oracle-safe-distance D --oracle-footprint-offset O`, RESULTS.md
+/// "Planner choices") the oracle's mean top-1 over the 12 sweep points was 2.74 % for the
+/// earlier centre-only d_safe = 4 m, 2.68 with the footprint at 4 m, and 2.13 / 1.82 / 1.96 /
+/// 2.04 at d_safe 1.1 / 1.25 / 1.5 / 2 m. With the centre-only oracle the learned planner beat
+/// it on RedLight, so it was no bound. It is a constant: tuning the planner cannot move it.
 pub const ORACLE_COST: CostParams = CostParams {
     theta: 0.5,
     lethal_distance: 1.0,
-    safe_distance: 4.0,
+    safe_distance: 1.25,
     unknown_cost: 0.5,
+    footprint_offset: 1.5,
 };
 
 /// Scores rankings against the ground truth. Holds the dictionary set every agent holds.
@@ -101,11 +104,23 @@ pub struct Scorer {
 
 impl Scorer {
     pub fn new() -> Result<Self, ScoreError> {
+        Self::with_oracle_cost(ORACLE_COST)
+    }
+
+    /// A scorer whose oracles plan with `params` instead of [`ORACLE_COST`] (`coordinator
+    /// eval --oracle-…`: how strong the reference is for other costs).
+    pub fn with_oracle_cost(params: CostParams) -> Result<Self, ScoreError> {
+        params.validate()?;
         Ok(Self {
             set: DictionarySet::new(DictionarySetParams::default())?,
-            params: ORACLE_COST,
+            params,
             rule: FusionRule::SumCostOverEntropy,
         })
+    }
+
+    /// The cost the oracles plan with.
+    pub fn oracle_cost(&self) -> CostParams {
+        self.params
     }
 
     /// Scores `ranking` (best first) of ego `agent` at `frame`, planned with dictionary `id`;

@@ -13,7 +13,8 @@
 //! their lane into oncoming traffic; 2.0 m had the lowest mean top-1 there. Lower is better,
 //! so the argsort ranks the candidates that stay clear first. The cost has compact support
 //! (exactly 0 beyond d_safe): that is what lets [`crate::exclusion`] recompute it in a window
-//! instead of over the whole grid.
+//! instead of over the whole grid. Distances are to the car's footprint circles, not only its
+//! centre: [`CostParams::footprint_offset`] and [`crate::sampling`].
 
 use crate::distance::DistanceTransform;
 use crate::error::Error;
@@ -35,6 +36,10 @@ pub struct CostParams {
     /// Cost reported for a waypoint outside the raster (its entropy is ln 3). Not 0: unknown
     /// is not free. 0.5 is halfway between free and occupied.
     pub unknown_cost: f32,
+    /// Metres ahead of and behind a waypoint, along its heading, where the cost is sampled
+    /// too; the waypoint costs the largest of the three ([`crate::sampling`]). 0 samples the
+    /// centre only, as the paper does.
+    pub footprint_offset: f32,
 }
 
 impl Default for CostParams {
@@ -44,6 +49,7 @@ impl Default for CostParams {
             lethal_distance: 1.0,
             safe_distance: 2.0,
             unknown_cost: 0.5,
+            footprint_offset: 1.5,
         }
     }
 }
@@ -54,12 +60,14 @@ impl CostParams {
             && self.lethal_distance >= 0.0
             && self.safe_distance > self.lethal_distance
             && self.safe_distance.is_finite()
-            && self.unknown_cost.is_finite();
+            && self.unknown_cost.is_finite()
+            && self.footprint_offset.is_finite()
+            && self.footprint_offset >= 0.0;
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidCost(format!(
-                "need finite theta, 0 ≤ lethal_distance < safe_distance and a finite unknown_cost; got {self:?}"
+                "need finite theta, 0 ≤ lethal_distance < safe_distance, a finite unknown_cost and a finite footprint_offset ≥ 0; got {self:?}"
             )))
         }
     }

@@ -262,6 +262,8 @@ pub struct Dictionary {
     waypoints: Vec<Waypoint>,
     /// Positions as f32 for the sampling loop.
     xy: Vec<[f32; 2]>,
+    /// Heading directions (cos θ, sin θ) as f32, for the footprint's sample points.
+    heading: Vec<[f32; 2]>,
 }
 
 impl Dictionary {
@@ -312,12 +314,17 @@ impl Dictionary {
             .iter()
             .map(|p| [p.pose.x as f32, p.pose.y as f32])
             .collect();
+        let heading = waypoints
+            .iter()
+            .map(|p| [p.pose.theta.cos() as f32, p.pose.theta.sin() as f32])
+            .collect();
         Ok(Self {
             id: params.id(),
             params,
             maneuvers,
             waypoints,
             xy,
+            heading,
         })
     }
 
@@ -366,6 +373,11 @@ impl Dictionary {
     /// Ego-frame positions as f32, candidate-major (the sampler's input).
     pub fn positions_f32(&self) -> &[[f32; 2]] {
         &self.xy
+    }
+
+    /// Ego-frame heading directions (cos θ, sin θ) as f32, candidate-major.
+    pub fn headings_f32(&self) -> &[[f32; 2]] {
+        &self.heading
     }
 }
 

@@ -8,6 +8,13 @@
 //! −½ ≤ row, col < S − ½ (in the outer half cell it takes the edge value); anywhere else it is
 //! unknown: cost = [`CostParams::unknown_cost`], entropy = ln 3, never free space.
 //!
+//! The footprint cost: a waypoint's cost is the largest of C at its centre and at the points
+//! [`CostParams::footprint_offset`] (1.5 m) ahead and behind it along its heading, three
+//! circles that cover a 4.5 m car. The centre alone is 2.25 m behind the front bumper, so with
+//! d_safe = 2 m it saw a car directly ahead only on contact, while a car in the next lane is as
+//! far from all three points as from the centre. Its entropy is the centre's: what the peer
+//! knows of the place. The reply keeps its size.
+//!
 //! The reply is `cost[N·W]` and `entropy[N·W]`, candidate-major (i·W + k): the 2400 floats of
 //! the paper's bandwidth section.
 
@@ -112,6 +119,30 @@ impl Maps {
             ),
             None => (self.cost.params().unknown_cost, MAX_ENTROPY),
         }
+    }
+
+    /// (C, U) of a waypoint at `pose` of this map's frame in frame `t`: unknown when its
+    /// centre is off the raster, else U at the centre and C the largest over the centre and
+    /// the points [`CostParams::footprint_offset`] ahead and behind it that lie on the raster.
+    /// The reference for [`Responder::reply`] without self-exclusion.
+    pub fn sample_waypoint(&self, t: usize, pose: &Pose2) -> (f32, f32) {
+        let (mut cost, entropy) = self.sample(t, pose.x, pose.y);
+        let offset = self.cost.params().footprint_offset as f64;
+        if self.on_raster(pose.x, pose.y) && offset > 0.0 {
+            for s in [1.0, -1.0] {
+                let end = pose.compose(&Pose2::new(s * offset, 0.0, 0.0));
+                if self.on_raster(end.x, end.y) {
+                    cost = cost.max(self.sample(t, end.x, end.y).0);
+                }
+            }
+        }
+        (cost, entropy)
+    }
+
+    fn on_raster(&self, x: f64, y: f64) -> bool {
+        let g = self.grid();
+        let (u, v) = g.continuous_index(x, y);
+        Corner::of(u as f32, v as f32, g.size).is_some()
     }
 }
 
@@ -315,12 +346,15 @@ pub(crate) fn sample_into(
     let grid = *maps.grid();
     let size = grid.size;
     let a = Affine::new(&grid, rel);
-    let unknown = maps.cost_map().params().unknown_cost;
+    let params = maps.cost_map().params();
+    let (unknown, offset) = (params.unknown_cost, params.footprint_offset);
     let frames: [usize; WAYPOINTS] = std::array::from_fn(waypoint_frame);
     let xy = dict.positions_f32();
+    let heading = dict.headings_f32();
     let (cost_out, entropy_out) = (&mut out.cost, &mut out.entropy);
-    for (((chunk, c_out), u_out), _) in xy
+    for ((((chunk, dirs), c_out), u_out), _) in xy
         .chunks_exact(WAYPOINTS)
+        .zip(heading.chunks_exact(WAYPOINTS))
         .zip(cost_out.chunks_exact_mut(WAYPOINTS))
         .zip(entropy_out.chunks_exact_mut(WAYPOINTS))
         .zip(0..n)
@@ -330,17 +364,30 @@ pub(crate) fn sample_into(
             let u = a.u0 + a.ux * x + a.uy * y;
             let v = a.v0 + a.vx * x + a.vy * y;
             let t = frames[k];
+            let cost_at = |corner: &Corner| match overlay.and_then(|o| o.sample(t, corner)) {
+                Some(c) => c,
+                None => corner.bilinear(maps.cost.cost(t), size),
+            };
             match Corner::of(u, v, size) {
                 None => {
                     c_out[k] = unknown;
                     u_out[k] = MAX_ENTROPY;
                 }
                 Some(corner) => {
-                    let patched = overlay.and_then(|o| o.sample(t, &corner));
-                    c_out[k] = match patched {
-                        Some(c) => c,
-                        None => corner.bilinear(maps.cost.cost(t), size),
-                    };
+                    let mut cost = cost_at(&corner);
+                    if offset > 0.0 {
+                        // The footprint's front and rear points, ± offset along the heading;
+                        // one that falls off the raster adds nothing.
+                        let [cx, sy] = dirs[k];
+                        let du = offset * (a.ux * cx + a.uy * sy);
+                        let dv = offset * (a.vx * cx + a.vy * sy);
+                        for s in [1.0f32, -1.0] {
+                            if let Some(end) = Corner::of(u + s * du, v + s * dv, size) {
+                                cost = cost.max(cost_at(&end));
+                            }
+                        }
+                    }
+                    c_out[k] = cost;
                     u_out[k] = corner.bilinear(maps.entropy.frame(t), size);
                 }
             }
@@ -399,6 +446,7 @@ impl Responder {
 mod tests {
     use super::*;
     use crate::dictionary::{DictionaryParams, Limits};
+    use mate_wire::Class;
     use mate_wire::defaults::T_FUTURE;
     use mate_wire::pose::wrap_angle;
 
@@ -432,7 +480,11 @@ mod tests {
 
     /// Maps whose frame-t cost and entropy at cell i are known closed forms.
     fn ramp_maps(grid: BevGrid) -> Maps {
-        let mut m = Maps::new(grid, CostParams::default(), Occupancy::EgoAndAllo).unwrap();
+        ramp_maps_with(grid, CostParams::default())
+    }
+
+    fn ramp_maps_with(grid: BevGrid, params: CostParams) -> Maps {
+        let mut m = Maps::new(grid, params, Occupancy::EgoAndAllo).unwrap();
         let cells = grid.cells();
         for t in 0..T_FUTURE {
             for i in 0..cells {
@@ -494,7 +546,6 @@ mod tests {
     #[test]
     fn reply_equals_pointwise_sampling_of_transformed_waypoints() {
         let grid = BevGrid::default();
-        let m = ramp_maps(grid);
         let dict = Dictionary::new(DictionaryParams {
             initial_speed: 8.5,
             limits: Limits::default(),
@@ -503,33 +554,84 @@ mod tests {
         .unwrap();
         let ego = Pose2::new(100.0, 50.0, 0.4);
         let mut reply = Reply::new(0, 0);
-        let mut seen_unknown = false;
-        for peer in [
-            Pose2::new(110.0, 58.0, -1.1),
-            ego,
-            Pose2::new(90.0, 40.0, 2.8),
-        ] {
-            sample_reply(&dict, &ego, &peer, &m, &mut reply);
-            assert_eq!((reply.candidates(), reply.waypoints()), (80, 15));
-            let rel = relative_transform(&ego, &peer);
-            for i in 0..dict.candidates() {
-                for k in 0..WAYPOINTS {
-                    let p = rel.compose(&dict.waypoint(i, k).pose);
-                    let (c, u) = m.sample(waypoint_frame(k), p.x, p.y);
-                    let (gc, gu) = (
-                        reply.cost()[i * WAYPOINTS + k],
-                        reply.entropy()[i * WAYPOINTS + k],
-                    );
-                    // f32 transform vs f64: equal up to a few 1e-5 cells of position.
-                    assert!(
-                        (gc - c).abs() < 1e-4 && (gu - u).abs() < 1e-3,
-                        "i {i} k {k}: {gc} {c} {gu} {u}"
-                    );
-                    seen_unknown |= u == MAX_ENTROPY && c == CostParams::default().unknown_cost;
+        for footprint_offset in [0.0, 1.5] {
+            let m = ramp_maps_with(
+                grid,
+                CostParams {
+                    footprint_offset,
+                    ..Default::default()
+                },
+            );
+            let (mut seen_unknown, mut seen_end_higher) = (false, false);
+            for peer in [
+                Pose2::new(110.0, 58.0, -1.1),
+                ego,
+                Pose2::new(90.0, 40.0, 2.8),
+            ] {
+                sample_reply(&dict, &ego, &peer, &m, &mut reply);
+                assert_eq!((reply.candidates(), reply.waypoints()), (80, 15));
+                let rel = relative_transform(&ego, &peer);
+                for i in 0..dict.candidates() {
+                    for k in 0..WAYPOINTS {
+                        let t = waypoint_frame(k);
+                        let p = rel.compose(&dict.waypoint(i, k).pose);
+                        let (c, u) = m.sample_waypoint(t, &p);
+                        let (gc, gu) = (
+                            reply.cost()[i * WAYPOINTS + k],
+                            reply.entropy()[i * WAYPOINTS + k],
+                        );
+                        // f32 transform vs f64: equal up to a few 1e-5 cells of position.
+                        assert!(
+                            (gc - c).abs() < 1e-4 && (gu - u).abs() < 1e-3,
+                            "offset {footprint_offset} i {i} k {k}: {gc} {c} {gu} {u}"
+                        );
+                        seen_unknown |= u == MAX_ENTROPY && c == CostParams::default().unknown_cost;
+                        seen_end_higher |= c > m.sample(t, p.x, p.y).0 + 1e-3;
+                    }
                 }
             }
+            assert!(seen_unknown, "fast candidates leave a peer's raster");
+            // The ramp rises along rows and columns: with an offset some end point costs more.
+            assert_eq!(seen_end_higher, footprint_offset > 0.0);
         }
-        assert!(seen_unknown, "fast candidates leave a peer's raster");
+    }
+
+    #[test]
+    fn the_footprint_cost_sees_a_car_ahead_and_still_ignores_the_next_lane() {
+        let grid = BevGrid::default();
+        // The ego at the origin heading +x, 4.5 m long: a car 0.5 m beyond its front bumper,
+        // and a car beside it in the next lane, 3.5 m between centres.
+        let cost_of = |other: Pose2, footprint_offset: f32| {
+            let mut labels = vec![0u8; T_FUTURE * grid.cells()];
+            for frame in labels.chunks_exact_mut(grid.cells()) {
+                grid.fill_box(&other, 4.5, 1.8, Class::Allo as u8, frame);
+            }
+            let params = CostParams {
+                footprint_offset,
+                ..Default::default()
+            };
+            let forecast = Forecast::from_labels(grid, &labels).unwrap();
+            let m = Maps::build(
+                &forecast,
+                params,
+                Occupancy::AlloOnly,
+                &mut DistanceTransform::new(),
+            )
+            .unwrap();
+            m.sample_waypoint(0, &Pose2::default()).0
+        };
+        let (ahead, beside) = (Pose2::new(5.0, 0.0, 0.0), Pose2::new(0.0, 3.5, 0.0));
+        assert_eq!(
+            cost_of(ahead, 0.0),
+            0.0,
+            "the centre is 2.75 m from its rear"
+        );
+        assert!(
+            cost_of(ahead, 1.5) > 0.5,
+            "the front point is 1.25 m from it"
+        );
+        assert_eq!(cost_of(beside, 0.0), 0.0);
+        assert_eq!(cost_of(beside, 1.5), 0.0);
     }
 
     #[test]

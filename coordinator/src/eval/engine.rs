@@ -20,8 +20,8 @@ use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
-    DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply, Responder,
-    SelfExclusion,
+    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply,
+    Responder, SelfExclusion,
 };
 use mate_sim::scoring::{InstanceTruth, Scorer, TOP_K, observation_message};
 use mate_sim::segmentation::future_segmentation_of;
@@ -292,6 +292,7 @@ impl Engine {
         mut sweep: Vec<usize>,
         model: Arc<dyn ForecastModel>,
         planner: &PlannerArgs,
+        oracle_cost: CostParams,
     ) -> Result<Self, EngineError> {
         sweep.sort_unstable();
         sweep.dedup();
@@ -304,8 +305,13 @@ impl Engine {
             model,
             vehicle_cfg,
             set: Arc::new(DictionarySet::new(Default::default())?),
-            scorer: Scorer::new()?,
+            scorer: Scorer::with_oracle_cost(oracle_cost)?,
         })
+    }
+
+    /// The cost the reference oracles plan with.
+    pub fn oracle_cost(&self) -> CostParams {
+        self.scorer.oracle_cost()
     }
 
     /// The runtime configuration the `mate` planner runs with.
@@ -634,6 +640,7 @@ enum Capture {
 mod tests {
     use super::*;
     use mate_agent::forecaster::ForecasterError;
+    use mate_sim::scoring::ORACLE_COST;
     use mate_wire::{BevGrid, Class};
 
     /// A forecaster that always sees one car 8 m ahead and 2 m left: cheap and deterministic,
@@ -672,7 +679,14 @@ groups:
     #[test]
     fn mate_matches_the_reference_run_and_ablations_are_paired() {
         let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
-        let engine = Engine::new(sc.clone(), vec![3, 1], model(), &PlannerArgs::default()).unwrap();
+        let engine = Engine::new(
+            sc.clone(),
+            vec![3, 1],
+            model(),
+            &PlannerArgs::default(),
+            ORACLE_COST,
+        )
+        .unwrap();
         assert_eq!(engine.sweep, vec![1, 3]);
         let seed = 7;
         let rec = engine.episode(seed).unwrap();

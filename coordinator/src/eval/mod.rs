@@ -100,6 +100,8 @@ pub struct EvalOptions {
     pub threads: usize,
     /// The `mate` planner's fusion rule, rank tolerance and cost (unset: the defaults).
     pub planner: mate_agent::args::PlannerArgs,
+    /// The reference oracles' cost ([`mate_sim::scoring::ORACLE_COST`] unless asked).
+    pub oracle_cost: mate_planner::CostParams,
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
@@ -139,7 +141,7 @@ pub fn evaluate(
             sc.timing.t_future,
         )?);
         let sweep = sc.communication.n_com.clone();
-        let engine = Engine::new(sc.clone(), sweep, model, &opts.planner)?;
+        let engine = Engine::new(sc.clone(), sweep, model, &opts.planner, opts.oracle_cost)?;
         let dir = opts.out.join(&sc.name);
         let header = store::Header {
             family: sc.name.clone(),
@@ -151,6 +153,7 @@ pub fn evaluate(
             tolerance: engine.config().tolerance,
             cost: engine.config().cost,
             exclusion: engine.config().exclusion,
+            oracle_cost: engine.oracle_cost(),
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
         let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;

@@ -30,6 +30,8 @@ pub struct Header {
     pub cost: mate_planner::CostParams,
     /// The peers' self-exclusion of every planner but `no-exclusion`.
     pub exclusion: mate_planner::SelfExclusion,
+    /// The reference oracles' cost (`--oracle-safe-distance`, `--oracle-footprint-offset`).
+    pub oracle_cost: mate_planner::CostParams,
 }
 
 pub struct Store {
@@ -64,7 +66,12 @@ impl Store {
                     let found: Header = serde_json::from_slice(&line).with_context(|| {
                         format!("{}: line 1 is not an evaluation header", path.display())
                     })?;
-                    if &found != header {
+                    // Compared as written, not as parsed: a field that an older build did not
+                    // write would parse to today's default and pass for today's setting.
+                    let as_written: serde_json::Value = serde_json::from_slice(&line)?;
+                    let now: serde_json::Value =
+                        serde_json::from_str(&serde_json::to_string(header)?)?;
+                    if as_written != now {
                         bail!(
                             "{} holds episodes of another configuration\n  there: {}\n  now:   {}\n\
                              delete it or pass another --out",
@@ -163,6 +170,7 @@ mod tests {
             tolerance: 0.6,
             cost: Default::default(),
             exclusion: Default::default(),
+            oracle_cost: Default::default(),
         }
     }
 
@@ -192,6 +200,21 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(text.lines().count(), 4);
         let err = Store::open(&path, &header(vec![1, 10])).err().unwrap();
+        assert!(
+            format!("{err:#}").contains("another configuration"),
+            "{err:#}"
+        );
+        // An older build's header lacks fields it did not know; their defaults today may not
+        // be what it ran with.
+        let (first, rest) = text.split_once('\n').unwrap();
+        let mut older: serde_json::Value = serde_json::from_str(first).unwrap();
+        older["cost"]
+            .as_object_mut()
+            .unwrap()
+            .remove("footprint_offset")
+            .unwrap();
+        std::fs::write(&path, format!("{older}\n{rest}")).unwrap();
+        let err = Store::open(&path, &header(vec![1, 5])).err().unwrap();
         assert!(
             format!("{err:#}").contains("another configuration"),
             "{err:#}"
