@@ -4,8 +4,8 @@
 use crate::vehicle::VehicleConfig;
 use mate_planner::{FusionRule, SelfExclusion};
 
-/// `--fusion`, `--tolerance`, the cost's `--safe-distance` and `--footprint-offset`, and the
-/// footprint self-exclusion's box.
+/// `--fusion`, `--tolerance`, the cost's `--safe-distance`, `--footprint-offset` and
+/// `--theta`, and the footprint self-exclusion's box.
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct PlannerArgs {
     /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
@@ -26,6 +26,10 @@ pub struct PlannerArgs {
     /// 0 samples the centre only, as the paper does. Default 0.
     #[arg(long, value_parser = parse_non_negative)]
     pub footprint_offset: Option<f64>,
+    /// θ of eq. 2: a cell is an obstacle when its forecast probability of a vehicle exceeds
+    /// this. Default 0.5.
+    #[arg(long, value_parser = parse_probability)]
+    pub theta: Option<f32>,
     /// Footprint self-exclusion: growth of the cleared box on every side of the querying car,
     /// metres. Default 1.
     #[arg(long, value_parser = parse_non_negative)]
@@ -41,6 +45,15 @@ fn parse_non_negative(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
         Ok(g) => Err(format!("{g}: must be finite and at least 0")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A probability strictly between 0 and 1.
+fn parse_probability(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(p) if p > 0.0 && p < 1.0 => Ok(p),
+        Ok(p) => Err(format!("{p}: must lie strictly between 0 and 1")),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -71,6 +84,9 @@ impl PlannerArgs {
         if let Some(o) = self.footprint_offset {
             cfg.cost.footprint_offset = o as f32;
         }
+        if let Some(t) = self.theta {
+            cfg.cost.theta = t;
+        }
         if let SelfExclusion::Footprint(fx) = &mut cfg.exclusion {
             fx.margin = self.exclusion_margin.unwrap_or(fx.margin);
             fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
@@ -88,6 +104,9 @@ impl PlannerArgs {
         }
         if let Some(o) = self.footprint_offset {
             args.extend(["--footprint-offset".to_string(), o.to_string()]);
+        }
+        if let Some(t) = self.theta {
+            args.extend(["--theta".to_string(), t.to_string()]);
         }
         if let Some(m) = self.exclusion_margin {
             args.extend(["--exclusion-margin".to_string(), m.to_string()]);
@@ -118,6 +137,10 @@ mod tests {
                 .unwrap();
             assert!(e.to_string().contains("--safe-distance"), "{bad}: {e}");
         }
+        for bad in ["0", "1", "NaN", "1.5"] {
+            let e = Cli::try_parse_from(["x", "--theta", bad]).err().unwrap();
+            assert!(e.to_string().contains("--theta"), "{bad}: {e}");
+        }
         for bad in ["-0.5", "NaN", "inf"] {
             let arg = format!("--exclusion-margin={bad}");
             let e = Cli::try_parse_from(["x", arg.as_str()]).err().unwrap();
@@ -135,6 +158,8 @@ mod tests {
             "0",
             "--footprint-offset",
             "1.5",
+            "--theta",
+            "0.4",
         ])
         .unwrap();
         let args = cli.planner.to_args();
@@ -144,6 +169,7 @@ mod tests {
         assert_eq!(again.planner.exclusion_margin, Some(1.5));
         assert_eq!(again.planner.exclusion_growth, Some(0.0));
         assert_eq!(again.planner.footprint_offset, Some(1.5));
+        assert_eq!(again.planner.theta, Some(0.4));
         assert_eq!(again.planner.fusion, FusionRule::WaypointWeightedMean);
     }
 }
