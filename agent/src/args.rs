@@ -23,7 +23,7 @@ pub struct PlannerArgs {
     pub safe_distance: Option<f32>,
     /// The cost is also sampled this far ahead of and behind each waypoint along its heading
     /// (the car's front and rear), and the waypoint costs the largest of the three, metres.
-    /// 0 samples the centre only, as the paper does. Default 0.
+    /// 0 samples the centre only, as the paper does. Default 1.5.
     #[arg(long, value_parser = parse_non_negative)]
     pub footprint_offset: Option<f64>,
     /// θ of eq. 2: a cell is an obstacle when its forecast probability of a vehicle exceeds
@@ -71,8 +71,9 @@ fn parse_safe_distance(s: &str) -> Result<f32, String> {
 }
 
 impl PlannerArgs {
-    /// Sets the rule, the tolerance, the cost's safe distance and (when the self-exclusion is
-    /// the footprint box) its growth in `cfg`.
+    /// Sets the rule, the tolerance, the cost's safe distance, footprint offset and θ, and
+    /// (when the self-exclusion is the footprint box) its growth in `cfg`; unset flags keep
+    /// `cfg`'s values.
     pub fn apply(&self, cfg: &mut VehicleConfig) {
         cfg.rule = self.fusion;
         cfg.tolerance = self
@@ -95,27 +96,25 @@ impl PlannerArgs {
 
     /// The same choice as `agent run` arguments.
     pub fn to_args(&self) -> Vec<String> {
-        let mut args = vec!["--fusion".to_string(), self.fusion.name().to_string()];
-        if let Some(t) = self.tolerance {
-            args.extend(["--tolerance".to_string(), t.to_string()]);
-        }
-        if let Some(d) = self.safe_distance {
-            args.extend(["--safe-distance".to_string(), d.to_string()]);
-        }
-        if let Some(o) = self.footprint_offset {
-            args.extend(["--footprint-offset".to_string(), o.to_string()]);
-        }
-        if let Some(t) = self.theta {
-            args.extend(["--theta".to_string(), t.to_string()]);
-        }
-        if let Some(m) = self.exclusion_margin {
-            args.extend(["--exclusion-margin".to_string(), m.to_string()]);
-        }
-        if let Some(g) = self.exclusion_growth {
-            args.extend(["--exclusion-growth".to_string(), g.to_string()]);
-        }
-        args
+        let set = [
+            flag("--tolerance", self.tolerance),
+            flag("--safe-distance", self.safe_distance),
+            flag("--footprint-offset", self.footprint_offset),
+            flag("--theta", self.theta),
+            flag("--exclusion-margin", self.exclusion_margin),
+            flag("--exclusion-growth", self.exclusion_growth),
+        ];
+        let fusion = ["--fusion".to_string(), self.fusion.name().to_string()];
+        fusion
+            .into_iter()
+            .chain(set.into_iter().flatten().flatten())
+            .collect()
     }
+}
+
+/// `[name, value]` when the flag was given.
+fn flag(name: &str, value: Option<impl ToString>) -> Option<[String; 2]> {
+    value.map(|v| [name.to_string(), v.to_string()])
 }
 
 #[cfg(test)]

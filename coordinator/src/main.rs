@@ -85,11 +85,12 @@ struct EvalArgs {
     /// The `mate` planner's fusion rule, rank tolerance and cost.
     #[command(flatten)]
     planner: PlannerArgs,
-    /// The reference oracles' d_safe, metres (default: mate_sim::scoring::ORACLE_COST's). For
-    /// checking how strong the reference is with another cost; the tables are for the default.
+    /// The reference oracles' d_safe, metres. Default 1.25 (mate_sim::scoring::ORACLE_COST).
+    /// For checking how strong the reference is with another cost; the tables are for the
+    /// default.
     #[arg(long)]
     oracle_safe_distance: Option<f32>,
-    /// The reference oracles' footprint offset, metres (default: ORACLE_COST's).
+    /// The reference oracles' footprint offset, metres. Default 1.5 (ORACLE_COST).
     #[arg(long)]
     oracle_footprint_offset: Option<f32>,
 }

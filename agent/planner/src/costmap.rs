@@ -38,7 +38,7 @@ pub struct CostParams {
     pub unknown_cost: f32,
     /// Metres ahead of and behind a waypoint, along its heading, where the cost is sampled
     /// too; the waypoint costs the largest of the three ([`crate::sampling`]). 0 samples the
-    /// centre only, as the paper does.
+    /// centre only, as the paper does. Default 1.5: three circles over a 4.5 m car.
     pub footprint_offset: f32,
 }
 
