@@ -77,14 +77,16 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sim-server", default="target/release/sim-server")
     p.add_argument("--families", nargs="+", default=FAMILIES)
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--episodes-per-epoch", type=int, default=10, help="per family")
     p.add_argument("--val-episodes", type=int, default=6, help="per family")
     p.add_argument("--train-seed", type=int, default=1_000_000)
     p.add_argument("--val-seed", type=int, default=900_000)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=2e-3)
-    p.add_argument("--class-weights", type=float, nargs=3, default=[1.0, 2.0, 3.0])
+    p.add_argument("--class-weights", type=float, nargs=3, default=[1.0, 4.0, 8.0], metavar=("NULL", "EGO", "ALLO"),
+                   help="cross-entropy weights; null covers ~97 %% of the cells, and the paper's accuracy "
+                        "averages per-class recall (the earlier 1 2 3 left CrissCross allo recall at 14 %% at t = 1)")
     p.add_argument("--export-arg", action="append", default=[], help="extra argument for sim-server export")
     p.add_argument("--arch", choices=sorted(fc.ARCHITECTURES), default="patch",
                    help="network (forecaster.py): patch, shipped; unet, the earlier model")

@@ -77,12 +77,9 @@ pub fn table(eval: &Evaluation) -> String {
         out.push_str(&format!("{:>7}", format!("t={t}")));
     }
     out.push_str(&format!("{:>7}\n", "avg"));
-    for (name, values, avg) in [
-        ("Mean Accuracy", &q.accuracy, q.accuracy_avg),
-        ("Mean IoU", &q.miou, q.miou_avg),
-    ] {
+    for (name, values, avg) in q.rows() {
         out.push_str(&format!("{name:<14}"));
-        for v in values.iter() {
+        for v in values {
             out.push_str(&format!("{:>7.1}", 100.0 * v));
         }
         out.push_str(&format!("{:>7.1}\n", 100.0 * avg));

@@ -1,7 +1,9 @@
 //! Forecast quality as the paper reports it (Table "Segmentation metrics"; definitions in
 //! DESIGN.md "Metrics"): per future frame t, mean class accuracy (the mean over the 3 classes
 //! of per-class pixel recall) and mean IoU over the 3 classes. models/forecaster.py computes
-//! the same two numbers from the same confusion matrices during training.
+//! the same two numbers from the same confusion matrices during training. The per-class
+//! recall and IoU behind them are reported too: the means hide which class fails (on
+//! CrissCross it is `allo`, other vehicles).
 
 use mate_wire::defaults::CLASSES;
 use serde::{Deserialize, Serialize};
@@ -18,6 +20,40 @@ pub struct QualityReport {
     pub miou: Vec<f64>,
     pub accuracy_avg: f64,
     pub miou_avg: f64,
+    /// Per future frame, per class (null, ego, allo): pixel recall.
+    pub recall: Vec<[f64; CLASSES]>,
+    /// Per future frame, per class: IoU.
+    pub iou: Vec<[f64; CLASSES]>,
+}
+
+/// Class names in label order.
+pub const CLASS_NAMES: [&str; CLASSES] = ["null", "ego", "allo"];
+
+impl QualityReport {
+    /// The table's rows: (metric, value per future frame, average over the frames). The
+    /// paper's two means first, then recall and IoU per class.
+    pub fn rows(&self) -> Vec<(String, Vec<f64>, f64)> {
+        let mut rows = vec![
+            (
+                "mean accuracy".to_string(),
+                self.accuracy.clone(),
+                self.accuracy_avg,
+            ),
+            ("mean IoU".to_string(), self.miou.clone(), self.miou_avg),
+        ];
+        for (metric, per_class) in [("recall", &self.recall), ("IoU", &self.iou)] {
+            for (c, class) in CLASS_NAMES.iter().enumerate() {
+                let values: Vec<f64> = per_class.iter().map(|v| v[c]).collect();
+                let avg = mean(&values);
+                rows.push((format!("{class} {metric}"), values, avg));
+            }
+        }
+        rows
+    }
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
 impl Confusion {
@@ -60,26 +96,29 @@ impl Confusion {
     }
 
     pub fn report(&self) -> QualityReport {
-        let mut accuracy = Vec::new();
-        let mut miou = Vec::new();
+        let mut recall = Vec::new();
+        let mut iou = Vec::new();
         for m in &self.counts {
-            let (mut acc, mut iou) = (0.0, 0.0);
+            let (mut r, mut u) = ([0.0; CLASSES], [0.0; CLASSES]);
             for (c, row) in m.iter().enumerate() {
                 let tp = row[c] as f64;
                 let truth = row.iter().sum::<u64>() as f64;
                 let predicted = m.iter().map(|r| r[c]).sum::<u64>() as f64;
-                acc += tp / truth.max(1.0);
-                iou += tp / (truth + predicted - tp).max(1.0);
+                r[c] = tp / truth.max(1.0);
+                u[c] = tp / (truth + predicted - tp).max(1.0);
             }
-            accuracy.push(acc / CLASSES as f64);
-            miou.push(iou / CLASSES as f64);
+            recall.push(r);
+            iou.push(u);
         }
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let accuracy: Vec<f64> = recall.iter().map(|r| mean(r)).collect();
+        let miou: Vec<f64> = iou.iter().map(|u| mean(u)).collect();
         QualityReport {
             accuracy_avg: mean(&accuracy),
             miou_avg: mean(&miou),
             accuracy,
             miou,
+            recall,
+            iou,
         }
     }
 }
@@ -103,5 +142,10 @@ mod tests {
         assert!((r.accuracy[0] - 0.5).abs() < 1e-12);
         // IoU: null 1/(2+2-1) = 1/3, ego 1/(1+2-1) = 1/2, allo 0
         assert!((r.miou[0] - (1.0 / 3.0 + 0.5) / 3.0).abs() < 1e-12);
+        assert_eq!(r.recall[0], [0.5, 1.0, 0.0]);
+        assert_eq!(r.iou[0], [1.0 / 3.0, 0.5, 0.0]);
+        let rows = r.rows();
+        assert_eq!(rows[4].0, "allo recall");
+        assert_eq!(rows[4].1, vec![0.0]);
     }
 }

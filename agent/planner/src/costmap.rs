@@ -55,21 +55,28 @@ impl Default for CostParams {
 }
 
 impl CostParams {
+    /// Names the first field that is out of range, with its value.
     pub fn validate(&self) -> Result<(), Error> {
-        let ok = self.theta.is_finite()
-            && self.lethal_distance >= 0.0
-            && self.safe_distance > self.lethal_distance
-            && self.safe_distance.is_finite()
-            && self.unknown_cost.is_finite()
-            && self.footprint_offset.is_finite()
-            && self.footprint_offset >= 0.0;
-        if ok {
-            Ok(())
+        let problem = if !self.theta.is_finite() {
+            format!("theta must be finite, got {}", self.theta)
+        } else if self.lethal_distance.is_nan() || self.lethal_distance < 0.0 {
+            format!("lethal_distance must be ≥ 0, got {}", self.lethal_distance)
+        } else if !(self.safe_distance.is_finite() && self.safe_distance > self.lethal_distance) {
+            format!(
+                "safe_distance must be finite and larger than lethal_distance {}, got {}",
+                self.lethal_distance, self.safe_distance
+            )
+        } else if !self.unknown_cost.is_finite() {
+            format!("unknown_cost must be finite, got {}", self.unknown_cost)
+        } else if !(self.footprint_offset.is_finite() && self.footprint_offset >= 0.0) {
+            format!(
+                "footprint_offset must be finite and ≥ 0, got {}",
+                self.footprint_offset
+            )
         } else {
-            Err(Error::InvalidCost(format!(
-                "need finite theta, 0 ≤ lethal_distance < safe_distance, a finite unknown_cost and a finite footprint_offset ≥ 0; got {self:?}"
-            )))
-        }
+            return Ok(());
+        };
+        Err(Error::InvalidCost(problem))
     }
 
     /// cost(D) of the module docs.
@@ -273,6 +280,24 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_bad_cost_parameter_is_named_with_its_value() {
+        assert!(CostParams::default().validate().is_ok());
+        let message = |p: CostParams| p.validate().unwrap_err().to_string();
+        let close = CostParams {
+            safe_distance: 0.2,
+            ..CostParams::default()
+        };
+        assert!(
+            message(close).contains("safe_distance must be finite and larger than lethal_distance")
+        );
+        let backwards = CostParams {
+            footprint_offset: -1.0,
+            ..CostParams::default()
+        };
+        assert!(message(backwards).contains("footprint_offset must be finite and ≥ 0, got -1"));
     }
 
     #[test]

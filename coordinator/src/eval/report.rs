@@ -377,7 +377,8 @@ impl FamilyResult {
         t
     }
 
-    /// Mean class accuracy and mIoU (%) per future frame and their average.
+    /// Mean class accuracy and mIoU (%) per future frame and their average, then per-class
+    /// recall and IoU.
     pub fn forecast_table(&self) -> Table {
         let q = &self.forecast;
         let mut head = vec!["metric".to_string()];
@@ -387,11 +388,8 @@ impl FamilyResult {
             head,
             rows: Vec::new(),
         };
-        for (name, values, avg) in [
-            ("mean accuracy", &q.accuracy, q.accuracy_avg),
-            ("mean IoU", &q.miou, q.miou_avg),
-        ] {
-            let mut cells = vec![name.to_string()];
+        for (name, values, avg) in q.rows() {
+            let mut cells = vec![name];
             cells.extend(values.iter().map(|&v| pct(v)));
             cells.push(pct(avg));
             t.push(cells);
