@@ -23,7 +23,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Score the forecaster (Rust inference path) on held-out episodes: mean class accuracy
-    /// and mean IoU per future frame, as in the paper's table.
+    /// and mean IoU per future frame, as in the paper's table, then recall and IoU per class.
     EvalForecast {
         /// ONNX forecaster, e.g. models/forecaster.onnx.
         #[arg(long)]
