@@ -41,7 +41,7 @@ pub struct PlannerArgs {
 }
 
 /// A finite length or growth ≥ 0.
-fn parse_non_negative(s: &str) -> Result<f64, String> {
+pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
         Ok(g) => Err(format!("{g}: must be finite and at least 0")),
@@ -59,7 +59,7 @@ fn parse_probability(s: &str) -> Result<f32, String> {
 }
 
 /// A finite distance beyond the lethal one, so that the cost ramp exists.
-fn parse_safe_distance(s: &str) -> Result<f32, String> {
+pub fn parse_safe_distance(s: &str) -> Result<f32, String> {
     let lethal = mate_planner::CostParams::default().lethal_distance;
     match s.parse::<f32>() {
         Ok(d) if d.is_finite() && d > lethal => Ok(d),

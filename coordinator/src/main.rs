@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mate_agent::Forecaster;
-use mate_agent::args::PlannerArgs;
+use mate_agent::args::{PlannerArgs, parse_non_negative, parse_safe_distance};
 use mate_agent::vehicle::VehicleConfig;
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::launch::{self, LaunchConfig};
@@ -88,11 +88,11 @@ struct EvalArgs {
     /// The reference oracles' d_safe, metres. Default 1.25 (mate_sim::scoring::ORACLE_COST).
     /// For checking how strong the reference is with another cost; the tables are for the
     /// default.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_safe_distance)]
     oracle_safe_distance: Option<f32>,
     /// The reference oracles' footprint offset, metres. Default 1.5 (ORACLE_COST).
-    #[arg(long)]
-    oracle_footprint_offset: Option<f32>,
+    #[arg(long, value_parser = parse_non_negative)]
+    oracle_footprint_offset: Option<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -347,9 +347,11 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
 fn oracle_cost(a: &EvalArgs) -> Result<mate_planner::CostParams> {
     let mut cost = mate_sim::scoring::ORACLE_COST;
     cost.safe_distance = a.oracle_safe_distance.unwrap_or(cost.safe_distance);
-    cost.footprint_offset = a.oracle_footprint_offset.unwrap_or(cost.footprint_offset);
-    cost.validate()
-        .context("--oracle-safe-distance / --oracle-footprint-offset")?;
+    if let Some(o) = a.oracle_footprint_offset {
+        cost.footprint_offset = o as f32;
+    }
+    // The flags are checked where they are parsed; this guards the constant they start from.
+    cost.validate().context("mate_sim::scoring::ORACLE_COST")?;
     Ok(cost)
 }
 
@@ -409,4 +411,39 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
 fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(value)?)
         .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_oracle_flags_are_refused_by_name() {
+        for (flag, bad) in [
+            ("--oracle-safe-distance", "0.2"),
+            ("--oracle-safe-distance", "NaN"),
+            ("--oracle-footprint-offset", "-1"),
+        ] {
+            let arg = format!("{flag}={bad}");
+            let e = Cli::try_parse_from(["coordinator", "eval", "scenarios/", arg.as_str()])
+                .err()
+                .unwrap();
+            assert!(e.to_string().contains(flag), "{arg}: {e}");
+        }
+        let Command::Eval(a) = Cli::try_parse_from([
+            "coordinator",
+            "eval",
+            "--oracle-safe-distance",
+            "1.5",
+            "--oracle-footprint-offset",
+            "0",
+        ])
+        .unwrap()
+        .command
+        else {
+            panic!("not eval")
+        };
+        let cost = oracle_cost(&a).unwrap();
+        assert_eq!((cost.safe_distance, cost.footprint_offset), (1.5, 0.0));
+    }
 }
