@@ -35,7 +35,7 @@ pub struct PlannerArgs {
     #[arg(long, value_parser = parse_non_negative)]
     pub exclusion_margin: Option<f64>,
     /// Footprint self-exclusion: further growth front and back per second of look-ahead, m/s.
-    /// Default 2.
+    /// Default 4.
     #[arg(long, value_parser = parse_non_negative)]
     pub exclusion_growth: Option<f64>,
 }
