@@ -293,6 +293,56 @@ const TRAJ: [(u8, u8, u8); 5] = [
     (230, 20, 20),
 ];
 
+/// The parts of polyline `points` inside the square [−h, h]², each a polyline that ends where
+/// the original crosses the edge. plotters pulls points outside a chart onto its border, which
+/// drew every candidate longer than the raster as a line along the top edge.
+fn clip_to_square(points: &[(f64, f64)], h: f64) -> Vec<Vec<(f64, f64)>> {
+    let inside = |p: (f64, f64)| p.0.abs() <= h && p.1.abs() <= h;
+    let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut run: Vec<(f64, f64)> = Vec::new();
+    if let Some(&first) = points.first().filter(|&&p| inside(p)) {
+        run.push(first);
+    }
+    for seg in points.windows(2) {
+        let (a, b) = (seg[0], seg[1]);
+        // Liang–Barsky: the parameter range [t0, t1] of a + t·(b − a) inside the square.
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        let sides = [(-dx, a.0 + h), (dx, h - a.0), (-dy, a.1 + h), (dy, h - a.1)];
+        let visible = sides.iter().all(|&(q, r)| {
+            if q == 0.0 {
+                return r >= 0.0;
+            }
+            let t = r / q;
+            if q < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+            t0 <= t1
+        });
+        if !visible {
+            continue;
+        }
+        let at = |t: f64| (a.0 + t * dx, a.1 + t * dy);
+        if t0 > 0.0 || run.is_empty() {
+            if run.len() > 1 {
+                runs.push(std::mem::take(&mut run));
+            }
+            run.clear();
+            run.push(at(t0));
+        }
+        run.push(at(t1));
+        if t1 < 1.0 {
+            runs.push(std::mem::take(&mut run));
+        }
+    }
+    if run.len() > 1 {
+        runs.push(run);
+    }
+    runs
+}
+
 /// One planning instance: forecast, cost map and entropy map of the ego (heading up, left on
 /// the left), each with the 80 candidates coloured by their fused cost; the chosen one in white.
 pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
@@ -341,7 +391,8 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
     let best = p.ranking.first().copied();
     // Ego frame (x forward, y left) to the chart's (right, up).
     let to_chart = |xy: &[f32; 2]| (-(xy[1] as f64), xy[0] as f64);
-    let path_of = |i: usize| -> Vec<(f64, f64)> {
+    // Candidates longer than the raster's half-extent are cut at its edge.
+    let path_of = |i: usize| -> Vec<Vec<(f64, f64)>> {
         let mut v = vec![(0.0, 0.0)];
         v.extend(
             p.positions
@@ -350,7 +401,7 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
                 .iter()
                 .map(to_chart),
         );
-        v
+        clip_to_square(&v, h)
     };
 
     let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
@@ -367,7 +418,7 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
     root.draw(&Text::new(
         format!(
             "heading up, {:.0} m × {:.0} m, {s} × {s} cells; maps at forecast frame t = {} of {}; \
-             {n_cand} candidates coloured by mate's fused cost, chosen one white",
+             {n_cand} candidates coloured by mate's fused cost (cut at the edge), chosen one white",
             2.0 * h,
             2.0 * h,
             p.t + 1,
@@ -430,25 +481,23 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
             }
             let color = ramp(&TRAJ, norm(p.scores[i]));
             chart
-                .draw_series(std::iter::once(PathElement::new(
-                    path_of(i),
-                    color.stroke_width(2),
-                )))
+                .draw_series(
+                    path_of(i)
+                        .into_iter()
+                        .map(|run| PathElement::new(run, color.stroke_width(2))),
+                )
                 .map_err(&e)?;
         }
         if let Some(b) = best {
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    path_of(b),
-                    BLACK.stroke_width(6),
-                )))
-                .map_err(&e)?;
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    path_of(b),
-                    WHITE.stroke_width(3),
-                )))
-                .map_err(&e)?;
+            for style in [BLACK.stroke_width(6), WHITE.stroke_width(3)] {
+                chart
+                    .draw_series(
+                        path_of(b)
+                            .into_iter()
+                            .map(|run| PathElement::new(run, style)),
+                    )
+                    .map_err(&e)?;
+            }
         }
     }
     // Colour bars: trajectory cost and plane value.
@@ -584,6 +633,34 @@ mod tests {
             scores,
             ranking,
         }
+    }
+
+    #[test]
+    fn paths_are_cut_at_the_square_not_pulled_onto_its_edge() {
+        let h = 24.0;
+        // Straight ahead to 30 m: one run, ending on the edge.
+        let ahead = clip_to_square(&[(0.0, 0.0), (0.0, 10.0), (0.0, 20.0), (0.0, 30.0)], h);
+        assert_eq!(
+            ahead,
+            vec![vec![(0.0, 0.0), (0.0, 10.0), (0.0, 20.0), (0.0, 24.0)]]
+        );
+        // Out through the top, back in through the side: two runs, every point inside.
+        let out_and_back = [
+            (0.0, 20.0),
+            (0.0, 28.0),
+            (30.0, 28.0),
+            (30.0, 20.0),
+            (20.0, 20.0),
+        ];
+        let runs = clip_to_square(&out_and_back, h);
+        assert_eq!(runs.len(), 2);
+        assert_eq!(runs[0], vec![(0.0, 20.0), (0.0, 24.0)]);
+        assert_eq!(runs[1], vec![(24.0, 20.0), (20.0, 20.0)]);
+        // A diagonal through a corner region that never enters: nothing.
+        assert!(clip_to_square(&[(30.0, 0.0), (60.0, 30.0)], h).is_empty());
+        // Starting outside and entering: the run starts on the edge.
+        let entering = clip_to_square(&[(0.0, -30.0), (0.0, 0.0)], h);
+        assert_eq!(entering, vec![vec![(0.0, -24.0), (0.0, 0.0)]]);
     }
 
     fn decode(path: &Path) -> (u32, u32) {
