@@ -572,6 +572,8 @@ mod tests {
                 topk: vec![0.3; p],
                 first_ego_top1: vec![0.2; p],
                 first_ego_instances: 50,
+                only_with_exchange: 3,
+                only_without_exchange: 5,
                 partners: vec![Default::default(); p],
                 random: 0.4,
                 oracle: 0.05,

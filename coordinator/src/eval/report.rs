@@ -5,7 +5,8 @@
 //!   growing set of egos), Δ against the n_com = 1 row;
 //! - the paired one: the same instances planned by the ego alone (`ego-only`), Δ against that.
 //!   It removes the ego-set difference between rows, which at our suite sizes is as large as the
-//!   effect being measured.
+//!   effect being measured. The instances where only one of the two collides, and the exact
+//!   McNemar p of their split, say whether the paired Δ is more than chance.
 
 use super::engine::{EpisodeRecord, Planner, RankCurve, StageSeconds};
 use mate_agent::quality::{Confusion, QualityReport};
@@ -26,6 +27,9 @@ pub struct Row {
     /// order only (the same ego at every n_com).
     pub first_ego_top1: Vec<f64>,
     pub first_ego_instances: u64,
+    /// Instances where `mate` collides (top-1) and `ego-only` does not, and the other way round.
+    pub only_with_exchange: u64,
+    pub only_without_exchange: u64,
     /// Per planner: top-1 collision rate split by the scenario group of the vehicle hit.
     pub partners: Vec<BTreeMap<String, f64>>,
     pub random: f64,
@@ -105,6 +109,8 @@ pub fn aggregate(
             topk: vec![0.0; p],
             first_ego_top1: vec![0.0; p],
             first_ego_instances: 0,
+            only_with_exchange: 0,
+            only_without_exchange: 0,
             partners: vec![BTreeMap::new(); p],
             random: 0.0,
             oracle: 0.0,
@@ -119,6 +125,8 @@ pub fn aggregate(
     let mut rank_curve = RankCurve::default();
     let mut seconds = StageSeconds::default();
     let mut forecast_samples = 0;
+    let position = |q: Planner| planners.iter().position(|&x| x == q);
+    let paired = position(Planner::Mate).zip(position(Planner::EgoOnly));
     for rec in records {
         confusion.merge(&rec.confusion);
         rank_curve.merge(&rec.rank_curve);
@@ -150,6 +158,12 @@ pub fn aggregate(
                     if first {
                         row.first_ego_top1[i] += o.top1 as u64 as f64;
                     }
+                }
+                if let Some((Some(m), Some(e))) =
+                    paired.map(|(m, e)| (outcomes.get(m), outcomes.get(e)))
+                {
+                    row.only_with_exchange += (m.top1 && !e.top1) as u64;
+                    row.only_without_exchange += (e.top1 && !m.top1) as u64;
                 }
             }
         }
@@ -191,6 +205,35 @@ pub fn aggregate(
     }
 }
 
+/// Exact two-sided McNemar p: the chance of a split at least this uneven if each of the
+/// `b + c` discordant instances went either way with probability ½. It takes the instances as
+/// independent; consecutive frames of one episode are not, so the true p is larger.
+pub fn mcnemar_p(b: u64, c: u64) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    // Σ_{i ≤ min(b, c)} C(n, i) / 2ⁿ in logs (2ⁿ underflows from n = 1075).
+    let (mut ln_choose, mut tail) = (0.0f64, f64::NEG_INFINITY);
+    for i in 0..=b.min(c) {
+        if i > 0 {
+            ln_choose += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        let term = ln_choose - n as f64 * std::f64::consts::LN_2;
+        let (hi, lo) = (tail.max(term), tail.min(term));
+        tail = hi + (lo - hi).exp().ln_1p();
+    }
+    (2.0 * tail.exp()).min(1.0)
+}
+
+fn p_value(p: f64) -> String {
+    if p < 0.001 {
+        "<0.001".into()
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 fn pct(x: f64) -> String {
     format!("{:.1}", 100.0 * x)
 }
@@ -226,6 +269,8 @@ impl FamilyResult {
             "floor",
             "ego-only top-1 (same instances)",
             "Δ vs ego-only %",
+            "only with / only without exchange",
+            "McNemar p",
             "first ego top-1",
             "Δ first ego %",
             "replies/ego",
@@ -243,6 +288,8 @@ impl FamilyResult {
                 pct(r.floor),
                 pct(r.top1[ego]),
                 change(r.top1[mate], r.top1[ego]),
+                format!("{} / {}", r.only_with_exchange, r.only_without_exchange),
+                p_value(mcnemar_p(r.only_with_exchange, r.only_without_exchange)),
                 pct(r.first_ego_top1[mate]),
                 change(r.first_ego_top1[mate], first_base),
                 format!("{:.1}", r.replies_per_instance),
@@ -464,32 +511,84 @@ mod tests {
     }
 
     #[test]
+    fn mcnemar_p_matches_the_binomial_tail() {
+        assert_eq!(mcnemar_p(0, 0), 1.0);
+        assert_eq!(mcnemar_p(6, 6), 1.0);
+        // 0 of 10 one way: 2 · 2⁻¹⁰.
+        assert!((mcnemar_p(0, 10) - 2.0 / 1024.0).abs() < 1e-12);
+        // 15 against 7: 2 · Σ_{i ≤ 7} C(22, i) / 2²² = 0.1338…
+        let want = 2.0
+            * [1, 22, 231, 1540, 7315, 26334, 74613, 170544]
+                .iter()
+                .sum::<u64>() as f64
+            / (1u64 << 22) as f64;
+        assert!((mcnemar_p(15, 7) - want).abs() < 1e-12);
+        assert_eq!(mcnemar_p(7, 15), mcnemar_p(15, 7));
+        // Thousands of instances: no underflow, and a lopsided split is tiny but positive.
+        let p = mcnemar_p(902, 1997);
+        assert!(p > 0.0 && p < 1e-50, "{p}");
+        assert!((mcnemar_p(1500, 1500) - 1.0).abs() < 1e-9);
+    }
+
+    /// Instance `k` of one n_com with `replies` and one outcome per planner.
+    fn instance(k: usize, replies: u32, outcomes: Vec<Outcome>) -> InstanceRow {
+        InstanceRow {
+            frame: k as u32,
+            vehicle: 0,
+            rank: 0,
+            random: 0.5,
+            oracle: false,
+            visible_oracle: false,
+            floor: false,
+            replies: vec![Some(replies)],
+            outcomes: vec![Some(outcomes)],
+        }
+    }
+
+    fn record(instances: Vec<InstanceRow>) -> EpisodeRecord {
+        EpisodeRecord {
+            seed: 3,
+            instances,
+            confusion: Confusion::new(5),
+            rank_curve: RankCurve::default(),
+            seconds: StageSeconds::default(),
+        }
+    }
+
+    #[test]
+    fn paired_counts_take_the_instances_where_only_one_collides() {
+        let planners = Planner::ALL.to_vec();
+        let (mate, ego) = (Planner::Mate, Planner::EgoOnly);
+        // (mate collides, ego-only collides) on four instances.
+        let cases = [(true, false), (false, true), (false, true), (true, true)];
+        let instances = cases
+            .iter()
+            .enumerate()
+            .map(|(k, &(m, e))| {
+                let hit = |p: Planner| (p == mate && m) || (p == ego && e);
+                let outcomes = planners.iter().map(|&p| outcome(hit(p).then_some("x")));
+                instance(k, 1, outcomes.collect())
+            })
+            .collect();
+        let r = aggregate("f", &[2], &planners, &[record(instances)]);
+        let row = &r.rows[0];
+        assert_eq!((row.only_with_exchange, row.only_without_exchange), (1, 2));
+        let t = r.collision_table();
+        let col = |name: &str| t.head.iter().position(|h| h == name).unwrap();
+        assert_eq!(t.rows[0][col("only with / only without exchange")], "1 / 2");
+        assert_eq!(t.rows[0][col("McNemar p")], "1.000");
+    }
+
+    #[test]
     fn partner_table_splits_top1_by_the_group_hit() {
         let planners = Planner::ALL.to_vec();
         // Four instances at one n_com: mate hits the trailing car once and a crosser once.
         let instances = [Some("trailing"), Some("crosser"), None, None]
             .iter()
             .enumerate()
-            .map(|(k, hit)| InstanceRow {
-                frame: k as u32,
-                vehicle: 0,
-                rank: 0,
-                random: 0.5,
-                oracle: false,
-                visible_oracle: false,
-                floor: false,
-                replies: vec![Some(0)],
-                outcomes: vec![Some(planners.iter().map(|_| outcome(*hit)).collect())],
-            })
+            .map(|(k, hit)| instance(k, 0, planners.iter().map(|_| outcome(*hit)).collect()))
             .collect();
-        let rec = EpisodeRecord {
-            seed: 3,
-            instances,
-            confusion: Confusion::new(5),
-            rank_curve: RankCurve::default(),
-            seconds: StageSeconds::default(),
-        };
-        let r = aggregate("f", &[1], &planners, &[rec]);
+        let r = aggregate("f", &[1], &planners, &[record(instances)]);
         let t = r.partner_table();
         assert_eq!(
             t.head,
