@@ -37,6 +37,11 @@ enum Command {
     /// n_com sweep, every planner and ablation on the same instances, in this process. Writes
     /// OUT/<family>/ tables (Markdown, CSV) and resumes from OUT/<family>/episodes.jsonl.
     Eval(EvalArgs),
+    /// Why each planner chose what it chose on one planning instance: the best candidates by
+    /// fused cost and whether they collide, and what each contributor (the ego's own map, each
+    /// peer heard) reported for the plan and for keeping speed. Runs the evaluation's engine on
+    /// one episode, up to that frame.
+    Explain(ExplainArgs),
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
     BenchExchange {
@@ -93,6 +98,30 @@ struct EvalArgs {
     /// The reference oracles' footprint offset, metres. Default 1.5 (ORACLE_COST).
     #[arg(long, value_parser = parse_non_negative)]
     oracle_footprint_offset: Option<f64>,
+}
+
+#[derive(Debug, clap::Args)]
+struct ExplainArgs {
+    /// Scenario file, e.g. scenarios/red_light.yaml.
+    file: PathBuf,
+    /// Episode seed (`seed` in OUT/<family>/episodes.jsonl).
+    #[arg(long)]
+    seed: u64,
+    /// Perception frame of the instance (`frame` there).
+    #[arg(long)]
+    frame: u32,
+    /// The planning vehicle (`vehicle` there); default: the designed ego, the first of the
+    /// communicating order.
+    #[arg(long)]
+    vehicle: Option<u32>,
+    /// The n_com to show; default: the largest of the file's sweep.
+    #[arg(long)]
+    n_com: Option<usize>,
+    #[arg(long, default_value = "models/forecaster.onnx")]
+    model: PathBuf,
+    /// The `mate` planner's fusion rule, rank tolerance and cost.
+    #[command(flatten)]
+    planner: PlannerArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -172,6 +201,18 @@ async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(a) => run_cmd(a).await,
         Command::Eval(a) => tokio::task::spawn_blocking(move || eval_cmd(a)).await?,
+        Command::Explain(a) => {
+            let key = eval::explain::InstanceKey {
+                frame: a.frame,
+                vehicle: a.vehicle,
+            };
+            let text = tokio::task::spawn_blocking(move || {
+                eval::explain::explain(&a.file, &a.model, &a.planner, a.seed, key, a.n_com)
+            })
+            .await??;
+            print!("{text}");
+            Ok(())
+        }
         Command::BenchExchange {
             agents,
             rounds,

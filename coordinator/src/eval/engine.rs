@@ -13,6 +13,7 @@
 //! produce the `mate` planner's rankings for one n_com; a test checks that this engine gives
 //! the same.
 
+use super::explain::{Decision, InstanceKey};
 use mate_agent::args::PlannerArgs;
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
@@ -325,7 +326,13 @@ impl Engine {
 
     /// Runs episode `seed`.
     pub fn episode(&self, seed: u64) -> Result<EpisodeRecord, EngineError> {
-        Ok(self.run(seed, Capture::None)?.0)
+        Ok(self.run(seed, Capture::None)?.record)
+    }
+
+    /// Every planner's decision at every n_com on one instance of episode `seed` (stops after
+    /// its frame); empty when that vehicle does not plan at that frame.
+    pub fn explain(&self, seed: u64, key: InstanceKey) -> Result<Vec<Decision>, EngineError> {
+        Ok(self.run(seed, Capture::Explain(key))?.decisions)
     }
 
     /// Runs episode `seed` and captures a [`Picture`] at the largest n_com: the first instance
@@ -335,25 +342,31 @@ impl Engine {
         &self,
         seed: u64,
     ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
-        self.run(seed, Capture::Picture)
+        let run = self.run(seed, Capture::Picture)?;
+        Ok((run.record, run.picture))
     }
 
     /// Only the [`Picture`] of episode `seed` (stops at the first telling instance).
     pub fn picture(&self, seed: u64) -> Result<Option<Picture>, EngineError> {
-        Ok(self.run(seed, Capture::PictureOnly)?.1)
+        Ok(self.run(seed, Capture::PictureOnly)?.picture)
     }
 
-    fn run(
-        &self,
-        seed: u64,
-        capture: Capture,
-    ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
+    fn run(&self, seed: u64, capture: Capture) -> Result<Run, EngineError> {
         // `picture` is a telling instance, `fallback` the first with a reply (see below).
         let mut picture: Option<Picture> = None;
         let mut fallback: Option<Picture> = None;
         let gt = GroundTruth::generate(&self.scenario, seed)?;
         let max_n = self.sweep.last().copied().unwrap_or(0);
         let comm = gt.communicating(max_n);
+        let mut decisions = Vec::new();
+        let explained = match capture {
+            Capture::Explain(key) => Some((
+                key.frame as usize,
+                key.vehicle
+                    .map_or(comm.first().copied(), |v| Some(v as usize)),
+            )),
+            _ => None,
+        };
         // The sets are nested prefixes of `comm`: slot s talks at n_com when s < size(n_com).
         let sizes: Vec<usize> = self
             .sweep
@@ -381,6 +394,9 @@ impl Engine {
         let mut edt = DistanceTransform::new();
         let grid = cfg.grid;
         for k in 0..gt.frames() {
+            if explained.is_some_and(|(frame, _)| k > frame) {
+                break;
+            }
             let at = FrameId {
                 episode: 0,
                 frame: k as u32,
@@ -515,6 +531,11 @@ impl Engine {
                         perfect,
                     });
                 }
+                let explaining = explained == Some((k, Some(vehicle)));
+                let name_of = |slot: usize| {
+                    let v = comm[slot];
+                    format!("{} (vehicle {v})", gt.agents[v].group)
+                };
                 // Fuse per n_com and planner.
                 let mut replies = Vec::with_capacity(self.sweep.len());
                 let mut outcomes = Vec::with_capacity(self.sweep.len());
@@ -536,6 +557,7 @@ impl Engine {
                         }
                         let mode = planner.exclusion() as usize;
                         let mut contributions: Vec<&Reply> = Vec::with_capacity(heard.len() + 1);
+
                         match planner {
                             Planner::PerfectForecast => {
                                 contributions.push(&own_perfect);
@@ -551,6 +573,22 @@ impl Engine {
                         let fused = plan(rule, rule.default_epsilon(), tolerance, &contributions)?;
                         let ranking: Vec<u16> = fused.ranking.iter().map(|&i| i as u16).collect();
                         per_planner.push(Outcome::of(&truth, &ranking, &gt));
+                        if explaining {
+                            // Names in fusion order: the ego's own map, then the peers heard.
+                            let mut names = vec![format!("own map, {}", name_of(slot))];
+                            if contributions.len() > 1 {
+                                names.extend(heard.iter().map(|h| name_of(h.rank)));
+                            }
+                            decisions.push(Decision::new(
+                                n,
+                                planner,
+                                &fused,
+                                &truth.collides,
+                                dict,
+                                &contributions,
+                                &names,
+                            ));
+                        }
                         if planner == Planner::Mate && Some(&n) == self.sweep.last() {
                             rank_curve.add(&fused.scores, &fused.ranking, &truth);
                             if capture != Capture::None && picture.is_none() && !heard.is_empty() {
@@ -624,16 +662,29 @@ impl Engine {
             rank_curve,
             seconds,
         };
-        Ok((record, picture.or(fallback)))
+        Ok(Run {
+            record,
+            picture: picture.or(fallback),
+            decisions,
+        })
     }
 }
 
-/// Whether [`Engine::run`] captures a [`Picture`], and whether it stops once it has one.
+/// What [`Engine::run`] captures besides the record: a [`Picture`] (and whether it stops once
+/// it has one), or the decisions on one instance (and stops after its frame).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Capture {
     None,
     Picture,
     PictureOnly,
+    Explain(InstanceKey),
+}
+
+/// One run of [`Engine::run`].
+struct Run {
+    record: EpisodeRecord,
+    picture: Option<Picture>,
+    decisions: Vec<Decision>,
 }
 
 #[cfg(test)]
@@ -728,5 +779,60 @@ groups:
             }
         }
         assert!(rec.seconds.instances as usize == rec.instances.len());
+    }
+
+    #[test]
+    fn an_explained_instance_shows_the_decisions_the_episode_scored() {
+        let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
+        let engine = Engine::new(
+            sc,
+            vec![1, 3],
+            model(),
+            &PlannerArgs::default(),
+            ORACLE_COST,
+        )
+        .unwrap();
+        let seed = 7;
+        let rec = engine.episode(seed).unwrap();
+        // An instance with replies at n_com = 3, so peers show among the contributors.
+        let inst = rec
+            .instances
+            .iter()
+            .find(|i| i.replies[1].is_some_and(|r| r > 0))
+            .expect("an instance with replies");
+        let key = InstanceKey {
+            frame: inst.frame,
+            vehicle: Some(inst.vehicle),
+        };
+        let decisions = engine.explain(seed, key).unwrap();
+        for (si, n) in [(0, 1), (1, 3)] {
+            let Some(outcomes) = &inst.outcomes[si] else {
+                continue;
+            };
+            let at_n: Vec<&Decision> = decisions.iter().filter(|d| d.n_com == n).collect();
+            // Every planner with a fused cost, once; keep speed has none.
+            let planners: Vec<Planner> = at_n.iter().map(|d| d.planner).collect();
+            let expected: Vec<Planner> = Planner::ALL
+                .into_iter()
+                .filter(|&p| p != Planner::KeepSpeed)
+                .collect();
+            assert_eq!(planners, expected, "n_com {n}");
+            for d in at_n {
+                assert_eq!(d.best[0].collides, outcomes[d.planner.index()].top1);
+                let peers = if d.planner == Planner::EgoOnly {
+                    0
+                } else {
+                    inst.replies[si].unwrap() as usize
+                };
+                assert_eq!(d.contributors.len(), 1 + peers, "{:?}", d.planner);
+                assert!(d.contributors[0].0.starts_with("own map"));
+            }
+        }
+        // A vehicle that never plans there has nothing to explain.
+        let none = InstanceKey {
+            frame: 0,
+            vehicle: Some(inst.vehicle),
+        };
+        assert!(engine.explain(seed, none).unwrap().is_empty());
     }
 }

@@ -2,6 +2,7 @@
 //! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]).
 
 pub mod engine;
+pub mod explain;
 pub mod plot;
 pub mod report;
 pub mod store;
