@@ -557,7 +557,6 @@ impl Engine {
                         }
                         let mode = planner.exclusion() as usize;
                         let mut contributions: Vec<&Reply> = Vec::with_capacity(heard.len() + 1);
-
                         match planner {
                             Planner::PerfectForecast => {
                                 contributions.push(&own_perfect);
@@ -591,7 +590,9 @@ impl Engine {
                         }
                         if planner == Planner::Mate && Some(&n) == self.sweep.last() {
                             rank_curve.add(&fused.scores, &fused.ranking, &truth);
-                            if capture != Capture::None && picture.is_none() && !heard.is_empty() {
+                            let pictured =
+                                matches!(capture, Capture::Picture | Capture::PictureOnly);
+                            if pictured && picture.is_none() && !heard.is_empty() {
                                 mate_at_largest = Some(fused);
                             }
                         }
