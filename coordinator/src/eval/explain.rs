@@ -2,7 +2,7 @@
 //! every planner it shows the best candidates by fused cost and whether they collide, and, per
 //! contributor (the ego's own map, then each peer heard), what that contributor reported for
 //! the chosen candidate and for keeping speed. This is where a peer's confident "free" over
-//! the ego's "unknown" shows (RESULTS.md, "Next").
+//! the ego's caution shows (RESULTS.md, "Planner choices", session 9).
 
 use super::engine::{Engine, Planner};
 use anyhow::{Context, Result, bail};
@@ -10,7 +10,6 @@ use mate_agent::args::PlannerArgs;
 use mate_planner::entropy::MAX_ENTROPY;
 use mate_planner::{Dictionary, Plan, Reply};
 use mate_sim::Scenario;
-use serde::Serialize;
 use std::fmt::Write;
 use std::path::Path;
 use std::sync::Arc;
@@ -82,7 +81,7 @@ pub struct InstanceKey {
 }
 
 /// What one contributor reported for one candidate, over its waypoints.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Report {
     pub mean_cost: f32,
     pub mean_entropy: f32,
@@ -105,7 +104,7 @@ impl Report {
 }
 
 /// A candidate as a decision shows it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ranked {
     pub index: usize,
     /// Fused cost F.
@@ -117,7 +116,7 @@ pub struct Ranked {
 }
 
 /// One planner's decision on the instance at one n_com.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Decision {
     pub n_com: usize,
     pub planner: Planner,
