@@ -489,13 +489,10 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
                 .map_err(&e)?;
         }
         if let Some(b) = best {
+            let runs = path_of(b);
             for style in [BLACK.stroke_width(6), WHITE.stroke_width(3)] {
                 chart
-                    .draw_series(
-                        path_of(b)
-                            .into_iter()
-                            .map(|run| PathElement::new(run, style)),
-                    )
+                    .draw_series(runs.iter().map(|run| PathElement::new(run.clone(), style)))
                     .map_err(&e)?;
             }
         }
