@@ -177,7 +177,9 @@ fn write_family(
     for (name, table) in [
         ("collisions", r.collision_table()),
         ("ablations", r.ablation_table()),
+        ("headroom", r.headroom_table()),
         ("partners", r.partner_table()),
+        ("egos", r.ego_table()),
         ("forecast", r.forecast_table()),
         ("bandwidth", r.bandwidth_table()),
         ("timing", r.timing_table()),

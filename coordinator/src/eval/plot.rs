@@ -590,6 +590,7 @@ mod tests {
             episodes: 10,
             planners,
             rows,
+            egos: Vec::new(),
             forecast: Confusion::new(mate_wire::defaults::T_FUTURE).report(),
             forecast_samples: 0,
             rank_curve,

@@ -40,6 +40,28 @@ pub struct Row {
     pub egos_per_frame: f64,
 }
 
+/// One ego of the communication order at the largest n_com: who collides, and whether the
+/// references would have (the rows average over different egos, and these tell them apart).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EgoRow {
+    /// Position in the communication order (the scenario file lists it); 0 is the designed ego.
+    pub rank: u32,
+    pub instances: u64,
+    /// Per planner (order of `FamilyResult::planners`): top-1 collision rate.
+    pub top1: Vec<f64>,
+    pub oracle: f64,
+    pub floor: f64,
+}
+
+/// The planners the breakdown tables show: the method, its two baselines of information
+/// (no exchange, perfect forecasts) and doing nothing.
+const BREAKDOWN: [Planner; 4] = [
+    Planner::Mate,
+    Planner::EgoOnly,
+    Planner::PerfectForecast,
+    Planner::KeepSpeed,
+];
+
 /// Payload sizes as the runtime encodes them (postcard), for the dictionary's N × W.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Payload {
@@ -85,6 +107,8 @@ pub struct FamilyResult {
     pub episodes: usize,
     pub planners: Vec<Planner>,
     pub rows: Vec<Row>,
+    /// Per ego at the largest n_com, in communication order.
+    pub egos: Vec<EgoRow>,
     pub forecast: QualityReport,
     pub forecast_samples: u64,
     pub rank_curve: RankCurve,
@@ -120,6 +144,7 @@ pub fn aggregate(
         })
         .collect();
     let mut frames = vec![std::collections::BTreeSet::new(); sweep.len()];
+    let mut egos: BTreeMap<u32, EgoRow> = BTreeMap::new();
     let t_future = mate_wire::defaults::T_FUTURE;
     let mut confusion = Confusion::new(t_future);
     let mut rank_curve = RankCurve::default();
@@ -134,6 +159,19 @@ pub fn aggregate(
         for inst in &rec.instances {
             // Every communicating ego is scored once per frame it plans in.
             forecast_samples += 1;
+            if let Some(Some(outcomes)) = inst.outcomes.get(sweep.len().saturating_sub(1)) {
+                let ego = egos.entry(inst.rank).or_insert_with(|| EgoRow {
+                    rank: inst.rank,
+                    top1: vec![0.0; p],
+                    ..EgoRow::default()
+                });
+                ego.instances += 1;
+                ego.oracle += inst.oracle as u64 as f64;
+                ego.floor += inst.floor as u64 as f64;
+                for (v, o) in ego.top1.iter_mut().zip(outcomes) {
+                    *v += o.top1 as u64 as f64;
+                }
+            }
             for (si, row) in rows.iter_mut().enumerate() {
                 let (Some(Some(outcomes)), Some(Some(replies))) =
                     (inst.outcomes.get(si), inst.replies.get(si))
@@ -187,6 +225,16 @@ pub fn aggregate(
             *v /= f;
         }
     }
+    let egos: Vec<EgoRow> = egos
+        .into_values()
+        .map(|mut e| {
+            let n = e.instances.max(1) as f64;
+            for v in e.top1.iter_mut().chain([&mut e.oracle, &mut e.floor]) {
+                *v /= n;
+            }
+            e
+        })
+        .collect();
     let seeds = [
         records.iter().map(|r| r.seed).min().unwrap_or(0),
         records.iter().map(|r| r.seed).max().unwrap_or(0),
@@ -197,6 +245,7 @@ pub fn aggregate(
         episodes: records.len(),
         planners: planners.to_vec(),
         rows,
+        egos,
         forecast: confusion.report(),
         forecast_samples,
         rank_curve,
@@ -298,15 +347,66 @@ impl FamilyResult {
         t
     }
 
+    /// How much of the paper's comparison the references leave: per n_com, the top-1 (%) of
+    /// `mate`, of exchange with perfect forecasts and of the oracle, and the floor, each as Δ
+    /// against mate's n_com = 1 row (the paper's "% change") and as a multiple of the oracle.
+    /// A goal on mate's Δ or ratio that the perfect-forecast exchange or the oracle also miss
+    /// asks for more than the method gets from knowing the future.
+    pub fn headroom_table(&self) -> Table {
+        let mate = self.planner(Planner::Mate);
+        let perfect = self
+            .planners
+            .iter()
+            .position(|&q| q == Planner::PerfectForecast);
+        let base = self.rows.first().map_or(0.0, |r| r.top1[mate]);
+        let ratio = |x: f64, oracle: f64| {
+            if oracle > 0.0 {
+                format!("{:.2}", x / oracle)
+            } else {
+                "–".into()
+            }
+        };
+        let mut t = Table::new(&[
+            "n_com",
+            "mate top-1",
+            "mate Δ %",
+            "mate ÷ oracle",
+            "perfect-forecast top-1",
+            "perfect-forecast Δ %",
+            "perfect-forecast ÷ oracle",
+            "oracle top-1",
+            "oracle Δ %",
+            "floor",
+            "floor Δ %",
+        ]);
+        for r in &self.rows {
+            let mut cells = vec![
+                r.n_com.to_string(),
+                pct(r.top1[mate]),
+                change(r.top1[mate], base),
+                ratio(r.top1[mate], r.oracle),
+            ];
+            match perfect.map(|i| r.top1[i]) {
+                Some(x) => cells.extend([pct(x), change(x, base), ratio(x, r.oracle)]),
+                None => cells.extend(["–".to_string(), "–".into(), "–".into()]),
+            }
+            cells.extend([
+                pct(r.oracle),
+                change(r.oracle, base),
+                pct(r.floor),
+                change(r.floor, base),
+            ]);
+            t.push(cells);
+        }
+        t
+    }
+
     /// Top-1 (%) of every planner on the same instances.
     pub fn ablation_table(&self) -> Table {
         let mut head = vec!["n_com".to_string(), "instances".to_string()];
         head.extend(self.planners.iter().map(|p| p.name().to_string()));
         head.extend(["oracle".to_string(), "visible oracle".to_string()]);
-        let mut t = Table {
-            head,
-            rows: Vec::new(),
-        };
+        let mut t = Table::with_head(head);
         for r in &self.rows {
             let mut cells = vec![r.n_com.to_string(), r.instances.to_string()];
             cells.extend(r.top1.iter().map(|&x| pct(x)));
@@ -319,12 +419,6 @@ impl FamilyResult {
     /// What the top-1 collisions hit: per n_com and planner, the rate (%) split by the
     /// scenario group of the vehicle hit first (the columns sum to top-1).
     pub fn partner_table(&self) -> Table {
-        let shown = [
-            Planner::Mate,
-            Planner::EgoOnly,
-            Planner::PerfectForecast,
-            Planner::KeepSpeed,
-        ];
         let groups: std::collections::BTreeSet<&String> = self
             .rows
             .iter()
@@ -336,12 +430,9 @@ impl FamilyResult {
             "top-1".to_string(),
         ];
         head.extend(groups.iter().map(|g| format!("hits {g}")));
-        let mut t = Table {
-            head,
-            rows: Vec::new(),
-        };
+        let mut t = Table::with_head(head);
         for r in &self.rows {
-            for p in shown.iter().filter(|p| self.planners.contains(p)) {
+            for p in BREAKDOWN.iter().filter(|p| self.planners.contains(p)) {
                 let i = self.planner(*p);
                 let mut cells = vec![r.n_com.to_string(), p.name().to_string(), pct(r.top1[i])];
                 cells.extend(
@@ -351,6 +442,26 @@ impl FamilyResult {
                 );
                 t.push(cells);
             }
+        }
+        t
+    }
+
+    /// Top-1 (%) per ego of the communication order at the largest n_com, with the oracle and
+    /// the floor on that ego's instances.
+    pub fn ego_table(&self) -> Table {
+        let shown: Vec<Planner> = BREAKDOWN
+            .into_iter()
+            .filter(|p| self.planners.contains(p))
+            .collect();
+        let mut head = vec!["rank".to_string(), "instances".to_string()];
+        head.extend(shown.iter().map(|p| p.name().to_string()));
+        head.extend(["oracle".to_string(), "floor".to_string()]);
+        let mut t = Table::with_head(head);
+        for e in &self.egos {
+            let mut cells = vec![e.rank.to_string(), e.instances.to_string()];
+            cells.extend(shown.iter().map(|&p| pct(e.top1[self.planner(p)])));
+            cells.extend([pct(e.oracle), pct(e.floor)]);
+            t.push(cells);
         }
         t
     }
@@ -431,10 +542,7 @@ impl FamilyResult {
         let mut head = vec!["metric".to_string()];
         head.extend((1..=q.accuracy.len()).map(|t| format!("t={t}")));
         head.push("avg".into());
-        let mut t = Table {
-            head,
-            rows: Vec::new(),
-        };
+        let mut t = Table::with_head(head);
         for (name, values, avg) in q.rows() {
             let mut cells = vec![name];
             cells.extend(values.iter().map(|&v| pct(v)));
@@ -454,8 +562,12 @@ pub struct Table {
 
 impl Table {
     pub fn new(head: &[&str]) -> Self {
+        Self::with_head(head.iter().map(|s| s.to_string()).collect())
+    }
+
+    pub fn with_head(head: Vec<String>) -> Self {
         Self {
-            head: head.iter().map(|s| s.to_string()).collect(),
+            head,
             rows: Vec::new(),
         }
     }
@@ -577,6 +689,92 @@ mod tests {
         let col = |name: &str| t.head.iter().position(|h| h == name).unwrap();
         assert_eq!(t.rows[0][col("only with / only without exchange")], "1 / 2");
         assert_eq!(t.rows[0][col("McNemar p")], "1.000");
+    }
+
+    #[test]
+    fn headroom_takes_every_reference_against_mates_single_ego() {
+        let planners = Planner::ALL.to_vec();
+        let perfect = Planner::PerfectForecast;
+        // n_com 1: mate collides on 2 of 4. n_com 2: mate on 1 of 4, perfect forecasts on none;
+        // the oracle collides on 1 of the 4 instances, the floor on none.
+        let instances = (0..4)
+            .map(|k| {
+                let at = |n: usize, p: Planner| match p {
+                    Planner::Mate => (n == 1 && k < 2) || (n == 2 && k == 0),
+                    q => q == perfect && n == 1 && k < 2,
+                };
+                let outcomes = |n| {
+                    Some(
+                        planners
+                            .iter()
+                            .map(|&p| outcome(at(n, p).then_some("x")))
+                            .collect(),
+                    )
+                };
+                InstanceRow {
+                    oracle: k == 3,
+                    replies: vec![Some(0), Some(1)],
+                    outcomes: vec![outcomes(1), outcomes(2)],
+                    ..instance(k, 0, Vec::new())
+                }
+            })
+            .collect();
+        let r = aggregate("f", &[1, 2], &planners, &[record(instances)]);
+        let t = r.headroom_table();
+        let col = |name: &str| t.head.iter().position(|h| h == name).unwrap();
+        let last = &t.rows[1];
+        assert_eq!(last[col("mate top-1")], "25.0");
+        assert_eq!(last[col("mate Δ %")], "-50.0");
+        assert_eq!(last[col("mate ÷ oracle")], "1.00");
+        assert_eq!(last[col("perfect-forecast top-1")], "0.0");
+        assert_eq!(last[col("perfect-forecast Δ %")], "-100.0");
+        assert_eq!(last[col("oracle Δ %")], "-50.0");
+        assert_eq!(last[col("floor Δ %")], "-100.0");
+        assert_eq!(t.rows[0][col("mate Δ %")], "+0.0");
+    }
+
+    #[test]
+    fn ego_table_splits_the_largest_n_com_by_communication_rank() {
+        let planners = Planner::ALL.to_vec();
+        // Ego 0 plans at both n_com, ego 1 only at n_com 2; mate collides on one of ego 0's
+        // two instances, the oracle on ego 1's one.
+        let row = |k: usize, rank: u32, mate_hits: bool| {
+            let outcomes: Vec<Outcome> = planners
+                .iter()
+                .map(|&p| outcome((p == Planner::Mate && mate_hits).then_some("x")))
+                .collect();
+            InstanceRow {
+                rank,
+                oracle: rank == 1,
+                replies: vec![(rank == 0).then_some(0), Some(1)],
+                outcomes: vec![(rank == 0).then(|| outcomes.clone()), Some(outcomes)],
+                ..instance(k, 0, Vec::new())
+            }
+        };
+        let instances = vec![row(0, 0, true), row(1, 0, false), row(0, 1, false)];
+        let r = aggregate("f", &[1, 2], &planners, &[record(instances)]);
+        let t = r.ego_table();
+        assert_eq!(
+            t.head,
+            [
+                "rank",
+                "instances",
+                "mate",
+                "ego-only",
+                "perfect-forecast",
+                "keep-speed",
+                "oracle",
+                "floor"
+            ]
+        );
+        assert_eq!(
+            t.rows[0],
+            ["0", "2", "50.0", "0.0", "0.0", "0.0", "0.0", "0.0"]
+        );
+        assert_eq!(
+            t.rows[1],
+            ["1", "1", "0.0", "0.0", "0.0", "0.0", "100.0", "0.0"]
+        );
     }
 
     #[test]
