@@ -347,11 +347,11 @@ impl FamilyResult {
         t
     }
 
-    /// How much of the paper's comparison the references leave: per n_com, the top-1 (%) of
-    /// `mate`, of exchange with perfect forecasts and of the oracle, and the floor, each as Δ
-    /// against mate's n_com = 1 row (the paper's "% change") and as a multiple of the oracle.
-    /// A goal on mate's Δ or ratio that the perfect-forecast exchange or the oracle also miss
-    /// asks for more than the method gets from knowing the future.
+    /// The goals' two figures for `mate` and for the references on the same instances: per
+    /// n_com, the top-1 (%) of mate, of exchange with perfect forecasts, of the oracle and the
+    /// floor, each as Δ against mate's n_com = 1 row (the paper's "% change") and as a
+    /// multiple of the oracle. A goal that perfect-forecast exchange or the oracle also miss
+    /// asks mate for more than those references get from knowing the future.
     pub fn headroom_table(&self) -> Table {
         let mate = self.planner(Planner::Mate);
         let perfect = self
