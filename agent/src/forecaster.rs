@@ -252,5 +252,6 @@ mod tests {
             err.contains("garbage.onnx") && err.contains("[1, 10, 96, 96]"),
             "{err}"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

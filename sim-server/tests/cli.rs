@@ -14,10 +14,26 @@ fn scenario(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mate-sim-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// One test's own directory under the temp dir, removed with its contents when the test ends,
+/// passing or failing, so test runs leave nothing behind.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(test: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("mate-sim-cli-{}-{test}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 fn stderr(o: &Output) -> String {
@@ -26,7 +42,8 @@ fn stderr(o: &Output) -> String {
 
 #[test]
 fn generate_writes_the_documented_schema() {
-    let out = tmp("gt.json");
+    let scratch = Scratch::new("generate");
+    let out = scratch.path("gt.json");
     let o = bin()
         .args(["generate", "--scenario"])
         .arg(scenario("red_light.yaml"))
@@ -53,7 +70,8 @@ fn generate_writes_the_documented_schema() {
 
 #[test]
 fn render_and_export_write_files() {
-    let png = tmp("frame.png");
+    let scratch = Scratch::new("render-export");
+    let png = scratch.path("frame.png");
     let o = bin()
         .args(["render", "--scenario"])
         .arg(scenario("blind_corner.yaml"))
@@ -64,7 +82,7 @@ fn render_and_export_write_files() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 
-    let dir = tmp("export");
+    let dir = scratch.path("export");
     let o = bin()
         .args(["export", "--scenario"])
         .arg(scenario("red_light.yaml"))
@@ -94,14 +112,14 @@ fn render_and_export_write_files() {
     assert_eq!(meta["scenarios"][1]["seeds"], serde_json::json!([100, 101]));
 }
 
-fn run_bad(text: &str) -> String {
-    let path = tmp("bad.yaml");
+fn run_bad(scratch: &Scratch, text: &str) -> String {
+    let path = scratch.path("bad.yaml");
     std::fs::write(&path, text).unwrap();
     let o = bin()
         .args(["generate", "--scenario"])
         .arg(&path)
         .args(["--out"])
-        .arg(tmp("never.json"))
+        .arg(scratch.path("never.json"))
         .output()
         .unwrap();
     assert!(!o.status.success());
@@ -118,30 +136,40 @@ fn run_bad(text: &str) -> String {
 
 #[test]
 fn bad_scenario_files_exit_nonzero_with_one_message() {
+    let scratch = Scratch::new("bad");
     let good = std::fs::read_to_string(scenario("crisscross.yaml")).unwrap();
-    let e = run_bad(&good.replace("    count: 30", "    count: 30\n    colour: red"));
+    let e = run_bad(
+        &scratch,
+        &good.replace("    count: 30", "    count: 30\n    colour: red"),
+    );
     assert!(
         e.contains("line ") && e.contains("column ") && e.contains("unknown field `colour`"),
         "{e}"
     );
-    let e = run_bad(&good.replace("speed: [6.0, 14.0]", "speed: [14.0, 6.0]"));
+    let e = run_bad(
+        &scratch,
+        &good.replace("speed: [6.0, 14.0]", "speed: [14.0, 6.0]"),
+    );
     assert!(
         e.contains("field `groups[0].speed`: expected [low, high]"),
         "{e}"
     );
-    let e = run_bad(&good.replace("n_com: [1, 5, 10, 15]", "n_com: [1, 5, 10, 35]"));
+    let e = run_bad(
+        &scratch,
+        &good.replace("n_com: [1, 5, 10, 15]", "n_com: [1, 5, 10, 35]"),
+    );
     assert!(
         e.contains("field `communication.n_com[3]`: expected 1 to 30"),
         "{e}"
     );
-    let e = run_bad(&good.replace("kind: car", "kind: tank"));
+    let e = run_bad(&scratch, &good.replace("kind: car", "kind: tank"));
     assert!(
         e.contains("line ") && e.contains("unknown variant `tank`"),
         "{e}"
     );
-    let e = run_bad("groups: [ {name: a, kind: car");
+    let e = run_bad(&scratch, "groups: [ {name: a, kind: car");
     assert!(e.contains("line "), "{e}");
-    let e = run_bad("");
+    let e = run_bad(&scratch, "");
     assert!(e.contains("groups"), "{e}");
     let o = bin()
         .args([
