@@ -75,6 +75,7 @@ struct EvalArgs {
     paths: Vec<PathBuf>,
     #[arg(long, default_value = "results")]
     out: PathBuf,
+    /// The ONNX occupancy forecaster, run with tract.
     #[arg(long, default_value = "models/forecaster.onnx")]
     model: PathBuf,
     /// Only the first N seeds of each suite (a quick look; the tables say how many ran).
@@ -117,6 +118,7 @@ struct ExplainArgs {
     /// The n_com to show; default: the largest of the file's sweep.
     #[arg(long)]
     n_com: Option<usize>,
+    /// The ONNX occupancy forecaster, run with tract.
     #[arg(long, default_value = "models/forecaster.onnx")]
     model: PathBuf,
     /// The `mate` planner's fusion rule, rank tolerance and cost.
@@ -144,6 +146,7 @@ struct RunArgs {
     #[arg(long)]
     connect: Option<String>,
     /// ONNX forecaster every agent loads.
+    /// The ONNX occupancy forecaster, run with tract.
     #[arg(long, default_value = "models/forecaster.onnx")]
     model: PathBuf,
     /// Run the same pipeline in this process, without child processes or Zenoh (the
