@@ -4,8 +4,9 @@
 
 use crate::forecaster::{Forecaster, ForecasterError};
 use crate::quality::{Confusion, QualityReport};
+use mate_scenario::Scenario;
 use mate_sim::export::{ExportOptions, visit_episode};
-use mate_sim::{GenerateError, GroundTruth, Scenario, Sensors};
+use mate_sim::{GenerateError, GroundTruth, Sensors};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]

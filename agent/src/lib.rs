@@ -1,17 +1,19 @@
-//! `mate-agent`: one MATE vehicle as a process. The mathematics lives in `mate-planner`
-//! (agent/planner); this crate adds the learned perception and, later, the exchange.
+//! `mate-agent`: one MATE vehicle as a process. The mathematics lives in `mate-planner`; this
+//! crate adds the learned perception and the exchange over Zenoh.
 //!
 //! # Layout
 //! - [`forecaster`]: the ONNX occupancy forecaster Φ (paper eq. 1), run with tract.
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
-//! - [`eval`]: `agent eval-forecast`, the forecaster scored on held-out CoBEV-Sim episodes.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
-//!   shared by the agent process and the coordinator's in-process reference run.
-//! - [`args`]: the `--fusion`/`--tolerance`/`--safe-distance` arguments every planning binary
-//!   shares.
+//!   shared by the agent process, the coordinator's in-process reference run and its evaluation.
 //! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryable, querier, liveliness).
+//! - `eval` and `bench` (feature `sim`, default): `agent eval-forecast` and
+//!   `agent bench-forecast`, the forecaster scored and timed on CoBEV-Sim episodes. Without the
+//!   feature the crate does not depend on the simulator.
 
-pub mod args;
+#[cfg(feature = "sim")]
+pub mod bench;
+#[cfg(feature = "sim")]
 pub mod eval;
 pub mod forecaster;
 pub mod node;

@@ -9,9 +9,9 @@
 //! peer answered or declined, or at the query deadline.
 
 use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError};
+use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
-use mate_wire::message::{self, Control, Observation, PlanMsg, Query, ReplyMsg};
-use mate_wire::net::{CommonArgs, NetError, WireStats, wire_stats};
+use mate_wire::message::{self, Control, Observation, Query, ReplyMsg};
 use serde::{Deserialize, Serialize};
 use std::future::Future;
 use std::sync::Arc;
@@ -37,13 +37,12 @@ fn zerr(e: impl std::fmt::Display) -> NodeError {
 pub struct NodeConfig {
     /// Run name: the `<run>` of every key.
     pub run: String,
-    pub net: CommonArgs,
+    pub net: NetSettings,
     /// How long an ego waits for replies.
     pub query_deadline: Duration,
     /// Raster cells (observation check) and N·W (reply check).
     pub cells: usize,
     pub reply_values: usize,
-    pub candidates: usize,
 }
 
 /// What an agent reports when the run ends (one JSON line on stdout from `agent run`).
@@ -62,6 +61,7 @@ pub struct NodeReport {
     pub completed: bool,
 }
 
+/// One finished exchange: the query and the raw replies that came back before the deadline.
 struct Exchange {
     query: Query,
     replies: Vec<Vec<u8>>,
@@ -69,191 +69,261 @@ struct Exchange {
     timed_out: bool,
 }
 
-/// Runs the agent of `vehicle` until the sim-server's `Done` or `shutdown`.
-pub async fn run(
-    cfg: NodeConfig,
-    mut vehicle: Vehicle,
-    shutdown: impl Future<Output = ()>,
-) -> Result<NodeReport, NodeError> {
-    let id = vehicle.id();
-    let run = cfg.run.as_str();
-    let session = zenoh::open(cfg.net.client_config()?).await.map_err(zerr)?;
-    let obs_sub = session
-        .declare_subscriber(keys::obs(run, id))
-        .await
-        .map_err(zerr)?;
-    let control_sub = session
-        .declare_subscriber(keys::control(run))
-        .await
-        .map_err(zerr)?;
-    let my_eval = keys::eval(run, id);
-    let queryable = session.declare_queryable(&my_eval).await.map_err(zerr)?;
-    let querier = Arc::new(
-        session
+/// The agent's Zenoh endpoints for one run.
+struct Endpoints {
+    observations:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    control: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    queries: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    querier: Arc<zenoh::query::Querier<'static>>,
+    plans: zenoh::pubsub::Publisher<'static>,
+    /// Declared last: once the sim-server sees the token, everything above is routable.
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+impl Endpoints {
+    async fn declare(
+        session: &zenoh::Session,
+        run: &str,
+        id: u32,
+        deadline: Duration,
+    ) -> Result<Self, NodeError> {
+        let observations = session
+            .declare_subscriber(keys::obs(run, id))
+            .await
+            .map_err(zerr)?;
+        let control = session
+            .declare_subscriber(keys::control(run))
+            .await
+            .map_err(zerr)?;
+        let queries = session
+            .declare_queryable(keys::eval(run, id))
+            .await
+            .map_err(zerr)?;
+        let querier = session
             .declare_querier(keys::eval_all(run))
             .target(QueryTarget::All)
             .consolidation(ConsolidationMode::None)
-            .timeout(cfg.query_deadline)
+            .timeout(deadline)
             .await
-            .map_err(zerr)?,
-    );
-    let plan_pub = session
-        .declare_publisher(keys::plan(run, id))
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .await
-        .map_err(zerr)?;
-    // Declared last: once the sim-server sees the token, everything above is routable.
-    let token = session
-        .liveliness()
-        .declare_token(keys::alive(run, id))
-        .await
-        .map_err(zerr)?;
+            .map_err(zerr)?;
+        let plans = session
+            .declare_publisher(keys::plan(run, id))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(zerr)?;
+        let alive = session
+            .liveliness()
+            .declare_token(keys::alive(run, id))
+            .await
+            .map_err(zerr)?;
+        Ok(Self {
+            observations,
+            control,
+            queries,
+            querier: Arc::new(querier),
+            plans,
+            _alive: alive,
+        })
+    }
+}
 
-    let mut report = NodeReport {
-        id,
-        ..NodeReport::default()
+/// The vehicle with what its event handlers share.
+struct Node {
+    vehicle: Vehicle,
+    cfg: NodeConfig,
+    /// This agent's reply key.
+    my_eval: String,
+    /// Queries for a frame whose maps are still to come.
+    pending: Vec<(Query, zenoh::query::Query)>,
+    report: NodeReport,
+}
+
+/// Runs the agent of `vehicle` until the sim-server's `Done` or `shutdown`.
+pub async fn run(
+    cfg: NodeConfig,
+    vehicle: Vehicle,
+    shutdown: impl Future<Output = ()>,
+) -> Result<NodeReport, NodeError> {
+    let id = vehicle.id();
+    let session = zenoh::open(cfg.net.client_config()?).await.map_err(zerr)?;
+    let ends = Endpoints::declare(&session, &cfg.run, id, cfg.query_deadline).await?;
+    let mut node = Node {
+        my_eval: keys::eval(&cfg.run, id),
+        report: NodeReport {
+            id,
+            ..NodeReport::default()
+        },
+        vehicle,
+        cfg,
+        pending: Vec::new(),
     };
     let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<Exchange>();
-    let mut pending: Vec<(Query, zenoh::query::Query)> = Vec::new();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            sample = control_sub.recv_async() => {
+            sample = ends.control.recv_async() => {
                 let Ok(sample) = sample else { break };
-                match Control::decode(&sample.payload().to_bytes()) {
-                    Ok(Control::Done) => {
-                        report.completed = true;
-                        break;
-                    }
-                    Err(e) => {
-                        report.malformed += 1;
-                        warn!(agent = id, "dropped a control message: {e}");
-                    }
+                if node.on_control(&sample.payload().to_bytes()) {
+                    break;
                 }
             }
-            sample = obs_sub.recv_async() => {
+            sample = ends.observations.recv_async() => {
                 let Ok(sample) = sample else { break };
-                let obs = match Observation::decode(&sample.payload().to_bytes(), cfg.cells) {
-                    Ok(o) => o,
-                    Err(e) => {
-                        report.malformed += 1;
-                        warn!(agent = id, "dropped an observation: {e}");
-                        continue;
-                    }
-                };
-                let query = match vehicle.on_observation(&obs) {
-                    Ok(q) => q,
-                    Err(e) => {
-                        warn!(agent = id, "frame {:?}: {e}", obs.at);
-                        None
-                    }
-                };
-                // Queries that arrived before these maps existed.
-                let held = std::mem::take(&mut pending);
-                for (q, zq) in held {
-                    if let Some(back) = answer(&mut vehicle, &my_eval, q, zq).await {
-                        pending.push(back);
-                    }
-                }
-                if let Some(q) = query {
-                    let querier = querier.clone();
-                    let tx = done_tx.clone();
-                    let deadline = cfg.query_deadline;
-                    tokio::spawn(async move {
-                        let started = Instant::now();
-                        let mut replies = Vec::new();
-                        match querier.get().payload(message::encode(&q)).await {
-                            Ok(rx) => {
-                                while let Ok(reply) = rx.recv_async().await {
-                                    if let Ok(s) = reply.result() {
-                                        replies.push(s.payload().to_bytes().into_owned());
-                                    }
-                                }
-                            }
-                            Err(e) => warn!(agent = q.ego, "query failed: {e}"),
-                        }
-                        let timed_out = started.elapsed() + Duration::from_millis(2) >= deadline;
-                        let _ = tx.send(Exchange { query: q, replies, started, timed_out });
-                    });
+                if let Some(q) = node.on_observation(&sample.payload().to_bytes()).await {
+                    spawn_exchange(ends.querier.clone(), q, node.cfg.query_deadline, done_tx.clone());
                 }
             }
-            zq = queryable.recv_async() => {
+            zq = ends.queries.recv_async() => {
                 let Ok(zq) = zq else { break };
-                let decoded = zq.payload().map(|p| Query::decode(&p.to_bytes()));
-                match decoded {
-                    Some(Ok(q)) => {
-                        if let Some(back) = answer(&mut vehicle, &my_eval, q, zq).await {
-                            pending.push(back);
-                        }
-                    }
-                    Some(Err(e)) => {
-                        report.malformed += 1;
-                        warn!(agent = id, "dropped a query: {e}");
-                    }
-                    None => {
-                        report.malformed += 1;
-                        warn!(agent = id, "dropped a query without payload");
-                    }
-                }
+                node.on_query(zq).await;
             }
-            Some(ex) = done_rx.recv() => {
-                let mut replies = Vec::with_capacity(ex.replies.len());
-                for bytes in &ex.replies {
-                    match ReplyMsg::decode(bytes, cfg.reply_values) {
-                        Ok(r) => replies.push(r),
-                        Err(e) => {
-                            report.malformed += 1;
-                            warn!(agent = id, "dropped a reply: {e}");
-                        }
-                    }
-                }
-                report.queries_timed_out += ex.timed_out as u64;
-                let latency = ex.started.elapsed().as_micros() as u64;
-                match vehicle.plan(&ex.query, replies, latency, ex.timed_out) {
-                    Ok(mut plan) => {
-                        plan.latency_us = ex.started.elapsed().as_micros() as u64;
-                        report.latencies_us.push(plan.latency_us);
-                        publish_plan(&plan_pub, &plan).await;
-                    }
-                    Err(e) => warn!(agent = id, "frame {:?}: no plan: {e}", ex.query.at),
-                }
-            }
+            Some(ex) = done_rx.recv() => node.on_exchange(ex, &ends.plans).await,
         }
     }
+    let Node {
+        vehicle,
+        mut report,
+        pending,
+        ..
+    } = node;
     drop(pending);
     report.counters = vehicle.counters;
     report.wire = wire_stats(&session, "client").await.unwrap_or_else(|e| {
         warn!(agent = id, "{e}");
         WireStats::default()
     });
-    drop(token);
+    drop(ends);
     let _ = session.close().await;
     Ok(report)
 }
 
-async fn publish_plan(publisher: &zenoh::pubsub::Publisher<'_>, plan: &PlanMsg) {
-    if let Err(e) = publisher.put(message::encode(plan)).await {
-        warn!(agent = plan.agent, "plan not sent: {e}");
-    }
+/// Sends `q` to every peer and hands what came back by the deadline to the node's loop, so
+/// that the vehicle keeps answering its peers meanwhile.
+fn spawn_exchange(
+    querier: Arc<zenoh::query::Querier<'static>>,
+    q: Query,
+    deadline: Duration,
+    done: tokio::sync::mpsc::UnboundedSender<Exchange>,
+) {
+    tokio::spawn(async move {
+        let started = Instant::now();
+        let mut replies = Vec::new();
+        match querier.get().payload(message::encode(&q)).await {
+            Ok(rx) => {
+                while let Ok(reply) = rx.recv_async().await {
+                    if let Ok(s) = reply.result() {
+                        replies.push(s.payload().to_bytes().into_owned());
+                    }
+                }
+            }
+            Err(e) => warn!(agent = q.ego, "query failed: {e}"),
+        }
+        let timed_out = started.elapsed() + Duration::from_millis(2) >= deadline;
+        let _ = done.send(Exchange {
+            query: q,
+            replies,
+            started,
+            timed_out,
+        });
+    });
 }
 
-/// Answers `zq` now, or hands it back when its frame's maps are still to come. Dropping a
-/// query without a reply finalises it for the querier.
-async fn answer(
-    vehicle: &mut Vehicle,
-    my_eval: &str,
-    q: Query,
-    zq: zenoh::query::Query,
-) -> Option<(Query, zenoh::query::Query)> {
-    match vehicle.answer(&q) {
-        (Answer::Reply, Some(reply)) => {
-            if let Err(e) = zq.reply(my_eval, message::encode(&reply)).await {
-                warn!(agent = vehicle.id(), "reply not sent: {e}");
+impl Node {
+    fn id(&self) -> u32 {
+        self.vehicle.id()
+    }
+
+    /// Whether the sim-server ended the run.
+    fn on_control(&mut self, bytes: &[u8]) -> bool {
+        match Control::decode(bytes) {
+            Ok(Control::Done) => {
+                self.report.completed = true;
+                true
             }
-            None
+            Err(e) => {
+                self.report.malformed += 1;
+                warn!(agent = self.id(), "dropped a control message: {e}");
+                false
+            }
         }
-        (Answer::NotYet, _) => Some((q, zq)),
-        _ => None,
+    }
+
+    /// Takes a frame; answers the queries held for it; returns this vehicle's own query.
+    async fn on_observation(&mut self, bytes: &[u8]) -> Option<Query> {
+        let obs = match Observation::decode(bytes, self.cfg.cells) {
+            Ok(o) => o,
+            Err(e) => {
+                self.report.malformed += 1;
+                warn!(agent = self.id(), "dropped an observation: {e}");
+                return None;
+            }
+        };
+        let query = match self.vehicle.on_observation(&obs) {
+            Ok(q) => q,
+            Err(e) => {
+                warn!(agent = self.id(), "frame {:?}: {e}", obs.at);
+                None
+            }
+        };
+        for (q, zq) in std::mem::take(&mut self.pending) {
+            self.answer(q, zq).await;
+        }
+        query
+    }
+
+    async fn on_query(&mut self, zq: zenoh::query::Query) {
+        match zq.payload().map(|p| Query::decode(&p.to_bytes())) {
+            Some(Ok(q)) => self.answer(q, zq).await,
+            Some(Err(e)) => {
+                self.report.malformed += 1;
+                warn!(agent = self.id(), "dropped a query: {e}");
+            }
+            None => {
+                self.report.malformed += 1;
+                warn!(agent = self.id(), "dropped a query without payload");
+            }
+        }
+    }
+
+    /// Answers `zq` now, or holds it when its frame's maps are still to come. Dropping a
+    /// query without a reply finalises it for the querier.
+    async fn answer(&mut self, q: Query, zq: zenoh::query::Query) {
+        match self.vehicle.answer(&q) {
+            Answer::Reply(reply) => {
+                if let Err(e) = zq.reply(&self.my_eval, message::encode(&reply)).await {
+                    warn!(agent = self.id(), "reply not sent: {e}");
+                }
+            }
+            Answer::NotYet => self.pending.push((q, zq)),
+            Answer::Own | Answer::Stale | Answer::OutOfRange | Answer::UnknownDictionary => {}
+        }
+    }
+
+    /// Fuses an exchange's replies and publishes the plan.
+    async fn on_exchange(&mut self, ex: Exchange, plans: &zenoh::pubsub::Publisher<'_>) {
+        let mut replies = Vec::with_capacity(ex.replies.len());
+        for bytes in &ex.replies {
+            match ReplyMsg::decode(bytes, self.cfg.reply_values) {
+                Ok(r) => replies.push(r),
+                Err(e) => {
+                    self.report.malformed += 1;
+                    warn!(agent = self.id(), "dropped a reply: {e}");
+                }
+            }
+        }
+        self.report.queries_timed_out += ex.timed_out as u64;
+        let latency = ex.started.elapsed().as_micros() as u64;
+        match self.vehicle.plan(&ex.query, replies, latency, ex.timed_out) {
+            Ok(mut plan) => {
+                plan.latency_us = ex.started.elapsed().as_micros() as u64;
+                self.report.latencies_us.push(plan.latency_us);
+                if let Err(e) = plans.put(message::encode(&plan)).await {
+                    warn!(agent = plan.agent, "plan not sent: {e}");
+                }
+            }
+            Err(e) => warn!(agent = self.id(), "frame {:?}: no plan: {e}", ex.query.at),
+        }
     }
 }

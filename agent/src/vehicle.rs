@@ -10,10 +10,7 @@ use mate_planner::Forecast;
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
-use mate_planner::{
-    CostParams, DictionaryId, DictionarySet, FusionRule, Maps, Occupancy, Reply, Responder,
-    SelfExclusion,
-};
+use mate_planner::{DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, Reply, Responder};
 use mate_wire::history::{History, input_channels};
 use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
@@ -54,18 +51,14 @@ pub struct VehicleConfig {
     /// Peers further than this from the querying ego (metres, world poses of the same frame)
     /// neither answer nor are heard.
     pub radio_range: f64,
-    pub cost: CostParams,
-    pub exclusion: SelfExclusion,
-    pub rule: FusionRule,
-    /// Rank tolerance ([`mate_planner::fusion::rank_within`]), in units of the rule's F.
-    pub tolerance: f32,
+    pub planner: PlannerConfig,
 }
 
-/// Why a query got no reply.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// What a vehicle does with a peer's query.
+#[derive(Clone, Debug, PartialEq)]
 pub enum Answer {
-    /// Answer now: [`Vehicle::answer`] returns the reply with it.
-    Reply,
+    /// Send this reply now.
+    Reply(ReplyMsg),
     /// The query's frame is ahead of ours, or our maps are not built yet: ask again later.
     NotYet,
     /// Our own query (an ego's queryable also matches `agent/*/eval`).
@@ -133,9 +126,10 @@ impl Vehicle {
         set: Arc<DictionarySet>,
         model: Arc<dyn ForecastModel>,
     ) -> Result<Self, VehicleError> {
-        cfg.exclusion.validate()?;
-        let served = Maps::new(cfg.grid, cfg.cost, Occupancy::EgoAndAllo)?;
-        let own = Maps::new(cfg.grid, cfg.cost, cfg.exclusion.own_occupancy())?;
+        cfg.planner.validate()?;
+        let p = &cfg.planner;
+        let served = Maps::new(cfg.grid, p.cost, Occupancy::EgoAndAllo)?;
+        let own = Maps::new(cfg.grid, p.cost, p.exclusion.own_occupancy())?;
         Ok(Self {
             id,
             input: vec![0.0; input_channels(cfg.t_past) * cfg.grid.cells()],
@@ -226,7 +220,7 @@ impl Vehicle {
         let forecast = self.model.predict(&self.input)?;
         self.counters.forecasts += 1;
         self.served.update(&forecast, &mut self.edt);
-        if self.cfg.exclusion.own_occupancy() != Occupancy::EgoAndAllo {
+        if self.cfg.planner.exclusion.own_occupancy() != Occupancy::EgoAndAllo {
             self.own.update(&forecast, &mut self.edt);
         } else {
             self.own = self.served.clone();
@@ -243,29 +237,29 @@ impl Vehicle {
         }))
     }
 
-    /// Whether and how to answer `q` now; on [`Answer::Reply`] the reply is in the option.
-    pub fn answer(&mut self, q: &Query) -> (Answer, Option<ReplyMsg>) {
+    /// Whether and how to answer `q` now.
+    pub fn answer(&mut self, q: &Query) -> Answer {
         if q.ego == self.id {
-            return (Answer::Own, None);
+            return Answer::Own;
         }
         let Some(cur) = self.current.as_ref() else {
-            return (Answer::NotYet, None);
+            return Answer::NotYet;
         };
         if q.at > cur.at {
-            return (Answer::NotYet, None);
+            return Answer::NotYet;
         }
         // Maps are built inside `on_observation`, so a current frame without them is one this
         // vehicle was told not to forecast in.
         if q.at < cur.at || !cur.maps_ready {
             self.counters.ignored_stale += 1;
-            return (Answer::Stale, None);
+            return Answer::Stale;
         }
-        if q.pose.pose().distance(&cur.pose) > self.cfg.radio_range {
+        if !self.cfg.in_range(&q.pose.pose(), &cur.pose) {
             self.counters.ignored_out_of_range += 1;
-            return (Answer::OutOfRange, None);
+            return Answer::OutOfRange;
         }
         let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
-            return (Answer::UnknownDictionary, None);
+            return Answer::UnknownDictionary;
         };
         let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
         self.responder.reply(
@@ -273,21 +267,18 @@ impl Vehicle {
             &q.pose.pose(),
             &cur.pose,
             &self.served,
-            &self.cfg.exclusion,
+            &self.cfg.planner.exclusion,
             &mut reply,
         );
         self.counters.answered += 1;
         let (cost, entropy) = reply.into_parts();
-        (
-            Answer::Reply,
-            Some(ReplyMsg {
-                peer: self.id,
-                at: cur.at,
-                pose: cur.pose.into(),
-                cost,
-                entropy,
-            }),
-        )
+        Answer::Reply(ReplyMsg {
+            peer: self.id,
+            at: cur.at,
+            pose: cur.pose.into(),
+            cost,
+            entropy,
+        })
     }
 
     /// Fuses the ego's own map with the replies to `query` that are for its frame, from another
@@ -305,7 +296,7 @@ impl Vehicle {
         replies.retain(|r| {
             r.at == query.at
                 && r.peer != self.id
-                && r.pose.pose().distance(&ego) <= self.cfg.radio_range
+                && self.cfg.in_range(&r.pose.pose(), &ego)
                 && r.cost.len() == dict.candidates() * dict.waypoints_per_candidate()
         });
         replies.sort_by_key(|r| r.peer);
@@ -328,10 +319,11 @@ impl Vehicle {
                 r.entropy,
             )?);
         }
+        let p = &self.cfg.planner;
         let fused = plan(
-            self.cfg.rule,
-            self.cfg.rule.default_epsilon(),
-            self.cfg.tolerance,
+            p.rule,
+            p.rule.default_epsilon(),
+            p.tolerance,
             &contributions,
         )?;
         self.counters.plans += 1;
@@ -350,29 +342,29 @@ impl Vehicle {
 }
 
 impl VehicleConfig {
-    /// The run's geometry and radio range from its scenario file.
-    pub fn from_scenario(
-        sc: &mate_sim::Scenario,
-        exclusion: SelfExclusion,
-        rule: FusionRule,
-    ) -> Self {
+    /// The run's geometry and radio range from its scenario file, planning with `planner`.
+    pub fn from_scenario(sc: &mate_scenario::Scenario, planner: PlannerConfig) -> Self {
         Self {
             grid: sc.sensors.raster.grid(),
             t_past: sc.timing.t_past,
             frame_dt: sc.timing.frame_dt,
             radio_range: sc.communication.radio_range,
-            cost: CostParams::default(),
-            exclusion,
-            rule,
-            tolerance: rule.default_tolerance(),
+            planner,
         }
+    }
+
+    /// The exchange's radio rule: two vehicles hear each other when their world poses of the
+    /// same frame are at most the radio range apart. Every path that decides who answers whom
+    /// (this vehicle, the evaluation, the in-process reference) asks this.
+    pub fn in_range(&self, a: &Pose2, b: &Pose2) -> bool {
+        a.distance(b) <= self.radio_range
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mate_planner::DictionarySetParams;
+    use mate_planner::{DictionarySetParams, FusionRule};
     use mate_wire::Class;
 
     /// A forecast with a vehicle 10 m ahead of whoever forecasts.
@@ -405,10 +397,10 @@ mod tests {
             t_past: 5,
             frame_dt: 0.5,
             radio_range: 60.0,
-            cost: CostParams::default(),
-            exclusion: SelfExclusion::default(),
-            rule: FusionRule::SumCostOverEntropy,
-            tolerance: 0.0,
+            planner: PlannerConfig {
+                tolerance: 0.0,
+                ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
+            },
         };
         (0..n)
             .map(|i| Vehicle::new(i, cfg.clone(), set.clone(), model.clone()).unwrap())
@@ -446,13 +438,12 @@ mod tests {
         assert_eq!(q.at.frame, 1);
         let replies: Vec<ReplyMsg> = v[1..]
             .iter_mut()
-            .map(|peer| {
-                let (a, r) = peer.answer(&q);
-                assert_eq!(a, Answer::Reply);
-                r.unwrap()
+            .map(|peer| match peer.answer(&q) {
+                Answer::Reply(r) => r,
+                other => panic!("expected a reply, got {other:?}"),
             })
             .collect();
-        assert_eq!(v[0].answer(&q).0, Answer::Own);
+        assert_eq!(v[0].answer(&q), Answer::Own);
         let forward = v[0].plan(&q, replies.clone(), 0, false).unwrap();
         let mut shuffled = replies.clone();
         shuffled.reverse();
@@ -473,12 +464,12 @@ mod tests {
         // Queries ahead of a vehicle wait, queries of a past frame are stale.
         let mut ahead = q;
         ahead.at.frame = 2;
-        assert_eq!(v[1].answer(&ahead).0, Answer::NotYet);
+        assert_eq!(v[1].answer(&ahead), Answer::NotYet);
         let mut past = q;
         past.at.frame = 0;
-        assert_eq!(v[1].answer(&past).0, Answer::Stale);
+        assert_eq!(v[1].answer(&past), Answer::Stale);
         let mut far_q = q;
         far_q.pose.x = 200.0;
-        assert_eq!(v[1].answer(&far_q).0, Answer::OutOfRange);
+        assert_eq!(v[1].answer(&far_q), Answer::OutOfRange);
     }
 }

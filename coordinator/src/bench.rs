@@ -13,13 +13,13 @@
 
 use mate_agent::forecaster::ForecasterError;
 use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_net::{NetError, NetSettings, WireStats, free_loopback_endpoint, wire_stats};
 use mate_planner::{
-    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply,
-    Responder, SelfExclusion,
+    DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, PlannerConfig, Reply,
+    Responder,
 };
 use mate_wire::keys;
 use mate_wire::message::{self, DenseReplyMsg, FrameId, Observation, Query, ReplyMsg};
-use mate_wire::net::{CommonArgs, NetError, WireStats, free_loopback_endpoint, wire_stats};
 use mate_wire::{BevGrid, Class, Pose2};
 use serde::Serialize;
 use std::sync::Arc;
@@ -142,10 +142,10 @@ fn fleet() -> Result<Fleet, BenchError> {
         t_past,
         frame_dt: mate_wire::defaults::FRAME_DT,
         radio_range: mate_wire::defaults::RADIO_RANGE,
-        cost: CostParams::default(),
-        exclusion: SelfExclusion::default(),
-        rule: FusionRule::SumCostOverEntropy,
-        tolerance: 0.0,
+        planner: PlannerConfig {
+            tolerance: 0.0,
+            ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
+        },
     };
     let model: Arc<dyn ForecastModel> = Arc::new(FixedForecast(synthetic_forecast(
         grid,
@@ -181,8 +181,7 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
 /// the frame (what it would have sampled) with its pose, instead of the sampled reply.
 pub fn dense_answer(v: &Vehicle, q: &Query) -> Option<DenseReplyMsg> {
     let fs = v.frame_state()?;
-    if q.ego == v.id() || q.at != fs.at || q.pose.pose().distance(&fs.pose) > v.config().radio_range
-    {
+    if q.ego == v.id() || q.at != fs.at || !v.config().in_range(&q.pose.pose(), &fs.pose) {
         return None;
     }
     let c = fs.served.cost_map();
@@ -211,7 +210,7 @@ pub fn sample_dense(
     let occupied = d.occupied_cells(mate_wire::defaults::T_FUTURE * vcfg.grid.cells());
     let maps = Maps::from_planes(
         vcfg.grid,
-        vcfg.cost,
+        vcfg.planner.cost,
         Occupancy::EgoAndAllo,
         occupied,
         d.cost,
@@ -223,7 +222,7 @@ pub fn sample_dense(
         &query.pose.pose(),
         &d.pose.pose(),
         &maps,
-        &vcfg.exclusion,
+        &vcfg.planner.exclusion,
         &mut reply,
     );
     let (cost, entropy) = reply.into_parts();
@@ -247,15 +246,15 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
     let grid = vcfg.grid;
     let endpoint = free_loopback_endpoint()?;
     let router = zenoh::open(
-        CommonArgs {
+        NetSettings {
             listen: vec![endpoint.clone()],
-            ..CommonArgs::default()
+            ..NetSettings::default()
         }
         .router_config()?,
     )
     .await
     .map_err(zerr)?;
-    let net = CommonArgs::connecting_to(&endpoint);
+    let net = NetSettings::connecting_to(&endpoint);
     let run = format!("bench{}", std::process::id());
     let observation = |i: usize| observation(grid, cfg.agents, i);
 
@@ -274,7 +273,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
                 };
                 let payload = match mode {
                     Mode::Sampled => match v.answer(&q) {
-                        (Answer::Reply, Some(r)) => Some(message::encode(&r)),
+                        Answer::Reply(r) => Some(message::encode(&r)),
                         _ => None,
                     },
                     Mode::Dense => dense_answer(&v, &q).map(|d| message::encode(&d)),
@@ -572,7 +571,7 @@ mod tests {
         let sampled: Vec<ReplyMsg> = peers
             .iter_mut()
             .map(|p| match p.answer(&query) {
-                (Answer::Reply, Some(r)) => r,
+                Answer::Reply(r) => r,
                 other => panic!("peer {}: {other:?}", p.id()),
             })
             .collect();
@@ -595,10 +594,8 @@ mod tests {
         assert!(message::encode(&sampled[0]).len() < 9700);
 
         // Self-exclusion did act on the extra peer's reply: without it, that reply differs.
-        let off = VehicleConfig {
-            exclusion: SelfExclusion::Off,
-            ..vcfg.clone()
-        };
+        let mut off = vcfg.clone();
+        off.planner.exclusion = mate_planner::SelfExclusion::Off;
         let last = peers.last().unwrap();
         let unexcluded = sample_dense(
             dense_answer(last, &query).unwrap(),

@@ -33,14 +33,15 @@ pub struct LaunchConfig {
     pub n_com: usize,
     pub episodes: usize,
     pub seed: u64,
-    pub endpoint: String,
+    /// Every child's Zenoh arguments (`--connect` to the run's router, and any `--cfg`).
+    pub net_args: Vec<String>,
     pub model: PathBuf,
     /// Directory of the `sim-server` and `agent` executables.
     pub bin_dir: PathBuf,
     pub out_dir: PathBuf,
     pub frame_deadline_ms: u64,
     pub query_deadline_ms: u64,
-    /// Extra arguments for every agent (e.g. `--exclusion off`).
+    /// Extra arguments for every agent (the planner's, e.g. `--exclusion off`).
     pub agent_args: Vec<String>,
 }
 
@@ -133,7 +134,6 @@ pub async fn run(
     let mut children = Children::default();
     let sim_args: Vec<String> = vec![
         "serve".into(),
-        "--scenario".into(),
         scenario.clone(),
         "--run".into(),
         cfg.run.clone(),
@@ -147,16 +147,14 @@ pub async fn run(
         cfg.frame_deadline_ms.to_string(),
         "--out".into(),
         serve_out.display().to_string(),
-        "--connect".into(),
-        cfg.endpoint.clone(),
     ];
+    let sim_args = [sim_args, cfg.net_args.clone()].concat();
     let sim = spawn(&cfg.bin_dir.join("sim-server"), &sim_args, Stdio::null())?;
     children.push("sim-server".into(), sim);
     let mut readers = Vec::new();
     for slot in 0..cfg.n_com {
         let mut args: Vec<String> = vec![
             "run".into(),
-            "--scenario".into(),
             scenario.clone(),
             "--id".into(),
             slot.to_string(),
@@ -166,9 +164,8 @@ pub async fn run(
             cfg.model.display().to_string(),
             "--query-deadline-ms".into(),
             cfg.query_deadline_ms.to_string(),
-            "--connect".into(),
-            cfg.endpoint.clone(),
         ];
+        args.extend(cfg.net_args.iter().cloned());
         args.extend(cfg.agent_args.iter().cloned());
         let mut child = spawn(&cfg.bin_dir.join("agent"), &args, Stdio::piped())?;
         let stdout = child.stdout.take();

@@ -3,14 +3,17 @@
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mate_agent::Forecaster;
-use mate_agent::args::{PlannerArgs, parse_non_negative, parse_safe_distance};
 use mate_agent::vehicle::VehicleConfig;
+use mate_cli::{
+    EpisodeArgs, ModelArgs, NetArgs, PlannerArgs, ScenarioArg, ScenariosArg, parse_non_negative,
+    parse_safe_distance,
+};
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::launch::{self, LaunchConfig};
 use mate_coordinator::summary::{self, ConfigSummary, PlannerSettings, Summary};
 use mate_coordinator::{eval, reference};
-use mate_sim::Scenario;
-use mate_wire::net::{CommonArgs, free_loopback_endpoint};
+use mate_net::{NetSettings, free_loopback_endpoint};
+use mate_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -44,47 +47,47 @@ enum Command {
     Explain(ExplainArgs),
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
-    BenchExchange {
-        /// Vehicles, the ego included.
-        #[arg(long, default_value_t = 15)]
-        agents: usize,
-        #[arg(long, default_value_t = 500)]
-        rounds: usize,
-        /// Pause between rounds, ms (a real run has one round per 0.5 s frame).
-        #[arg(long, default_value_t = 20)]
-        interval_ms: u64,
-        /// Also write the figures here as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// The dense baseline: each peer answers with its whole cost, entropy and occupancy
-        /// maps (T⁺ × S × S) instead of the sampled reply, and the ego samples them itself
-        /// (same ranking, only the bytes differ).
-        #[arg(long, conflicts_with = "compare")]
-        dense: bool,
-        /// Run the sampled exchange, then the dense baseline, and print both tables and their
-        /// ratio (--json then holds {"sampled": …, "dense": …}).
-        #[arg(long)]
-        compare: bool,
-    },
+    BenchExchange(BenchArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct BenchArgs {
+    /// Vehicles, the ego included.
+    #[arg(long, default_value_t = 15)]
+    agents: usize,
+    #[arg(long, default_value_t = 500)]
+    rounds: usize,
+    /// Pause between rounds, ms (a real run has one round per 0.5 s frame).
+    #[arg(long, default_value_t = 20)]
+    interval_ms: u64,
+    /// Also write the figures here as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// The dense baseline: each peer answers with its whole cost, entropy and occupancy
+    /// maps (T⁺ × S × S) instead of the sampled reply, and the ego samples them itself
+    /// (same ranking, only the bytes differ).
+    #[arg(long, conflicts_with = "compare")]
+    dense: bool,
+    /// Run the sampled exchange, then the dense baseline, and print both tables and their
+    /// ratio (--json then holds {"sampled": …, "dense": …}).
+    #[arg(long)]
+    compare: bool,
 }
 
 #[derive(Debug, clap::Args)]
 struct EvalArgs {
-    /// Scenario files or directories of them.
-    #[arg(default_value = "scenarios")]
-    paths: Vec<PathBuf>,
+    /// One family per file, e.g. scenarios/ for all of them.
+    #[command(flatten)]
+    scenarios: ScenariosArg,
     #[arg(long, default_value = "results")]
     out: PathBuf,
-    /// The ONNX occupancy forecaster, run with tract.
-    #[arg(long, default_value = "models/forecaster.onnx")]
-    model: PathBuf,
-    /// Only the first N seeds of each suite (a quick look; the tables say how many ran).
-    #[arg(long)]
-    episodes: Option<usize>,
-    /// Start at this seed instead of the suite's: for tuning a planner on seeds the reported
-    /// tables never use.
-    #[arg(long)]
-    first_seed: Option<u64>,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Default: each file's `suite`. --episodes N runs its first N seeds (a quick look; the
+    /// tables say how many ran); --seed S starts at S instead, for tuning a planner on seeds
+    /// the reported tables never use.
+    #[command(flatten)]
+    episodes: EpisodeArgs,
     /// Episodes evaluated in parallel.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -103,8 +106,8 @@ struct EvalArgs {
 
 #[derive(Debug, clap::Args)]
 struct ExplainArgs {
-    /// Scenario file, e.g. scenarios/red_light.yaml.
-    file: PathBuf,
+    #[command(flatten)]
+    scenario: ScenarioArg,
     /// Episode seed (`seed` in OUT/<family>/episodes.jsonl).
     #[arg(long)]
     seed: u64,
@@ -118,9 +121,8 @@ struct ExplainArgs {
     /// The n_com to show; default: the largest of the file's sweep.
     #[arg(long)]
     n_com: Option<usize>,
-    /// The ONNX occupancy forecaster, run with tract.
-    #[arg(long, default_value = "models/forecaster.onnx")]
-    model: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
     /// The `mate` planner's fusion rule, rank tolerance and cost.
     #[command(flatten)]
     planner: PlannerArgs,
@@ -128,27 +130,24 @@ struct ExplainArgs {
 
 #[derive(Debug, clap::Args)]
 struct RunArgs {
-    /// Scenario file, e.g. scenarios/crisscross.yaml.
-    file: PathBuf,
-    #[arg(long, default_value_t = 1)]
-    episodes: usize,
-    /// Episode e uses seed S + e; defaults to the file's `seed`.
-    #[arg(long)]
-    seed: Option<u64>,
+    #[command(flatten)]
+    scenario: ScenarioArg,
+    /// Default: 1 episode from the file's `seed`.
+    #[command(flatten)]
+    episodes: EpisodeArgs,
     /// Comma-separated n_com sweep; defaults to the file's `communication.n_com`.
     #[arg(long, value_delimiter = ',')]
     n_com: Vec<usize>,
     /// Output directory for summary.json and the per-n_com reports (serve-n<N>.json).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Use this router instead of embedding one (e.g. a zenohd that agents on other hosts
-    /// also connect to): tcp/HOST:PORT.
-    #[arg(long)]
-    connect: Option<String>,
-    /// ONNX forecaster every agent loads.
-    /// The ONNX occupancy forecaster, run with tract.
-    #[arg(long, default_value = "models/forecaster.onnx")]
-    model: PathBuf,
+    /// Every process's Zenoh session. Without --connect the coordinator embeds a router on a
+    /// free loopback port; with it (e.g. a zenohd that agents on other hosts also connect to)
+    /// it embeds none.
+    #[command(flatten)]
+    net: NetArgs,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Run the same pipeline in this process, without child processes or Zenoh (the
     /// reference the distributed run must match).
     #[arg(long)]
@@ -159,10 +158,7 @@ struct RunArgs {
     /// An ego's wait for its peers' replies, ms.
     #[arg(long, default_value_t = 1000)]
     query_deadline_ms: u64,
-    /// Self-exclusion (off | footprint), passed to every agent.
-    #[arg(long, default_value = "footprint")]
-    exclusion: String,
-    /// Fusion rule, rank tolerance and cost, passed to every agent.
+    /// Fusion rule, rank tolerance, cost and self-exclusion, passed to every agent.
     #[command(flatten)]
     planner: PlannerArgs,
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
@@ -171,7 +167,7 @@ struct RunArgs {
 }
 
 fn main() -> std::process::ExitCode {
-    mate_wire::net::init_logging();
+    mate_cli::init_logging();
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -210,181 +206,218 @@ async fn run(cli: Cli) -> Result<()> {
                 vehicle: a.vehicle,
             };
             let text = tokio::task::spawn_blocking(move || {
-                eval::explain::explain(&a.file, &a.model, &a.planner, a.seed, key, a.n_com)
+                eval::explain::explain(
+                    &a.scenario.scenario,
+                    &a.model.model,
+                    a.planner.config(),
+                    a.seed,
+                    key,
+                    a.n_com,
+                )
             })
             .await??;
             print!("{text}");
             Ok(())
         }
-        Command::BenchExchange {
-            agents,
-            rounds,
-            interval_ms,
-            json,
-            dense,
-            compare,
-        } => {
-            if agents < 2 {
-                bail!("--agents: expected at least 2 (an ego and a peer)");
-            }
-            let cfg = BenchConfig {
-                agents,
-                rounds,
-                interval: Duration::from_millis(interval_ms),
-                query_deadline: Duration::from_secs(1),
-            };
-            let text = if compare {
-                let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
-                print!("{}", bench::table(&sampled));
-                let dense = bench::run_mode(&cfg, bench::Mode::Dense).await?;
-                print!("\n{}", bench::table(&dense));
-                print!("\n{}", bench::comparison(&sampled, &dense));
-                #[derive(serde::Serialize)]
-                struct Both {
-                    sampled: bench::BenchReport,
-                    dense: bench::BenchReport,
-                }
-                serde_json::to_string_pretty(&Both { sampled, dense })?
-            } else {
-                let mode = if dense {
-                    bench::Mode::Dense
-                } else {
-                    bench::Mode::Sampled
-                };
-                let report = bench::run_mode(&cfg, mode).await?;
-                print!("{}", bench::table(&report));
-                serde_json::to_string_pretty(&report)?
-            };
-            if let Some(path) = json {
-                std::fs::write(&path, text)
-                    .with_context(|| format!("writing {}", path.display()))?;
-            }
-            Ok(())
+        Command::BenchExchange(a) => bench_cmd(a).await,
+    }
+}
+
+async fn bench_cmd(a: BenchArgs) -> Result<()> {
+    if a.agents < 2 {
+        bail!("--agents: expected at least 2 (an ego and a peer)");
+    }
+    let cfg = BenchConfig {
+        agents: a.agents,
+        rounds: a.rounds,
+        interval: Duration::from_millis(a.interval_ms),
+        query_deadline: Duration::from_secs(1),
+    };
+    let text = if a.compare {
+        let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
+        print!("{}", bench::table(&sampled));
+        let dense = bench::run_mode(&cfg, bench::Mode::Dense).await?;
+        print!("\n{}", bench::table(&dense));
+        print!("\n{}", bench::comparison(&sampled, &dense));
+        #[derive(serde::Serialize)]
+        struct Both {
+            sampled: bench::BenchReport,
+            dense: bench::BenchReport,
         }
+        serde_json::to_string_pretty(&Both { sampled, dense })?
+    } else {
+        let mode = if a.dense {
+            bench::Mode::Dense
+        } else {
+            bench::Mode::Sampled
+        };
+        let report = bench::run_mode(&cfg, mode).await?;
+        print!("{}", bench::table(&report));
+        serde_json::to_string_pretty(&report)?
+    };
+    if let Some(path) = a.json {
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// `coordinator run`'s choices, resolved against the scenario file.
+struct RunPlan {
+    sc: Scenario,
+    seed: u64,
+    episodes: usize,
+    sweep: Vec<usize>,
+    out: PathBuf,
+    vcfg: VehicleConfig,
+}
+
+impl RunPlan {
+    fn new(a: &RunArgs) -> Result<Self> {
+        let sc = Scenario::load(&a.scenario.scenario)?;
+        let sweep = if a.n_com.is_empty() {
+            sc.communication.n_com.clone()
+        } else {
+            a.n_com.clone()
+        };
+        if sweep.is_empty() || sweep.contains(&0) {
+            bail!("--n-com: every value must be at least 1");
+        }
+        if !a.model.model.exists() {
+            bail!(
+                "--model {}: no such file; train one (models/train.py) or pass --model",
+                a.model.model.display()
+            );
+        }
+        let out = a
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
+        Ok(Self {
+            seed: a.episodes.seed.unwrap_or(sc.seed),
+            episodes: a.episodes.episodes.unwrap_or(1),
+            vcfg: VehicleConfig::from_scenario(&sc, a.planner.config()),
+            sc,
+            sweep,
+            out,
+        })
     }
 }
 
 async fn run_cmd(a: RunArgs) -> Result<()> {
-    let sc = Scenario::load(&a.file)?;
-    let seed = a.seed.unwrap_or(sc.seed);
-    let sweep = if a.n_com.is_empty() {
-        sc.communication.n_com.clone()
+    let p = RunPlan::new(&a)?;
+    std::fs::create_dir_all(&p.out).with_context(|| format!("creating {}", p.out.display()))?;
+    let configs = if a.in_process {
+        run_in_process(&a, &p)?
     } else {
-        a.n_com.clone()
+        run_distributed(&a, &p).await?
     };
-    if a.episodes == 0 || sweep.is_empty() || sweep.contains(&0) {
-        bail!("--episodes and every --n-com must be at least 1");
-    }
-    let out = a
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    if !a.model.exists() {
-        bail!(
-            "--model {}: no such file; train one (models/train.py) or pass --model",
-            a.model.display()
-        );
-    }
-    let mut configs = Vec::new();
-    let mode = if a.in_process {
-        "in-process"
-    } else {
-        "distributed"
-    };
-    let exclusion = a.exclusion.parse().context("--exclusion")?;
-    let mut vcfg = VehicleConfig::from_scenario(&sc, exclusion, a.planner.fusion);
-    a.planner.apply(&mut vcfg);
-    if a.in_process {
-        let model = Arc::new(Forecaster::load(
-            &a.model,
-            vcfg.grid,
-            sc.timing.t_past,
-            sc.timing.t_future,
-        )?);
-        for &n in &sweep {
-            let started = Instant::now();
-            let report =
-                reference::run(&sc, a.episodes, seed, n, &vcfg, model.clone(), &mut |l| {
-                    eprintln!("{l}")
-                })?;
-            write_json(&out.join(format!("serve-n{n}.json")), &report)?;
-            configs.push(ConfigSummary::from_reports(
-                &report,
-                &[],
-                started.elapsed().as_secs_f64(),
-            ));
-        }
-    } else {
-        // The router lives as long as this binding.
-        let (endpoint, _router) = match &a.connect {
-            Some(e) => (e.clone(), None),
-            None => {
-                let endpoint = free_loopback_endpoint()?;
-                let cfg = CommonArgs {
-                    listen: vec![endpoint.clone()],
-                    ..CommonArgs::default()
-                }
-                .router_config()?;
-                let router = zenoh::open(cfg)
-                    .await
-                    .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
-                (endpoint, Some(router))
-            }
-        };
-        eprintln!("router: {endpoint}");
-        let bin_dir = match &a.bin_dir {
-            Some(d) => d.clone(),
-            None => std::env::current_exe()?
-                .parent()
-                .map(Path::to_path_buf)
-                .context("locating the coordinator's directory")?,
-        };
-        for &n in &sweep {
-            let cfg = LaunchConfig {
-                scenario: a.file.clone(),
-                run: format!("r{}n{n}", std::process::id()),
-                n_com: n,
-                episodes: a.episodes,
-                seed,
-                endpoint: endpoint.clone(),
-                model: a.model.clone(),
-                bin_dir: bin_dir.clone(),
-                out_dir: out.clone(),
-                frame_deadline_ms: a.frame_deadline_ms,
-                query_deadline_ms: a.query_deadline_ms,
-                agent_args: ["--exclusion".to_string(), a.exclusion.clone()]
-                    .into_iter()
-                    .chain(a.planner.to_args())
-                    .collect(),
-            };
-            let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
-            for (slot, how) in &outcome.dead {
-                eprintln!("n_com {n}: agent {slot} lost ({how})");
-            }
-            let mut c =
-                ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
-            for (slot, _) in &outcome.dead {
-                if !c.lost_agents.contains(slot) {
-                    c.lost_agents.push(*slot);
-                }
-            }
-            c.lost_agents.sort_unstable();
-            configs.push(c);
-        }
-    }
     let summary = Summary {
-        scenario: sc.name.clone(),
-        seed,
-        episodes: a.episodes,
-        mode: mode.into(),
-        planner: PlannerSettings::new(&a.model, &vcfg),
+        scenario: p.sc.name.clone(),
+        seed: p.seed,
+        episodes: p.episodes,
+        mode: if a.in_process {
+            "in-process"
+        } else {
+            "distributed"
+        }
+        .into(),
+        planner: PlannerSettings::new(&a.model.model, &p.vcfg),
         configs,
     };
-    write_json(&out.join("summary.json"), &summary)?;
+    write_json(&p.out.join("summary.json"), &summary)?;
     print!("{}", summary::table(&summary));
-    eprintln!("wrote {}", out.join("summary.json").display());
+    eprintln!("wrote {}", p.out.join("summary.json").display());
     Ok(())
+}
+
+fn run_in_process(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>> {
+    let t = &p.sc.timing;
+    let model = Arc::new(Forecaster::load(
+        &a.model.model,
+        p.vcfg.grid,
+        t.t_past,
+        t.t_future,
+    )?);
+    let mut configs = Vec::new();
+    for &n in &p.sweep {
+        let started = Instant::now();
+        let report = reference::run(
+            &p.sc,
+            p.episodes,
+            p.seed,
+            n,
+            &p.vcfg,
+            model.clone(),
+            &mut |l| eprintln!("{l}"),
+        )?;
+        write_json(&p.out.join(format!("serve-n{n}.json")), &report)?;
+        configs.push(ConfigSummary::from_reports(
+            &report,
+            &[],
+            started.elapsed().as_secs_f64(),
+        ));
+    }
+    Ok(configs)
+}
+
+async fn run_distributed(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>> {
+    // The router lives as long as this binding.
+    let (net, _router) = if a.net.connect.is_empty() {
+        let endpoint = free_loopback_endpoint()?;
+        let cfg = NetSettings {
+            listen: vec![endpoint.clone()],
+            ..NetSettings::default()
+        }
+        .router_config()?;
+        let router = zenoh::open(cfg)
+            .await
+            .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
+        let net = NetArgs {
+            connect: vec![endpoint],
+            ..a.net.clone()
+        };
+        (net, Some(router))
+    } else {
+        (a.net.clone(), None)
+    };
+    eprintln!("router: {}", net.connect.join(", "));
+    let bin_dir = match &a.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()?
+            .parent()
+            .map(Path::to_path_buf)
+            .context("locating the coordinator's directory")?,
+    };
+    let mut configs = Vec::new();
+    for &n in &p.sweep {
+        let cfg = LaunchConfig {
+            scenario: a.scenario.scenario.clone(),
+            run: format!("r{}n{n}", std::process::id()),
+            n_com: n,
+            episodes: p.episodes,
+            seed: p.seed,
+            net_args: net.to_args(),
+            model: a.model.model.clone(),
+            bin_dir: bin_dir.clone(),
+            out_dir: p.out.clone(),
+            frame_deadline_ms: a.frame_deadline_ms,
+            query_deadline_ms: a.query_deadline_ms,
+            agent_args: a.planner.to_args(),
+        };
+        let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
+        for (slot, how) in &outcome.dead {
+            eprintln!("n_com {n}: agent {slot} lost ({how})");
+        }
+        let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
+        for (slot, _) in &outcome.dead {
+            if !c.lost_agents.contains(slot) {
+                c.lost_agents.push(*slot);
+            }
+        }
+        c.lost_agents.sort_unstable();
+        configs.push(c);
+    }
+    Ok(configs)
 }
 
 /// `--oracle-safe-distance` and `--oracle-footprint-offset` over ORACLE_COST.
@@ -400,34 +433,24 @@ fn oracle_cost(a: &EvalArgs) -> Result<mate_planner::CostParams> {
 }
 
 fn eval_cmd(a: EvalArgs) -> Result<()> {
-    let mut scenarios = Vec::new();
-    for p in &a.paths {
-        if p.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("reading {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "yaml"))
-                .collect();
-            files.sort();
-            scenarios.extend(files);
-        } else {
-            scenarios.push(p.clone());
-        }
-    }
+    let scenarios = a
+        .scenarios
+        .files()
+        .context("reading the scenario directories")?;
     if scenarios.is_empty() {
-        bail!("no scenario files in {:?}", a.paths);
+        bail!("no scenario files in {:?}", a.scenarios.scenarios);
     }
-    if !a.model.exists() {
-        bail!("--model {}: no such file", a.model.display());
+    if !a.model.model.exists() {
+        bail!("--model {}: no such file", a.model.model.display());
     }
     let opts = eval::EvalOptions {
         scenarios,
         out: a.out.clone(),
-        model: a.model.clone(),
-        episodes: a.episodes,
-        first_seed: a.first_seed,
+        model: a.model.model.clone(),
+        episodes: a.episodes.episodes,
+        first_seed: a.episodes.seed,
         threads: a.threads,
-        planner: a.planner.clone(),
+        planner: a.planner.config(),
         oracle_cost: oracle_cost(&a)?,
     };
     let started = Instant::now();
@@ -477,6 +500,7 @@ mod tests {
         let Command::Eval(a) = Cli::try_parse_from([
             "coordinator",
             "eval",
+            "scenarios/",
             "--oracle-safe-distance",
             "1.5",
             "--oracle-footprint-offset",

@@ -5,9 +5,10 @@
 
 use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
 use mate_planner::{DictionaryId, DictionarySet};
+use mate_scenario::Scenario;
 use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer, observation_message};
 use mate_sim::serve::ServeReport;
-use mate_sim::{GenerateError, GroundTruth, Observation, Scenario, Sensors};
+use mate_sim::{GenerateError, GroundTruth, Observation, Sensors};
 use mate_wire::message::{FrameId, Query};
 use std::sync::Arc;
 use std::time::Instant;
@@ -73,7 +74,7 @@ pub fn run(
                     .enumerate()
                     .filter(|&(j, _)| j != slot && j < comm.len())
                     .filter_map(|(_, v)| match v.answer(&q) {
-                        (Answer::Reply, r) => r,
+                        Answer::Reply(r) => Some(r),
                         _ => None,
                     })
                     .collect();

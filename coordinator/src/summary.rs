@@ -33,10 +33,10 @@ impl PlannerSettings {
     pub fn new(model: &std::path::Path, cfg: &VehicleConfig) -> Self {
         Self {
             model: model.display().to_string(),
-            fusion: cfg.rule,
-            tolerance: cfg.tolerance,
-            exclusion: cfg.exclusion,
-            cost: cfg.cost,
+            fusion: cfg.planner.rule,
+            tolerance: cfg.planner.tolerance,
+            exclusion: cfg.planner.exclusion,
+            cost: cfg.planner.cost,
         }
     }
 }

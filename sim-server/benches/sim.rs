@@ -5,7 +5,8 @@
 //! - `collision/instance_80x15`: scoring one planning instance, 80 candidates × 15 waypoints.
 
 use criterion::{Criterion, Throughput, black_box, criterion_group, criterion_main};
-use mate_sim::{CollisionScorer, GroundTruth, Observation, Scenario, Sensors};
+use mate_scenario::Scenario;
+use mate_sim::{CollisionScorer, GroundTruth, Observation, Sensors};
 use mate_wire::Pose2;
 use std::path::Path;
 

@@ -3,10 +3,12 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
+use mate_cli::{EpisodeArgs, NetArgs, ScenarioArg, ScenariosArg, parse_positive};
+use mate_scenario::Scenario;
+use mate_sim::GroundTruth;
 use mate_sim::criticality::{self, Criticality};
 use mate_sim::export::{ExportOptions, export};
 use mate_sim::render::render_png;
-use mate_sim::{GroundTruth, Scenario};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -38,20 +40,17 @@ pub enum Command {
 
 #[derive(Debug, Args)]
 pub struct ServeArgs {
-    /// Scenario file (YAML).
-    #[arg(long)]
-    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// Run name, the `<run>` in every key; the agents must be started with the same.
     #[arg(long)]
     pub run: String,
     /// Communicating vehicles (one agent process each, slots 0..N).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_positive)]
     pub n_com: usize,
-    #[arg(long, default_value_t = 1)]
-    pub episodes: usize,
-    /// Episode e uses seed S + e; defaults to the file's `seed`.
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// Default: 1 episode from the file's `seed`.
+    #[command(flatten)]
+    pub episodes: EpisodeArgs,
     /// Longest wait for one frame's plans, ms; a plan later than this is a missed deadline.
     #[arg(long, default_value_t = 5000)]
     pub frame_deadline_ms: u64,
@@ -62,14 +61,13 @@ pub struct ServeArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     #[command(flatten)]
-    pub net: mate_wire::net::CommonArgs,
+    pub net: NetArgs,
 }
 
 #[derive(Debug, Args)]
 pub struct GenerateArgs {
-    /// Scenario file (YAML).
-    #[arg(long)]
-    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// Seed; defaults to the scenario file's `seed`.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -80,20 +78,17 @@ pub struct GenerateArgs {
 
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// Scenario file(s); give several to mix families in one directory.
-    #[arg(long, required = true, num_args = 1..)]
-    pub scenario: Vec<PathBuf>,
-    /// Episodes per scenario; episode e uses seed S + e.
-    #[arg(long)]
-    pub episodes: usize,
-    /// First seed S.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Give several to mix families in one directory.
+    #[command(flatten)]
+    pub scenarios: ScenariosArg,
+    /// Episodes per scenario (required) and the first seed (default 0).
+    #[command(flatten)]
+    pub episodes: EpisodeArgs,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
     /// Keep every K-th eligible frame of each vehicle.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = parse_positive)]
     pub stride: usize,
     /// Keep at most M samples per episode (a seeded random subset).
     #[arg(long)]
@@ -106,7 +101,11 @@ pub struct ExportArgs {
 #[derive(Debug, Args)]
 pub struct RenderArgs {
     /// Scenario file (YAML) to generate from.
-    #[arg(long, conflicts_with = "gt", required_unless_present = "gt")]
+    #[arg(
+        value_name = "SCENARIO",
+        conflicts_with = "gt",
+        required_unless_present = "gt"
+    )]
     pub scenario: Option<PathBuf>,
     /// Or a ground truth written by `generate`.
     #[arg(long)]
@@ -127,14 +126,11 @@ pub struct RenderArgs {
 
 #[derive(Debug, Args)]
 pub struct CriticalityArgs {
-    /// Scenario file(s).
-    #[arg(long, required = true, num_args = 1..)]
-    pub scenario: Vec<PathBuf>,
-    /// Seeds per scenario, from --seed on.
-    #[arg(long, default_value_t = 20)]
-    pub seeds: usize,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub scenarios: ScenariosArg,
+    /// Seeds per scenario (default 20) from the first seed (default 0).
+    #[command(flatten)]
+    pub episodes: EpisodeArgs,
     /// A threat's footprint comes within this many metres of the ego's within the horizon.
     #[arg(long, default_value_t = 5.0)]
     pub radius: f64,
@@ -155,20 +151,17 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn serve_cmd(a: ServeArgs) -> Result<()> {
     use mate_sim::serve::{self, ServeConfig};
-    mate_wire::net::init_logging();
-    let scenario = Scenario::load(&a.scenario)?;
-    if a.n_com == 0 {
-        bail!("--n-com: expected at least 1");
-    }
+    mate_cli::init_logging();
+    let scenario = Scenario::load(&a.scenario.scenario)?;
     let cfg = ServeConfig {
         run: a.run,
-        seed: a.seed.unwrap_or(scenario.seed),
+        seed: a.episodes.seed.unwrap_or(scenario.seed),
         scenario,
-        episodes: a.episodes,
+        episodes: a.episodes.episodes.unwrap_or(1),
         n_com: a.n_com,
         frame_deadline: std::time::Duration::from_millis(a.frame_deadline_ms),
         startup_timeout: std::time::Duration::from_secs(a.startup_timeout_s),
-        net: a.net,
+        net: a.net.settings(),
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -188,9 +181,10 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
 }
 
 fn generate(a: GenerateArgs) -> Result<()> {
-    let sc = Scenario::load(&a.scenario)?;
+    let path = &a.scenario.scenario;
+    let sc = Scenario::load(path)?;
     let seed = a.seed.unwrap_or(sc.seed);
-    let gt = GroundTruth::generate(&sc, seed).with_context(|| a.scenario.display().to_string())?;
+    let gt = GroundTruth::generate(&sc, seed).with_context(|| path.display().to_string())?;
     gt.save(&a.out)?;
     eprintln!(
         "{}: {} agents, {} steps of {} s, {} frames -> {}",
@@ -205,20 +199,19 @@ fn generate(a: GenerateArgs) -> Result<()> {
 }
 
 fn export_cmd(a: ExportArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes: expected at least 1");
-    }
-    if a.stride == 0 {
-        bail!("--stride: expected at least 1");
-    }
+    let Some(episodes) = a.episodes.episodes else {
+        bail!("--episodes: expected the number of episodes per scenario");
+    };
     let scenarios = a
-        .scenario
+        .scenarios
+        .files()
+        .context("reading the scenario directories")?
         .iter()
         .map(|p| Ok((p.display().to_string(), Scenario::load(p)?)))
         .collect::<Result<Vec<_>>>()?;
     let opts = ExportOptions {
-        episodes: a.episodes,
-        seed: a.seed,
+        episodes,
+        seed: a.episodes.seed.unwrap_or(0),
         stride: a.stride,
         max_per_episode: a.max_per_episode,
         include_arrived: a.include_arrived,
@@ -242,7 +235,7 @@ fn render(a: RenderArgs) -> Result<()> {
             GroundTruth::generate(&sc, a.seed.unwrap_or(sc.seed))
                 .with_context(|| path.display().to_string())?
         }
-        (None, None) => bail!("--scenario or --gt: expected one of them"),
+        (None, None) => bail!("SCENARIO or --gt: expected one of them"),
     };
     let agent = a
         .agent
@@ -264,14 +257,22 @@ fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
         "| scenario | n_com | egos | instances | threatened | hidden | hidden, seen by a peer |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for path in &a.scenario {
+    let (seeds, seed0) = (
+        a.episodes.episodes.unwrap_or(20),
+        a.episodes.seed.unwrap_or(0),
+    );
+    for path in &a
+        .scenarios
+        .files()
+        .context("reading the scenario directories")?
+    {
         let sc = Scenario::load(path)?;
         let n_com = a
             .n_com
             .unwrap_or_else(|| sc.communication.n_com.iter().copied().max().unwrap_or(1));
         let (mut first, mut all) = (Criticality::default(), Criticality::default());
-        for s in 0..a.seeds as u64 {
-            let gt = GroundTruth::generate(&sc, a.seed + s)
+        for s in 0..seeds as u64 {
+            let gt = GroundTruth::generate(&sc, seed0 + s)
                 .with_context(|| path.display().to_string())?;
             let ego = gt.communicating(1);
             first.add(&criticality::measure(&gt, n_com, Some(&ego), a.radius));

@@ -87,7 +87,7 @@ pub fn candidate_collides(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use mate_scenario::Scenario;
 
     fn crossing() -> GroundTruth {
         // Ego drives east at 10 m/s; a car drives north through (30, 0) and passes it safely.

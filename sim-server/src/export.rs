@@ -10,9 +10,9 @@
 
 use crate::groundtruth::{GenerateError, GroundTruth};
 use crate::npy::NpyWriter;
-use crate::scenario::Scenario;
 use crate::segmentation::future_segmentation;
 use crate::sensors::{Observation, Sensors};
+use mate_scenario::Scenario;
 use mate_wire::history::{History, input_channels};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;

@@ -18,7 +18,7 @@
 
 use crate::footprint::Obb;
 use crate::profile::SpeedProfile;
-use crate::scenario::{AgentKind, Building, Extent, Group, Scenario, SensorConfig};
+use mate_scenario::{AgentKind, Building, Extent, Group, Scenario, SensorConfig};
 use mate_wire::Pose2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -2,7 +2,8 @@
 //! scenario families with collision-free ground truth, egocentric sensing, collision scoring.
 //!
 //! # Layout
-//! - [`scenario`]: the YAML schema of `scenarios/*.yaml`, its defaults and validation.
+//! The scenario files themselves (schema, defaults, validation) are the `mate-scenario` crate.
+//!
 //! - [`footprint`]: oriented boxes (overlap, ray entry) shared by everything below.
 //! - [`profile`]: randomised straight-line speed profiles.
 //! - [`groundtruth`]: collision-free ground truth by re-drawing profiles; the `gt.json` schema.
@@ -28,7 +29,6 @@ pub mod npy;
 pub mod profile;
 pub mod raster;
 pub mod render;
-pub mod scenario;
 pub mod scoring;
 pub mod segmentation;
 pub mod sensors;
@@ -37,6 +37,5 @@ pub mod serve;
 
 pub use collision::{CollisionScorer, candidate_collides};
 pub use groundtruth::{Agent, GenerateError, GroundTruth, GroundTruthError};
-pub use scenario::{AgentKind, Scenario, ScenarioError};
 pub use segmentation::{future_segmentation, future_segmentation_of};
 pub use sensors::{Observation, Sensors, render_observation};

@@ -3,7 +3,7 @@
 //! building it meets, or at the range limit. Occlusion is exactly this first-hit rule.
 
 use crate::footprint::Obb;
-use crate::scenario::LidarConfig;
+use mate_scenario::LidarConfig;
 
 /// Marks a beam that hit nothing within range.
 pub const NO_HIT: u32 = u32::MAX;

@@ -21,7 +21,7 @@ pub fn rasterize_hits(grid: &BevGrid, lidar: &Lidar, ranges: &[f64], ids: &[u32]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::LidarConfig;
+    use mate_scenario::LidarConfig;
 
     #[test]
     fn a_return_ahead_lands_in_the_upper_half() {

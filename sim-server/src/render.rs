@@ -301,7 +301,7 @@ fn draw_number(pm: &mut Pixmap, x: i64, y: i64, n: usize, rgb: [u8; 3]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use mate_scenario::Scenario;
 
     #[test]
     fn renders_and_rejects_bad_indices() {

@@ -314,7 +314,7 @@ pub struct InstanceRecord {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use mate_scenario::Scenario;
 
     const TWO_CARS: &str = "
 timing: {duration: 10}

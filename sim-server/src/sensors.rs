@@ -6,8 +6,8 @@ use crate::footprint::Obb;
 use crate::groundtruth::GroundTruth;
 use crate::lidar::{Lidar, NO_HIT};
 use crate::raster::rasterize_hits;
-use crate::scenario::SensorConfig;
 use crate::segmentation::segment;
+use mate_scenario::SensorConfig;
 use mate_wire::{BevGrid, Pose2};
 
 /// What one agent perceives at one instant.
@@ -146,7 +146,7 @@ pub fn render_observation(gt: &GroundTruth, agent: usize, frame: usize) -> Obser
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::Scenario;
+    use mate_scenario::Scenario;
     use mate_wire::Class;
 
     /// A hand-made world: ego at the origin facing +x, a car 8 m ahead, a truck hidden behind

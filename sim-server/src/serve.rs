@@ -6,13 +6,13 @@
 //! counted and dropped.
 
 use crate::groundtruth::{GenerateError, GroundTruth};
-use crate::scenario::Scenario;
 use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally, observation_message};
 use crate::sensors::{Observation, Sensors};
+use mate_net::{NetError, NetSettings};
 use mate_planner::DictionaryId;
+use mate_scenario::Scenario;
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, PlanMsg};
-use mate_wire::net::{CommonArgs, NetError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::future::Future;
@@ -57,7 +57,7 @@ pub struct ServeConfig {
     pub frame_deadline: Duration,
     /// Longest wait for the agents' liveliness tokens at the start.
     pub startup_timeout: Duration,
-    pub net: CommonArgs,
+    pub net: NetSettings,
 }
 
 /// Everything one `serve` run measured.

@@ -45,7 +45,7 @@ fn generate_writes_the_documented_schema() {
     let scratch = Scratch::new("generate");
     let out = scratch.path("gt.json");
     let o = bin()
-        .args(["generate", "--scenario"])
+        .arg("generate")
         .arg(scenario("red_light.yaml"))
         .args(["--seed", "4", "--out"])
         .arg(&out)
@@ -73,7 +73,7 @@ fn render_and_export_write_files() {
     let scratch = Scratch::new("render-export");
     let png = scratch.path("frame.png");
     let o = bin()
-        .args(["render", "--scenario"])
+        .arg("render")
         .arg(scenario("blind_corner.yaml"))
         .args(["--seed", "2", "--frame", "6", "--out"])
         .arg(&png)
@@ -84,7 +84,7 @@ fn render_and_export_write_files() {
 
     let dir = scratch.path("export");
     let o = bin()
-        .args(["export", "--scenario"])
+        .arg("export")
         .arg(scenario("red_light.yaml"))
         .arg(scenario("blind_corner.yaml"))
         .args([
@@ -116,7 +116,7 @@ fn run_bad(scratch: &Scratch, text: &str) -> String {
     let path = scratch.path("bad.yaml");
     std::fs::write(&path, text).unwrap();
     let o = bin()
-        .args(["generate", "--scenario"])
+        .arg("generate")
         .arg(&path)
         .args(["--out"])
         .arg(scratch.path("never.json"))
@@ -172,13 +172,7 @@ fn bad_scenario_files_exit_nonzero_with_one_message() {
     let e = run_bad(&scratch, "");
     assert!(e.contains("groups"), "{e}");
     let o = bin()
-        .args([
-            "generate",
-            "--scenario",
-            "/nonexistent/x.yaml",
-            "--out",
-            "/tmp/x.json",
-        ])
+        .args(["generate", "/nonexistent/x.yaml", "--out", "/tmp/x.json"])
         .output()
         .unwrap();
     assert!(

@@ -1,8 +1,9 @@
 //! The shipped scenario families: ground truth collision-free and goal-reaching over many
 //! seeds, deterministic per seed, nested communicating order, and communication-critical.
 
+use mate_scenario::Scenario;
+use mate_sim::GroundTruth;
 use mate_sim::criticality::{Criticality, measure};
-use mate_sim::{GroundTruth, Scenario};
 use std::path::Path;
 
 const FAMILIES: [&str; 3] = ["crisscross", "red_light", "blind_corner"];

@@ -5,10 +5,10 @@ use mate_agent::forecaster::ForecasterError;
 use mate_agent::node::{self, NodeConfig};
 use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
 use mate_coordinator::bench::{self, BenchConfig};
-use mate_planner::{CostParams, DictionarySet, Forecast, FusionRule, SelfExclusion};
+use mate_net::{NetSettings, free_loopback_endpoint};
+use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, Query, ReplyMsg};
-use mate_wire::net::{CommonArgs, free_loopback_endpoint};
 use mate_wire::{BevGrid, Pose2};
 use std::sync::Arc;
 use std::time::Duration;
@@ -34,26 +34,26 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let grid = BevGrid::default();
     let endpoint = free_loopback_endpoint().unwrap();
     let router = zenoh::open(
-        CommonArgs {
+        NetSettings {
             listen: vec![endpoint.clone()],
-            ..CommonArgs::default()
+            ..NetSettings::default()
         }
         .router_config()
         .unwrap(),
     )
     .await
     .unwrap();
-    let net = CommonArgs::connecting_to(&endpoint);
+    let net = NetSettings::connecting_to(&endpoint);
     let run = format!("faults{}", std::process::id());
     let cfg = VehicleConfig {
         grid,
         t_past: 5,
         frame_dt: 0.5,
         radio_range: 60.0,
-        cost: CostParams::default(),
-        exclusion: SelfExclusion::default(),
-        rule: FusionRule::SumCostOverEntropy,
-        tolerance: 0.0,
+        planner: PlannerConfig {
+            tolerance: 0.0,
+            ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
+        },
     };
     let labels = vec![0u8; 5 * grid.cells()];
     let model = Arc::new(Empty(Forecast::from_labels(grid, &labels).unwrap()));
@@ -66,7 +66,6 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         query_deadline: Duration::from_millis(500),
         cells: grid.cells(),
         reply_values: 1200,
-        candidates: 80,
     };
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 

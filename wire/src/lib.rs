@@ -11,15 +11,12 @@
 //! - [`keys`]: the Zenoh key expressions of a run.
 //! - [`message`]: the postcard messages on those keys (observation, query, reply, plan), validated
 //!   on decode.
-//! - `net` (feature `net`): the shared Zenoh session options (`CommonArgs`) and wire counters.
 
 pub mod bev;
 pub mod defaults;
 pub mod history;
 pub mod keys;
 pub mod message;
-#[cfg(feature = "net")]
-pub mod net;
 pub mod pose;
 
 pub use bev::{BevGrid, Class};

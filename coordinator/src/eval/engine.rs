@@ -14,19 +14,19 @@
 //! the same.
 
 use super::explain::{Decision, InstanceKey};
-use mate_agent::args::PlannerArgs;
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
-    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, Reply,
-    Responder, SelfExclusion,
+    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, PlannerConfig,
+    Reply, Responder, SelfExclusion,
 };
+use mate_scenario::Scenario;
 use mate_sim::scoring::{InstanceTruth, Scorer, TOP_K, observation_message};
 use mate_sim::segmentation::future_segmentation_of;
-use mate_sim::{GroundTruth, Observation, Scenario, Sensors};
+use mate_sim::{GroundTruth, Observation, Sensors};
 use mate_wire::defaults::T_FUTURE;
 use mate_wire::message::FrameId;
 use mate_wire::{Class, Pose2};
@@ -90,8 +90,8 @@ impl Planner {
     fn fusion(self, cfg: &VehicleConfig) -> (FusionRule, f32) {
         match self {
             Self::PaperEq6 => (FusionRule::SumCostOverEntropy, 0.0),
-            Self::NoTolerance => (cfg.rule, 0.0),
-            _ => (cfg.rule, cfg.tolerance),
+            Self::NoTolerance => (cfg.planner.rule, 0.0),
+            _ => (cfg.planner.rule, cfg.planner.tolerance),
         }
     }
 
@@ -292,14 +292,12 @@ impl Engine {
         scenario: Scenario,
         mut sweep: Vec<usize>,
         model: Arc<dyn ForecastModel>,
-        planner: &PlannerArgs,
+        planner: PlannerConfig,
         oracle_cost: CostParams,
     ) -> Result<Self, EngineError> {
         sweep.sort_unstable();
         sweep.dedup();
-        let mut vehicle_cfg =
-            VehicleConfig::from_scenario(&scenario, SelfExclusion::default(), planner.fusion);
-        planner.apply(&mut vehicle_cfg);
+        let vehicle_cfg = VehicleConfig::from_scenario(&scenario, planner);
         Ok(Self {
             scenario,
             sweep,
@@ -435,8 +433,9 @@ impl Engine {
                 let visible = &observations[slot].visible;
                 let labels = future_segmentation_of(&gt, comm[slot], k, &|j| visible.contains(&j));
                 let truth = Forecast::from_labels(grid, &labels)?;
-                let served = Maps::build(&truth, cfg.cost, Occupancy::EgoAndAllo, &mut edt)?;
-                let own = Maps::build(&truth, cfg.cost, Occupancy::AlloOnly, &mut edt)?;
+                let served =
+                    Maps::build(&truth, cfg.planner.cost, Occupancy::EgoAndAllo, &mut edt)?;
+                let own = Maps::build(&truth, cfg.planner.cost, Occupancy::AlloOnly, &mut edt)?;
                 contributors.push(Some(Contributor {
                     pose: state.pose,
                     perfect: Some((served, own)),
@@ -510,7 +509,7 @@ impl Engine {
                         &ego,
                         &c.pose,
                         state.served,
-                        &cfg.exclusion,
+                        &cfg.planner.exclusion,
                         &mut forecast[Exclusion::Footprint as usize],
                     );
                     responder.reply(
@@ -523,7 +522,14 @@ impl Engine {
                     );
                     let mut perfect = Reply::new(n_cand, w);
                     if let Some((served, _)) = &c.perfect {
-                        responder.reply(dict, &ego, &c.pose, served, &cfg.exclusion, &mut perfect);
+                        responder.reply(
+                            dict,
+                            &ego,
+                            &c.pose,
+                            served,
+                            &cfg.planner.exclusion,
+                            &mut perfect,
+                        );
                     }
                     peers.push(PeerReplies {
                         rank: j,
@@ -735,7 +741,7 @@ groups:
             sc.clone(),
             vec![3, 1],
             model(),
-            &PlannerArgs::default(),
+            PlannerConfig::default(),
             ORACLE_COST,
         )
         .unwrap();
@@ -789,7 +795,7 @@ groups:
             sc,
             vec![1, 3],
             model(),
-            &PlannerArgs::default(),
+            PlannerConfig::default(),
             ORACLE_COST,
         )
         .unwrap();

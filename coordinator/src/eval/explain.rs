@@ -6,10 +6,9 @@
 
 use super::engine::{Engine, Planner};
 use anyhow::{Context, Result, bail};
-use mate_agent::args::PlannerArgs;
 use mate_planner::entropy::MAX_ENTROPY;
-use mate_planner::{Dictionary, Plan, Reply};
-use mate_sim::Scenario;
+use mate_planner::{Dictionary, Plan, PlannerConfig, Reply};
+use mate_scenario::Scenario;
 use std::fmt::Write;
 use std::path::Path;
 use std::sync::Arc;
@@ -19,7 +18,7 @@ use std::sync::Arc;
 pub fn explain(
     scenario: &Path,
     model: &Path,
-    planner: &PlannerArgs,
+    planner: PlannerConfig,
     seed: u64,
     key: InstanceKey,
     n_com: Option<usize>,

@@ -99,8 +99,8 @@ pub struct EvalOptions {
     /// Another seed range than the suite's (tuning runs: keep them off the suite).
     pub first_seed: Option<u64>,
     pub threads: usize,
-    /// The `mate` planner's fusion rule, rank tolerance and cost (unset: the defaults).
-    pub planner: mate_agent::args::PlannerArgs,
+    /// What the `mate` planner plans with.
+    pub planner: mate_planner::PlannerConfig,
     /// The reference oracles' cost ([`mate_sim::scoring::ORACLE_COST`] unless asked).
     pub oracle_cost: mate_planner::CostParams,
 }
@@ -114,7 +114,7 @@ pub fn evaluate(
     let model_hash = store::hash_file(&opts.model)?;
     let mut results = Vec::new();
     for path in &opts.scenarios {
-        let sc = mate_sim::Scenario::load(path)?;
+        let sc = mate_scenario::Scenario::load(path)?;
         let mut suite = sc.suite;
         if let Some(first) = opts.first_seed {
             suite.first_seed = first;
@@ -126,12 +126,12 @@ pub fn evaluate(
         // The file's own suite was checked when it loaded; an override must not reach the
         // seeds the forecaster was trained or validated on either.
         if let Some(&last) = seeds.last()
-            && last >= mate_sim::scenario::FIRST_TRAINING_SEED
+            && last >= mate_scenario::FIRST_TRAINING_SEED
         {
             anyhow::bail!(
                 "--first-seed: seeds up to {last} reach the forecaster's training and validation \
                  seeds (from {}); pick a range below it",
-                mate_sim::scenario::FIRST_TRAINING_SEED
+                mate_scenario::FIRST_TRAINING_SEED
             );
         }
         let grid = sc.sensors.raster.grid();
@@ -142,7 +142,7 @@ pub fn evaluate(
             sc.timing.t_future,
         )?);
         let sweep = sc.communication.n_com.clone();
-        let engine = Engine::new(sc.clone(), sweep, model, &opts.planner, opts.oracle_cost)?;
+        let engine = Engine::new(sc.clone(), sweep, model, opts.planner, opts.oracle_cost)?;
         let dir = opts.out.join(&sc.name);
         let header = store::Header {
             family: sc.name.clone(),
@@ -150,10 +150,10 @@ pub fn evaluate(
             model_hash: model_hash.clone(),
             sweep: engine.sweep.clone(),
             planners: engine.planners().to_vec(),
-            rule: engine.config().rule,
-            tolerance: engine.config().tolerance,
-            cost: engine.config().cost,
-            exclusion: engine.config().exclusion,
+            rule: engine.config().planner.rule,
+            tolerance: engine.config().planner.tolerance,
+            cost: engine.config().planner.cost,
+            exclusion: engine.config().planner.exclusion,
             oracle_cost: engine.oracle_cost(),
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;

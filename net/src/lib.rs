@@ -1,5 +1,6 @@
-//! Zenoh session configuration shared by every MATE process (feature `net`), after zenoh's
-//! `examples/src/lib.rs`: `--connect`, `--listen`, `--cfg KEY:VALUE`. Every process is a
+//! Zenoh session configuration shared by every MATE process: [`NetSettings`] (what
+//! `mate_cli::NetArgs`, the `--connect`/`--listen`/`--cfg` flags, converts into) and the
+//! session's wire counters. Every process is a
 //! *client* of one router, with multicast scouting and gossip off (they fail in containers and
 //! CI) and the admin space on, so that a session can read its own transport counters (feature
 //! `stats`) at `@/<zid>/client?_stats=true`.
@@ -35,22 +36,18 @@ pub enum NetError {
     Stats(String),
 }
 
-/// Command-line options of a Zenoh session.
-#[derive(Clone, Debug, Default, clap::Args)]
-pub struct CommonArgs {
-    /// Router endpoint(s) to connect to, e.g. tcp/127.0.0.1:7447 (the coordinator's embedded
-    /// router, or a zenohd when agents run on several hosts).
-    #[arg(long, value_name = "ENDPOINT")]
+/// Where a Zenoh session connects and listens, and any other setting.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct NetSettings {
+    /// Router endpoint(s) to connect to, e.g. `tcp/127.0.0.1:7447`.
     pub connect: Vec<String>,
-    /// Endpoint(s) to listen on (not needed with a router).
-    #[arg(long, value_name = "ENDPOINT")]
+    /// Endpoint(s) to listen on (routers).
     pub listen: Vec<String>,
-    /// Any other zenoh setting, as KEY:VALUE with a JSON5 value; repeatable.
-    #[arg(long, value_name = "KEY:VALUE")]
+    /// Any other zenoh setting, as `KEY:VALUE` with a JSON5 value.
     pub cfg: Vec<String>,
 }
 
-impl CommonArgs {
+impl NetSettings {
     pub fn connecting_to(endpoint: &str) -> Self {
         Self {
             connect: vec![endpoint.to_string()],
@@ -88,22 +85,6 @@ impl CommonArgs {
         }
         Ok(())
     }
-
-    /// Command-line arguments that reproduce these options in a child process.
-    pub fn to_args(&self) -> Vec<String> {
-        let mut out = Vec::new();
-        for (flag, values) in [
-            ("--connect", &self.connect),
-            ("--listen", &self.listen),
-            ("--cfg", &self.cfg),
-        ] {
-            for v in values {
-                out.push(flag.to_string());
-                out.push(v.clone());
-            }
-        }
-        out
-    }
 }
 
 fn json_list(items: &[String]) -> String {
@@ -119,17 +100,6 @@ fn insert(c: &mut Config, key: &str, value: &str) -> Result<(), NetError> {
 }
 
 /// A loopback endpoint on a port that was free a moment ago (bound to :0, then released).
-/// Logs to stderr at `warn`, or as `RUST_LOG` says: the same in every MATE process.
-pub fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-}
-
 pub fn free_loopback_endpoint() -> Result<String, NetError> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(NetError::Port)?;
     let port = listener.local_addr().map_err(NetError::Port)?.port();
@@ -178,18 +148,17 @@ mod tests {
 
     #[test]
     fn configs_build_and_bad_cfg_is_an_error() {
-        let a = CommonArgs {
+        let a = NetSettings {
             connect: vec!["tcp/127.0.0.1:7447".into()],
             cfg: vec!["transport/unicast/lowlatency:false".into()],
-            ..CommonArgs::default()
+            ..NetSettings::default()
         };
         assert!(a.client_config().is_ok());
         assert!(a.router_config().is_ok());
-        let bad = CommonArgs {
+        let bad = NetSettings {
             cfg: vec!["no-colon".into()],
-            ..CommonArgs::default()
+            ..NetSettings::default()
         };
         assert!(bad.client_config().is_err());
-        assert_eq!(a.to_args()[0], "--connect");
     }
 }

@@ -12,9 +12,11 @@
 //! - [`sampling`]: R_e^a and the reply, C and U bilinearly sampled at every waypoint (eq. 4–5).
 //! - [`exclusion`]: keeping the querying ego's own predicted occupancy out of its costs.
 //! - [`fusion`]: fusing replies (eq. 6 and an entropy-weighted mean), argsort and top-k (eq. 7).
+//! - [`config`]: [`PlannerConfig`], the cost, self-exclusion and fusion a vehicle plans with.
 //! - [`oracle`]: the same pipeline fed with ground-truth future occupancy.
 //! - [`error`]: the one error type.
 
+pub mod config;
 pub mod costmap;
 pub mod dictionary;
 pub mod distance;
@@ -26,6 +28,7 @@ pub mod fusion;
 pub mod oracle;
 pub mod sampling;
 
+pub use config::PlannerConfig;
 pub use costmap::{CostMap, CostParams, Occupancy};
 pub use dictionary::{
     Dictionary, DictionaryId, DictionarySet, DictionarySetParams, Limits, Waypoint,

@@ -1,0 +1,395 @@
+//! The argument blocks every MATE binary shares, one struct per concept, flattened into each
+//! subcommand so that a flag is spelled and explained the same everywhere:
+//! [`ScenarioArg`] / [`ScenariosArg`], [`ModelArgs`], [`EpisodeArgs`], [`PlannerArgs`] and
+//! [`NetArgs`]. Each converts into the plain settings the libraries take
+//! ([`mate_planner::PlannerConfig`], [`mate_net::NetSettings`]), and the blocks a coordinator
+//! passes on to its children have `to_args()`, tested to round-trip.
+//!
+//! Also the one logging set-up of every process ([`init_logging`]).
+
+use mate_net::NetSettings;
+use mate_planner::{FusionRule, PlannerConfig, SelfExclusion};
+use std::path::PathBuf;
+
+/// One scenario file, the first positional argument.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ScenarioArg {
+    /// Scenario file (YAML), e.g. scenarios/crisscross.yaml.
+    #[arg(value_name = "SCENARIO")]
+    pub scenario: PathBuf,
+}
+
+/// Several scenario files, or directories of them.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ScenariosArg {
+    /// Scenario files (YAML), or directories whose *.yaml files are taken in name order.
+    #[arg(value_name = "SCENARIO", required = true, num_args = 1..)]
+    pub scenarios: Vec<PathBuf>,
+}
+
+impl ScenariosArg {
+    /// The files named, directories expanded to their `*.yaml` files in name order.
+    pub fn files(&self) -> std::io::Result<Vec<PathBuf>> {
+        let mut out = Vec::new();
+        for p in &self.scenarios {
+            if p.is_dir() {
+                let mut files: Vec<PathBuf> = std::fs::read_dir(p)?
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|f| f.extension().is_some_and(|x| x == "yaml"))
+                    .collect();
+                files.sort();
+                out.extend(files);
+            } else {
+                out.push(p.clone());
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// `--model`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ModelArgs {
+    /// The ONNX occupancy forecaster, run with tract (models/README.md says how it is trained).
+    #[arg(long, value_name = "FILE", default_value = "models/forecaster.onnx")]
+    pub model: PathBuf,
+}
+
+impl Default for ModelArgs {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::from("models/forecaster.onnx"),
+        }
+    }
+}
+
+/// `--episodes` and `--seed`: episode e of a run uses seed S + e. Each command says its
+/// defaults in its own help.
+#[derive(Clone, Copy, Debug, Default, clap::Args)]
+pub struct EpisodeArgs {
+    /// Number of episodes.
+    #[arg(long, value_name = "N", value_parser = parse_positive)]
+    pub episodes: Option<usize>,
+    /// First seed S.
+    #[arg(long, value_name = "S", alias = "first-seed")]
+    pub seed: Option<u64>,
+}
+
+impl EpisodeArgs {
+    pub fn to_args(&self) -> Vec<String> {
+        [flag("--episodes", self.episodes), flag("--seed", self.seed)]
+            .into_iter()
+            .flatten()
+            .flatten()
+            .collect()
+    }
+}
+
+/// `--connect`, `--listen`, `--cfg`: where a process's Zenoh session goes (after zenoh's
+/// `examples/src/lib.rs`).
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct NetArgs {
+    /// Router endpoint(s) to connect to, e.g. tcp/127.0.0.1:7447 (the coordinator's embedded
+    /// router, or a zenohd when agents run on several hosts).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint(s) to listen on (not needed with a router).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Any other zenoh setting, as KEY:VALUE with a JSON5 value; repeatable.
+    #[arg(long, value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
+}
+
+impl NetArgs {
+    pub fn settings(&self) -> NetSettings {
+        NetSettings {
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            cfg: self.cfg.clone(),
+        }
+    }
+
+    /// The same options as a child's arguments.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for (name, values) in [
+            ("--connect", &self.connect),
+            ("--listen", &self.listen),
+            ("--cfg", &self.cfg),
+        ] {
+            for v in values {
+                out.push(name.to_string());
+                out.push(v.clone());
+            }
+        }
+        out
+    }
+}
+
+/// `--fusion`, `--tolerance`, the cost's `--safe-distance`, `--footprint-offset` and `--theta`,
+/// and the self-exclusion with its box. Unset flags keep [`PlannerConfig::default`].
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct PlannerArgs {
+    /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
+    /// (paper eq. 6).
+    #[arg(long, default_value = "waypoint-weighted-mean")]
+    pub fusion: FusionRule,
+    /// Rank tolerance: candidates whose fused cost is within this of the best are taken in
+    /// dictionary order (keep speed first). Defaults to the rule's (0.2 for the two weighted
+    /// means, 0 = plain argsort for eq. 6).
+    #[arg(long)]
+    pub tolerance: Option<f32>,
+    /// Distance from a waypoint to the nearest occupied cell at and beyond which its cost is
+    /// 0, metres (the cost rises linearly to 1 at the lethal distance, 1 m). Default 2.
+    #[arg(long, value_parser = parse_safe_distance)]
+    pub safe_distance: Option<f32>,
+    /// The cost is also sampled this far ahead of and behind each waypoint along its heading
+    /// (the car's front and rear), and the waypoint costs the largest of the three, metres.
+    /// 0 samples the centre only, as the paper does. Default 1.5.
+    #[arg(long, value_parser = parse_non_negative)]
+    pub footprint_offset: Option<f64>,
+    /// θ of eq. 2: a cell is an obstacle when its forecast probability of a vehicle exceeds
+    /// this. Default 0.5.
+    #[arg(long, value_parser = parse_probability)]
+    pub theta: Option<f32>,
+    /// How a peer keeps the querying ego's own predicted occupancy out of its costs: off |
+    /// footprint (a box around the ego that grows along its path).
+    #[arg(long, default_value = "footprint")]
+    pub exclusion: SelfExclusion,
+    /// Footprint self-exclusion: growth of the cleared box on every side of the querying car,
+    /// metres. Default 1.
+    #[arg(long, value_parser = parse_non_negative)]
+    pub exclusion_margin: Option<f64>,
+    /// Footprint self-exclusion: further growth front and back per second of look-ahead, m/s.
+    /// Default 4.
+    #[arg(long, value_parser = parse_non_negative)]
+    pub exclusion_growth: Option<f64>,
+}
+
+impl PlannerArgs {
+    /// The defaults with every flag given applied.
+    pub fn config(&self) -> PlannerConfig {
+        let mut cfg = PlannerConfig::with_rule(self.fusion);
+        if let Some(t) = self.tolerance {
+            cfg.tolerance = t;
+        }
+        if let Some(d) = self.safe_distance {
+            cfg.cost.safe_distance = d;
+        }
+        if let Some(o) = self.footprint_offset {
+            cfg.cost.footprint_offset = o as f32;
+        }
+        if let Some(t) = self.theta {
+            cfg.cost.theta = t;
+        }
+        cfg.exclusion = self.exclusion;
+        if let SelfExclusion::Footprint(fx) = &mut cfg.exclusion {
+            fx.margin = self.exclusion_margin.unwrap_or(fx.margin);
+            fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
+        }
+        cfg
+    }
+
+    /// The same choice as a child's arguments.
+    pub fn to_args(&self) -> Vec<String> {
+        let set = [
+            flag("--tolerance", self.tolerance),
+            flag("--safe-distance", self.safe_distance),
+            flag("--footprint-offset", self.footprint_offset),
+            flag("--theta", self.theta),
+            flag("--exclusion-margin", self.exclusion_margin),
+            flag("--exclusion-growth", self.exclusion_growth),
+        ];
+        let fixed = [
+            ["--fusion".to_string(), self.fusion.name().to_string()],
+            ["--exclusion".to_string(), self.exclusion.name().to_string()],
+        ];
+        fixed
+            .into_iter()
+            .flatten()
+            .chain(set.into_iter().flatten().flatten())
+            .collect()
+    }
+}
+
+/// `[name, value]` when the flag was given.
+fn flag(name: &str, value: Option<impl ToString>) -> Option<[String; 2]> {
+    value.map(|v| [name.to_string(), v.to_string()])
+}
+
+/// A whole number ≥ 1.
+pub fn parse_positive(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(n) => Err(format!("{n}: must be at least 1")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A finite length or growth ≥ 0.
+pub fn parse_non_negative(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
+        Ok(g) => Err(format!("{g}: must be finite and at least 0")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A probability strictly between 0 and 1.
+fn parse_probability(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(p) if p > 0.0 && p < 1.0 => Ok(p),
+        Ok(p) => Err(format!("{p}: must lie strictly between 0 and 1")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A finite distance beyond the lethal one, so that the cost ramp exists.
+pub fn parse_safe_distance(s: &str) -> Result<f32, String> {
+    let lethal = mate_planner::CostParams::default().lethal_distance;
+    match s.parse::<f32>() {
+        Ok(d) if d.is_finite() && d > lethal => Ok(d),
+        Ok(d) => Err(format!(
+            "{d} m: must be finite and above the lethal distance, {lethal} m"
+        )),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// The crates whose warnings a user sees by default; every other crate (Zenoh's among them)
+/// logs errors only, since its warnings repeat per message ("Didn't receive final reply for
+/// query … Timeout") and bury the run's own lines. `RUST_LOG` overrides all of it.
+const OWN_TARGETS: [&str; 11] = [
+    "mate_wire",
+    "mate_scenario",
+    "mate_planner",
+    "mate_net",
+    "mate_cli",
+    "mate_sim",
+    "mate_agent",
+    "mate_coordinator",
+    "agent",
+    "sim_server",
+    "coordinator",
+];
+
+/// Logs to stderr: this project's warnings and everyone's errors, or what `RUST_LOG` says.
+pub fn init_logging() {
+    let default = std::iter::once("error".to_string())
+        .chain(OWN_TARGETS.iter().map(|t| format!("{t}=warn")))
+        .collect::<Vec<_>>()
+        .join(",");
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        planner: PlannerArgs,
+        #[command(flatten)]
+        episodes: EpisodeArgs,
+        #[command(flatten)]
+        net: NetArgs,
+    }
+
+    #[test]
+    fn bad_values_are_refused_by_flag_name() {
+        for (name, bad) in [
+            ("--safe-distance", "0.5"),
+            ("--safe-distance", "1"),
+            ("--safe-distance", "NaN"),
+            ("--safe-distance", "inf"),
+            ("--safe-distance", "two"),
+            ("--theta", "0"),
+            ("--theta", "1"),
+            ("--theta", "NaN"),
+            ("--exclusion-margin", "-0.5"),
+            ("--exclusion-margin", "NaN"),
+            ("--exclusion", "box"),
+            ("--fusion", "average"),
+            ("--episodes", "0"),
+            ("--seed", "-1"),
+        ] {
+            let arg = format!("{name}={bad}");
+            let e = Cli::try_parse_from(["x", arg.as_str()]).err().unwrap();
+            assert!(e.to_string().contains(name), "{arg}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_defaults_are_the_shipped_planner() {
+        let cli = Cli::try_parse_from(["x"]).unwrap();
+        assert_eq!(cli.planner.config(), PlannerConfig::default());
+        assert_eq!(PlannerArgs::default().config(), PlannerConfig::default());
+    }
+
+    #[test]
+    fn blocks_round_trip_to_child_arguments() {
+        let cli = Cli::try_parse_from([
+            "x",
+            "--tolerance",
+            "0.3",
+            "--safe-distance",
+            "2.5",
+            "--exclusion-margin",
+            "1.5",
+            "--exclusion-growth",
+            "0",
+            "--footprint-offset",
+            "1.5",
+            "--theta",
+            "0.4",
+            "--fusion",
+            "entropy-weighted-mean",
+            "--episodes",
+            "3",
+            "--first-seed",
+            "7",
+            "--connect",
+            "tcp/127.0.0.1:7447",
+            "--cfg",
+            "a/b:1",
+        ])
+        .unwrap();
+        let args: Vec<String> = std::iter::once("x".to_string())
+            .chain(cli.planner.to_args())
+            .chain(cli.episodes.to_args())
+            .chain(cli.net.to_args())
+            .collect();
+        let again = Cli::try_parse_from(args).unwrap();
+        assert_eq!(again.planner.config(), cli.planner.config());
+        let c = again.planner.config();
+        assert_eq!(c.tolerance, 0.3);
+        assert_eq!(c.cost.safe_distance, 2.5);
+        assert_eq!(c.cost.theta, 0.4);
+        assert_eq!(c.rule, FusionRule::EntropyWeightedMean);
+        let SelfExclusion::Footprint(fx) = c.exclusion else {
+            panic!("footprint")
+        };
+        assert_eq!((fx.margin, fx.along_growth), (1.5, 0.0));
+        assert_eq!(
+            (again.episodes.episodes, again.episodes.seed),
+            (Some(3), Some(7))
+        );
+        assert_eq!(again.net.settings(), cli.net.settings());
+        assert_eq!(again.net.settings().connect, ["tcp/127.0.0.1:7447"]);
+        // Off drops the box's flags' meaning but still round-trips.
+        let off = Cli::try_parse_from(["x", "--exclusion", "off"]).unwrap();
+        assert_eq!(off.planner.config().exclusion, SelfExclusion::Off);
+        let again =
+            Cli::try_parse_from(std::iter::once("x".to_string()).chain(off.planner.to_args()))
+                .unwrap();
+        assert_eq!(again.planner.config(), off.planner.config());
+    }
+}

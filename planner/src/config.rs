@@ -1,0 +1,41 @@
+//! What a planning vehicle is configured with, in one plain struct that every binary's
+//! `mate_cli::PlannerArgs` converts into and the libraries take.
+
+use crate::costmap::CostParams;
+use crate::error::Error;
+use crate::exclusion::SelfExclusion;
+use crate::fusion::FusionRule;
+
+/// The cost, the self-exclusion, the fusion rule and its rank tolerance. `Default` is the
+/// shipped planner, the one every published figure was measured with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlannerConfig {
+    pub cost: CostParams,
+    pub exclusion: SelfExclusion,
+    pub rule: FusionRule,
+    /// Rank tolerance ([`crate::fusion::rank_within`]), in units of the rule's F.
+    pub tolerance: f32,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self::with_rule(FusionRule::WaypointWeightedMean)
+    }
+}
+
+impl PlannerConfig {
+    /// The defaults with `rule` and that rule's own tolerance.
+    pub fn with_rule(rule: FusionRule) -> Self {
+        Self {
+            cost: CostParams::default(),
+            exclusion: SelfExclusion::default(),
+            rule,
+            tolerance: rule.default_tolerance(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), Error> {
+        self.cost.validate()?;
+        self.exclusion.validate()
+    }
+}
