@@ -103,7 +103,7 @@ def multiply_adds(net, size=96, t_past=5):
 
 
 class Confusion:
-    """Per future frame confusion matrices; the paper's metrics (DESIGN.md "Metrics"):
+    """Per future frame confusion matrices; the paper's metrics (docs/design.md, "Metrics"):
     mean class accuracy = mean over classes of per-class recall; mean IoU over the 3 classes."""
 
     def __init__(self, t_future):

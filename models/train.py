@@ -30,7 +30,7 @@ FAMILIES = ["scenarios/crisscross.yaml", "scenarios/blind_corner.yaml", "scenari
 
 
 def export(sim_server, scenario, episodes, seed, out, extra):
-    cmd = [sim_server, "export", "--scenario", scenario, "--episodes", str(episodes), "--seed", str(seed), "--out", out]
+    cmd = [sim_server, "export", scenario, "--episodes", str(episodes), "--seed", str(seed), "--out", out]
     done = subprocess.run(cmd + extra, capture_output=True, text=True)
     if done.returncode != 0:
         sys.exit(f"{' '.join(cmd + extra)} failed:\n{done.stderr}")

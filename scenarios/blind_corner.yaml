@@ -1,4 +1,4 @@
-# BlindCorner (DESIGN.md "Scenarios": a junction whose corners are buildings, crossers hidden
+# BlindCorner (docs/design.md, "Scenarios": a junction whose corners are buildings, crossers hidden
 # until late). Right-hand traffic; two 7 m roads (one lane each way) cross between buildings
 # set back only 2 m (the sidewalk), so the ego, driving north at x = 1.75, cannot see along
 # the cross street until its nose is almost in the junction. Crossers from the left

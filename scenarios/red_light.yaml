@@ -1,4 +1,4 @@
-# RedLight (AutoCastSim's red-light violation, re-created in 2D; DESIGN.md "Scenarios").
+# RedLight (AutoCastSim's red-light violation, re-created in 2D; docs/design.md, "Scenarios").
 # Right-hand traffic; a four-way junction whose corner blocks are buildings (roads 14 m wide,
 # 3 m sidewalks). The ego drives north through on green in the inner lane (x = 1.75). A row
 # of trucks is stopped in the lane beside it (x = 5.25) at the stop line, every ~10 m

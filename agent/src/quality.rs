@@ -1,5 +1,5 @@
 //! Forecast quality as the paper reports it (Table "Segmentation metrics"; definitions in
-//! DESIGN.md "Metrics"): per future frame t, mean class accuracy (the mean over the 3 classes
+//! docs/design.md, "Metrics"): per future frame t, mean class accuracy (the mean over the 3 classes
 //! of per-class pixel recall) and mean IoU over the 3 classes. models/forecaster.py computes
 //! the same two numbers from the same confusion matrices during training. The per-class
 //! recall and IoU behind them are reported too: the means hide which class fails (on

@@ -7,10 +7,8 @@
 //!
 //! 1 inside obstacles and within `d_lethal` of one, falling linearly to 0 at `d_safe`, 0 beyond.
 //! Defaults d_lethal = 1.0 m (a car's half-width plus half a cell: closer is a collision from any
-//! side) and d_safe = 2.0 m, θ = 0.5. d_safe was 4.0 m (a car's half-diagonal plus a margin)
-//! until a tuning run (RESULTS.md, "Planner choices") showed that it charges every candidate
-//! that passes a vehicle in the next lane (3.5 m between centres), which pushed egos out of
-//! their lane into oncoming traffic; 2.0 m had the lowest mean top-1 there. Lower is better,
+//! side) and d_safe = 2.0 m, short enough not to charge a candidate that passes a vehicle in the
+//! next lane (3.5 m between centres); θ = 0.5 (tuning: docs/experiments.md). Lower is better,
 //! so the argsort ranks the candidates that stay clear first. The cost has compact support
 //! (exactly 0 beyond d_safe): that is what lets [`crate::exclusion`] recompute it in a window
 //! instead of over the whole grid. Distances are to the car's footprint circles, not only its

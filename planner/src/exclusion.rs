@@ -17,14 +17,9 @@
 //! cell within d_safe of it, which only a new distance field removes; and clearing cells leaves
 //! every other obstacle's cost exact. The price is that a real vehicle inside the grown box
 //! (one driving bumper to bumper with the ego, or close beside it) is cleared too; `margin`
-//! and `along_growth` trade that against leftovers of the ego's own blob. Measured: with the
-//! box of a car plus 0.5 m and 1 m/s, leftovers beside the box made plain argsort on
-//! CrissCross pick swerves and collide more with every peer added. A margin of 2 m removed
-//! that, but it also cleared crossers on a collision course; the default 1 m keeps them and
-//! leaves some leftovers, which the rank tolerance absorbs. Leftovers along the path, where a
-//! learned forecast smears the ego most, are what the along-track growth is for; clearing
-//! only cells joined to the box (a flood fill through a wider box) did no better than the
-//! plain growth (RESULTS.md, "Planner choices").
+//! and `along_growth` trade that against leftovers of the ego's own blob, which the rank
+//! tolerance absorbs ([`crate::fusion`]). The box's sizes were tuned on tuning seeds, with the
+//! margin capped by the collision-course test (docs/experiments.md).
 //!
 //! Cost: exact without a whole-grid SDF per query. cost(D) is 0 beyond d_safe, so clearing a
 //! box changes the cost only within d_safe of it, and those cells only depend on obstacles
@@ -105,17 +100,15 @@ pub struct FootprintExclusion {
     /// Width of the querying vehicle (default 1.8 m).
     pub width: f64,
     /// Growth on every side, m (default 1.0: a peer's learned blob of the ego is wider than
-    /// the car). Wider boxes clear more of that blob but also more of a vehicle crossing the
-    /// ego's path: above ~1 m, what is left of a crosser on a collision course lies beyond
-    /// d_safe of the path and the peer's warning vanishes (the fusion test
-    /// `a_peers_reply_moves_the_ego_off_a_collision_course` fails from 1.2 m).
+    /// the car). Wider boxes also clear a vehicle crossing the ego's path: from 1.2 m the
+    /// fusion test `a_peers_reply_moves_the_ego_off_a_collision_course` fails, because what
+    /// is left of the crosser lies beyond d_safe of the path.
     pub margin: f64,
     /// Further growth front and back per second of look-ahead, m/s (default 4.0: the speed
     /// bin's ±0.5 m/s, speed changes within the horizon, and the learned blob's spread along
     /// the path, which grows with τ). At +2.5 s the box is 26.5 m long, so a car in the ego's
     /// lane within about 13 m of where the ego would be is cleared from a peer's answer too;
-    /// the ego's own map still holds it when the ego sees it. 2.0 left enough of the ego's
-    /// blob that exchange raised collisions on RedLight (RESULTS.md, "Planner choices").
+    /// the ego's own map still holds it when the ego sees it.
     pub along_growth: f64,
 }
 
@@ -124,8 +117,8 @@ impl Default for FootprintExclusion {
         Self {
             length: 4.5,
             width: 1.8,
-            // Tuned on seeds 500,000.. (RESULTS.md, "Planner choices") with the margin capped
-            // by the collision-course test (field docs).
+            // Tuned on tuning seeds (docs/experiments.md), the margin capped by the
+            // collision-course test (field docs).
             margin: 1.0,
             along_growth: 4.0,
         }

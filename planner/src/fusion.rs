@@ -17,19 +17,14 @@
 //! Unknown waypoints in the weighted means: a contributor reports U = ln 3 (and the unknown
 //! cost, 0.5) for a waypoint outside its raster. Such a contribution counts only where no
 //! contributor knows the waypoint, and then with weight ε, so a waypoint nobody sees costs the
-//! mean of the unknown costs: unknown is not free. Where somebody knows it, the unknown
-//! contributions drop out. With weight ε everywhere, as before, every peer out of range of a
-//! candidate leaked 0.5·ε / w_ego into each of its waypoints: most where the ego's own map was
-//! least sure, so the argsort followed the ego's confidence instead of the cost. On CrissCross
-//! (peers up to the 60 m radio range, rasters of 24 m) that made plain argsort pick swerves in
-//! 82 % of instances at n_com = 5 and collide on 25 %, against 11 % for the ego's map alone.
+//! mean of the unknown costs (unknown is not free), while a peer out of range of a candidate
+//! cannot dilute what the contributors that know it report.
 //!
 //! Ranking ([`rank_within`]): candidates within a tolerance of the best F are taken in dictionary
-//! order (keep speed first). Tolerance 0 is the paper's plain argsort. Peers' replies still
-//! hold leftovers of the querying ego's own learned blob beside the self-exclusion box
-//! ([`crate::exclusion`]); on near-free candidates that residue would decide a plain argsort
-//! and pick hard manoeuvres over keeping speed. A tolerance of a fifth of one waypoint's full
-//! cost is enough to absorb it (tuning in RESULTS.md, "Planner choices").
+//! order (keep speed first); tolerance 0 is the paper's plain argsort. The tolerance absorbs the
+//! leftovers of the querying ego's own predicted occupancy beside the self-exclusion box
+//! ([`crate::exclusion`]), which would otherwise decide between near-free candidates.
+//! How the rules and tolerances were chosen: docs/experiments.md.
 //!
 //! U is clamped to [0, ln 3] before use. A NaN sample makes its candidate's F NaN, and the
 //! ranking puts NaN after every number, so it never ranks first; [`crate::sampling::Reply::from_parts`]
@@ -75,11 +70,8 @@ impl FusionRule {
         match self {
             // The paper's argsort as written.
             Self::SumCostOverEntropy => 0.0,
-            // Chosen on tuning seeds 500,000.. (RESULTS.md "Planner choices"), never the suite.
-            // Not re-tuned since the self-exclusion changed.
+            // Both chosen on tuning seeds, never the suite (docs/experiments.md).
             Self::EntropyWeightedMean => 0.2,
-            // Re-tuned with the wider self-exclusion box (0.6 before): 0.1 had the lowest
-            // mean top-1 and 0 collapses on CrissCross; 0.2 keeps a step from that edge.
             Self::WaypointWeightedMean => 0.2,
         }
     }

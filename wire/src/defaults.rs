@@ -1,4 +1,4 @@
-//! The design's starting values (../shared/DESIGN.md, "Initial defaults"). Scenario files may
+//! The design's starting values (docs/design.md, "Defaults"). Scenario files may
 //! override the sensor and timing values; the model's tensor shapes follow from these.
 
 /// Simulation step, seconds.

@@ -1,4 +1,4 @@
-//! Key expressions of one run (DESIGN.md, "Data flow of one frame"). Agent ids are
+//! Key expressions of one run (docs/design.md, "Data flow of one frame"). Agent ids are
 //! communicating *slots* (0 = the first of the communicating order), not vehicle ids: the
 //! vehicle in a slot changes per episode, the process does not.
 
