@@ -1,7 +1,7 @@
-//! Collision scoring of candidate trajectories (DESIGN.md, "Metrics"): a candidate collides
-//! when the ego's footprint at any waypoint overlaps any other agent's ground-truth footprint
-//! at the waypoint's time (poses interpolated between sim steps). Exact footprints, no
-//! clearance; buildings are not scored (they are not agents, see `segmentation`).
+//! Collision scoring of candidate trajectories (docs/design.md, "Metrics"): a candidate
+//! collides when the ego's footprint at any waypoint overlaps any other agent's ground-truth
+//! footprint at the waypoint's time (poses interpolated between sim steps). Exact footprints,
+//! no clearance; buildings are not scored (they are not agents, see `segmentation`).
 
 use crate::footprint::Obb;
 use crate::groundtruth::GroundTruth;
@@ -101,7 +101,7 @@ groups:
     }
 
     #[test]
-    fn ground_truth_itself_does_not_collide_but_stopping_short_does() {
+    fn following_the_ground_truth_is_clear_but_slowing_into_the_crosser_collides() {
         let gt = crossing();
         let times: Vec<f64> = (1..=15).map(|j| j as f64 * 2.5 / 15.0).collect();
         // The crosser reaches y = 0 at t = 4 s; the ego reaches x = 30 at t = 3 s.

@@ -1,4 +1,4 @@
-//! How communication-critical a scenario is (DESIGN.md, "Calibrating a family"): over the
+//! How communication-critical a scenario is (docs/design.md, "Calibrating a family"): over the
 //! planning instances (a communicating mobile agent at a frame before it parks), how often a
 //! threat (another agent whose footprint comes within `radius` metres of the ego's within the
 //! horizon T⁺·frame_dt) is not in the ego's lidar now, and how often such a hidden threat is in

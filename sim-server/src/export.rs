@@ -392,7 +392,7 @@ groups:
     }
 
     #[test]
-    fn cap_and_parked_filter() {
+    fn parked_frames_are_skipped_and_the_cap_is_a_seeded_subset() {
         let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
         let gt = GroundTruth::generate(&sc, 1).unwrap();
         let all = choose_samples(

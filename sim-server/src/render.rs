@@ -6,7 +6,8 @@
 //! communicating agents blue, silent ones grey; static agents are drawn darker.
 
 use crate::groundtruth::GroundTruth;
-use crate::sensors::render_observation;
+use crate::sensors::{Observation, render_observation};
+use mate_scenario::Extent;
 use mate_wire::Class;
 use std::path::Path;
 use tiny_skia::{
@@ -43,33 +44,52 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
             last: gt.frames() - 1,
         });
     }
-    let grid = gt.sensors.raster.grid();
-    let panel = grid.size * CELL_PX;
-    let e = gt.extent;
-    let scale = WORLD_PX / (e.max[0] - e.min[0]).max(e.max[1] - e.min[1]);
-    let world_w = ((e.max[0] - e.min[0]) * scale).ceil() as u32;
-    let world_h = ((e.max[1] - e.min[1]) * scale).ceil() as u32;
-    let width = world_w + (panel + 2 * MARGIN) as u32;
-    let height = world_h.max((2 * panel + 3 * MARGIN) as u32);
-    let mut pm = Pixmap::new(width, height).ok_or(RenderError::Empty)?;
+    let view = WorldView::new(gt.extent);
+    let layout = Layout::new(&view, gt.sensors.raster.size);
+    let mut pm = Pixmap::new(layout.width, layout.height).ok_or(RenderError::Empty)?;
     pm.fill(Color::WHITE);
-    let to_px = |x: f64, y: f64| {
-        (
-            ((x - e.min[0]) * scale) as f32,
-            ((e.max[1] - y) * scale) as f32,
-        )
-    };
+    let obs = render_observation(gt, agent, frame);
+    draw_map(&mut pm, &view, gt);
+    draw_routes(&mut pm, &view, gt);
+    let returns = draw_lidar(&mut pm, &view, &obs, gt.sensors.lidar.range);
+    draw_footprints(&mut pm, &view, gt, agent, frame);
+    for &(x, y) in &returns {
+        let (px, py) = view.px(x, y);
+        if let Some(rect) = Rect::from_xywh(px - 1.5, py - 1.5, 3.0, 3.0) {
+            pm.fill_rect(rect, &paint(200, 0, 0, 255), Transform::identity(), None);
+        }
+    }
+    draw_panels(&mut pm, &layout, &obs, agent, frame);
+    Ok(pm)
+}
 
-    let paint = |r: u8, g: u8, b: u8, a: u8| {
-        let mut p = Paint::default();
-        p.set_color_rgba8(r, g, b, a);
-        p.anti_alias = true;
-        p
-    };
-    let polygon = |pts: &[(f64, f64)]| {
+/// The world panel's mapping from world metres (y up) to pixels (y down), the extent's
+/// longer side `WORLD_PX` pixels.
+struct WorldView {
+    extent: Extent,
+    scale: f64,
+}
+
+impl WorldView {
+    fn new(extent: Extent) -> Self {
+        let e = extent;
+        let scale = WORLD_PX / (e.max[0] - e.min[0]).max(e.max[1] - e.min[1]);
+        Self { extent, scale }
+    }
+
+    fn px(&self, x: f64, y: f64) -> (f32, f32) {
+        let e = &self.extent;
+        (
+            ((x - e.min[0]) * self.scale) as f32,
+            ((e.max[1] - y) * self.scale) as f32,
+        )
+    }
+
+    /// The closed polygon through `pts`, world metres.
+    fn polygon(&self, pts: &[(f64, f64)]) -> Option<tiny_skia::Path> {
         let mut pb = PathBuilder::new();
         for (i, &(x, y)) in pts.iter().enumerate() {
-            let (px, py) = to_px(x, y);
+            let (px, py) = self.px(x, y);
             if i == 0 {
                 pb.move_to(px, py)
             } else {
@@ -78,54 +98,122 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
         }
         pb.close();
         pb.finish()
-    };
-    let line = |a: (f64, f64), b: (f64, f64)| {
+    }
+
+    fn line(&self, a: (f64, f64), b: (f64, f64)) -> Option<tiny_skia::Path> {
         let mut pb = PathBuilder::new();
-        let (ax, ay) = to_px(a.0, a.1);
-        let (bx, by) = to_px(b.0, b.1);
+        let (ax, ay) = self.px(a.0, a.1);
+        let (bx, by) = self.px(b.0, b.1);
         pb.move_to(ax, ay);
         pb.line_to(bx, by);
         pb.finish()
-    };
-    let thin = Stroke {
+    }
+}
+
+/// The image: the world panel on the left, the two egocentric panels stacked on the right.
+struct Layout {
+    world_w: u32,
+    world_h: u32,
+    width: u32,
+    height: u32,
+    /// Cells per side of the egocentric rasters.
+    cells: usize,
+}
+
+impl Layout {
+    fn new(view: &WorldView, cells: usize) -> Self {
+        let e = &view.extent;
+        let panel = cells * CELL_PX;
+        let world_w = ((e.max[0] - e.min[0]) * view.scale).ceil() as u32;
+        let world_h = ((e.max[1] - e.min[1]) * view.scale).ceil() as u32;
+        Self {
+            world_w,
+            world_h,
+            width: world_w + (panel + 2 * MARGIN) as u32,
+            height: world_h.max((2 * panel + 3 * MARGIN) as u32),
+            cells,
+        }
+    }
+}
+
+fn paint(r: u8, g: u8, b: u8, a: u8) -> Paint<'static> {
+    let mut p = Paint::default();
+    p.set_color_rgba8(r, g, b, a);
+    p.anti_alias = true;
+    p
+}
+
+fn thin() -> Stroke {
+    Stroke {
         width: 1.0,
         ..Stroke::default()
-    };
-    let id = Transform::identity();
+    }
+}
 
-    // World frame outline and buildings.
-    if let Some(p) = polygon(&[
+/// The extent's outline and the buildings.
+fn draw_map(pm: &mut Pixmap, view: &WorldView, gt: &GroundTruth) {
+    let e = &view.extent;
+    if let Some(p) = view.polygon(&[
         (e.min[0], e.min[1]),
         (e.max[0], e.min[1]),
         (e.max[0], e.max[1]),
         (e.min[0], e.max[1]),
     ]) {
-        pm.stroke_path(&p, &paint(160, 160, 160, 255), &thin, id, None);
+        pm.stroke_path(
+            &p,
+            &paint(160, 160, 160, 255),
+            &thin(),
+            Transform::identity(),
+            None,
+        );
     }
     for b in gt.building_boxes() {
-        if let Some(p) = polygon(&b.corners()) {
-            pm.fill_path(&p, &paint(176, 176, 176, 255), FillRule::Winding, id, None);
+        if let Some(p) = view.polygon(&b.corners()) {
+            pm.fill_path(
+                &p,
+                &paint(176, 176, 176, 255),
+                FillRule::Winding,
+                Transform::identity(),
+                None,
+            );
         }
     }
-    // Routes.
+}
+
+/// Every mobile agent's straight route, start to goal.
+fn draw_routes(pm: &mut Pixmap, view: &WorldView, gt: &GroundTruth) {
     for a in gt.agents.iter().filter(|a| !a.is_static) {
         let (s, g) = (a.poses[0], a.poses[a.poses.len() - 1]);
-        if let Some(p) = line((s.x, s.y), (g.x, g.y)) {
-            pm.stroke_path(&p, &paint(215, 215, 215, 255), &thin, id, None);
+        if let Some(p) = view.line((s.x, s.y), (g.x, g.y)) {
+            pm.stroke_path(
+                &p,
+                &paint(215, 215, 215, 255),
+                &thin(),
+                Transform::identity(),
+                None,
+            );
         }
     }
-    // Lidar of the chosen agent.
-    let obs = render_observation(gt, agent, frame);
+}
+
+/// The chosen agent's range circle and the rays that hit something; returns the hit points,
+/// drawn later on top of the footprints.
+fn draw_lidar(pm: &mut Pixmap, view: &WorldView, obs: &Observation, range: f64) -> Vec<(f64, f64)> {
     let me = obs.pose;
-    let range = gt.sensors.lidar.range;
     let circle: Vec<(f64, f64)> = (0..96)
         .map(|i| {
             let a = i as f64 * std::f64::consts::TAU / 96.0;
             (me.x + range * a.cos(), me.y + range * a.sin())
         })
         .collect();
-    if let Some(p) = polygon(&circle) {
-        pm.stroke_path(&p, &paint(240, 150, 150, 255), &thin, id, None);
+    if let Some(p) = view.polygon(&circle) {
+        pm.stroke_path(
+            &p,
+            &paint(240, 150, 150, 255),
+            &thin(),
+            Transform::identity(),
+            None,
+        );
     }
     let beams = obs.scan.len();
     let mut returns = Vec::new();
@@ -134,12 +222,29 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
         let end = (me.x + r as f64 * a.cos(), me.y + r as f64 * a.sin());
         if (r as f64) < range {
             returns.push(end);
-            if let Some(p) = line((me.x, me.y), end) {
-                pm.stroke_path(&p, &paint(230, 40, 40, 40), &thin, id, None);
+            if let Some(p) = view.line((me.x, me.y), end) {
+                pm.stroke_path(
+                    &p,
+                    &paint(230, 40, 40, 40),
+                    &thin(),
+                    Transform::identity(),
+                    None,
+                );
             }
         }
     }
-    // Footprints.
+    returns
+}
+
+/// Every footprint at `frame` with its heading tick and id: `agent` red, communicating agents
+/// blue, silent ones grey, static ones darker.
+fn draw_footprints(
+    pm: &mut Pixmap,
+    view: &WorldView,
+    gt: &GroundTruth,
+    agent: usize,
+    frame: usize,
+) {
     let max_com = gt.n_com.iter().copied().max().unwrap_or(0);
     for (j, a) in gt.agents.iter().enumerate() {
         let pose = gt.pose_at_frame(j, frame);
@@ -152,34 +257,45 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
             (127, 127, 127)
         };
         let shade = |c: u8| if a.is_static { c / 2 } else { c };
-        if let Some(p) = polygon(&fp.corners()) {
+        if let Some(p) = view.polygon(&fp.corners()) {
             pm.fill_path(
                 &p,
                 &paint(shade(r), shade(g), shade(b), 220),
                 FillRule::Winding,
-                id,
+                Transform::identity(),
                 None,
             );
         }
         let front = pose.transform_point(a.length / 2.0 + 1.0, 0.0);
-        if let Some(p) = line((pose.x, pose.y), front) {
-            pm.stroke_path(&p, &paint(0, 0, 0, 255), &thin, id, None);
+        if let Some(p) = view.line((pose.x, pose.y), front) {
+            pm.stroke_path(
+                &p,
+                &paint(0, 0, 0, 255),
+                &thin(),
+                Transform::identity(),
+                None,
+            );
         }
-        let (px, py) = to_px(pose.x + fp.radius, pose.y + fp.radius);
-        draw_number(&mut pm, px as i64 + 2, py as i64 - 6, j, [0, 0, 0]);
+        let (px, py) = view.px(pose.x + fp.radius, pose.y + fp.radius);
+        draw_number(pm, px as i64 + 2, py as i64 - 6, j, [0, 0, 0]);
     }
-    for &(x, y) in &returns {
-        let (px, py) = to_px(x, y);
-        if let Some(rect) = Rect::from_xywh(px - 1.5, py - 1.5, 3.0, 3.0) {
-            pm.fill_rect(rect, &paint(200, 0, 0, 255), id, None);
-        }
-    }
+}
 
-    // Egocentric panels, on a clean strip (buildings may reach past the extent).
+/// The egocentric panels: the lidar raster above the segmentation, labelled with the agent
+/// and the frame. Drawn on a clean strip, since buildings may reach past the extent.
+fn draw_panels(pm: &mut Pixmap, layout: &Layout, obs: &Observation, agent: usize, frame: usize) {
+    let Layout {
+        world_w,
+        world_h,
+        width,
+        height,
+        cells,
+    } = *layout;
+    let white = paint(255, 255, 255, 255);
     if let Some(strip) =
         Rect::from_xywh(world_w as f32, 0.0, (width - world_w) as f32, height as f32)
     {
-        pm.fill_rect(strip, &paint(255, 255, 255, 255), id, None);
+        pm.fill_rect(strip, &white, Transform::identity(), None);
     }
     if world_h < height
         && let Some(strip) = Rect::from_xywh(
@@ -189,7 +305,7 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
             (height - world_h) as f32,
         )
     {
-        pm.fill_rect(strip, &paint(255, 255, 255, 255), id, None);
+        pm.fill_rect(strip, &white, Transform::identity(), None);
     }
     let x0 = world_w as usize + MARGIN;
     let hits_color = |i: usize| match (obs.hits[i], obs.segmentation[i]) {
@@ -197,16 +313,15 @@ pub fn render(gt: &GroundTruth, agent: usize, frame: usize) -> Result<Pixmap, Re
         (_, c) if c == Class::Ego as u8 => [250, 200, 200],
         _ => [255, 255, 255],
     };
-    draw_raster(&mut pm, x0, MARGIN, grid.size, &hits_color);
+    draw_raster(pm, x0, MARGIN, cells, &hits_color);
     let seg_color = |i: usize| match obs.segmentation[i] {
         c if c == Class::Ego as u8 => [214, 39, 40],
         c if c == Class::Allo as u8 => [31, 119, 180],
         _ => [255, 255, 255],
     };
-    draw_raster(&mut pm, x0, 2 * MARGIN + panel, grid.size, &seg_color);
-    draw_number(&mut pm, x0 as i64, 2, agent, [214, 39, 40]);
-    draw_number(&mut pm, x0 as i64 + 40, 2, frame, [0, 0, 0]);
-    Ok(pm)
+    draw_raster(pm, x0, 2 * MARGIN + cells * CELL_PX, cells, &seg_color);
+    draw_number(pm, x0 as i64, 2, agent, [214, 39, 40]);
+    draw_number(pm, x0 as i64 + 40, 2, frame, [0, 0, 0]);
 }
 
 /// Renders and writes a PNG.

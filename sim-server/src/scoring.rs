@@ -80,13 +80,10 @@ pub struct InstanceScore {
     pub floor: bool,
 }
 
-/// The reference planners' cost: the footprint cost (1.5 m circles, as the planner's) with
-/// d_safe = 1.25 m. With exact maps a tight margin is the stronger reference. On the tuning
-/// seeds (`coordinator eval --oracle-safe-distance D --oracle-footprint-offset O`, RESULTS.md
-/// "Planner choices") the oracle's mean top-1 over the 12 sweep points was 2.74 % for the
-/// earlier centre-only d_safe = 4 m, 2.68 with the footprint at 4 m, and 2.13 / 1.82 / 1.96 /
-/// 2.04 at d_safe 1.1 / 1.25 / 1.5 / 2 m. With the centre-only oracle the learned planner beat
-/// it on RedLight, so it was no bound. It is a constant: tuning the planner cannot move it.
+/// The reference planners' cost: the footprint cost (1.5 m circles, as the planner's) with a
+/// tight d_safe = 1.25 m, since with exact maps a tight margin is the stronger reference. A
+/// constant, so tuning the planner cannot move the reference (chosen in RESULTS.md, "Planner
+/// choices").
 pub const ORACLE_COST: CostParams = CostParams {
     theta: 0.5,
     lethal_distance: 1.0,
@@ -316,18 +313,19 @@ mod tests {
     use super::*;
     use mate_scenario::Scenario;
 
-    const TWO_CARS: &str = "
+    // Two cars on one lane in opposite directions cannot be collision-free, so b drives 6 m
+    // to the side of a.
+    const ONCOMING: &str = "
 timing: {duration: 10}
 groups:
   - {name: a, kind: car, speed: [8, 8], start: {point: [-30, 0]}, goal: {point: [30, 0]}}
-  - {name: b, kind: car, speed: [8, 8], start: {point: [30, 0.5]}, goal: {point: [-30, 0.5]}}
+  - {name: b, kind: car, speed: [8, 8], start: {point: [30, 6]}, goal: {point: [-30, 6]}}
 ";
 
     #[test]
-    fn head_on_keep_speed_collides_and_rates_stay_fractions() {
-        // Two cars on one lane in opposite directions cannot be collision-free, so move b
-        // aside: the ground truth passes; the keep-speed candidate is then safe.
-        let sc = Scenario::from_str(&TWO_CARS.replace("0.5]", "6]"), "two.yaml").unwrap();
+    fn keep_speed_passes_an_oncoming_car_and_rates_stay_fractions() {
+        // a drives at a constant 8 m/s, so keep speed (candidate 0) is its own ground truth.
+        let sc = Scenario::from_str(ONCOMING, "oncoming.yaml").unwrap();
         let gt = GroundTruth::generate(&sc, 0).unwrap();
         let scorer = Scorer::new().unwrap();
         let set = DictionarySet::new(DictionarySetParams::default()).unwrap();
@@ -339,6 +337,7 @@ groups:
                 continue;
             }
             let s = scorer.score(&gt, 0, k, id, &ranking, &[]).unwrap();
+            assert!(!s.top1, "keep speed collides at frame {k}");
             assert!(
                 !s.oracle || s.floor,
                 "the oracle only collides on floor instances"
@@ -346,6 +345,7 @@ groups:
             tally.add(&s, 0, 0, 0);
         }
         assert!(tally.instances > 0);
+        assert!(tally.random > 0.0, "no candidate swerves into b");
         for r in [tally.top1_rate(), tally.top10_rate(), tally.random_rate()] {
             assert!((0.0..=1.0).contains(&r));
         }

@@ -229,7 +229,7 @@ groups:
     }
 
     #[test]
-    fn observation_frame_round_trips_to_world() {
+    fn segmentation_cells_and_lidar_returns_land_on_world_obstacles() {
         let gt = world(0.7);
         let obs = render_observation(&gt, 0, 0);
         let grid = gt.sensors.raster.grid();

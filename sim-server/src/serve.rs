@@ -1,8 +1,8 @@
-//! `sim-server serve`: lockstep frames over Zenoh (DESIGN.md, "Processes"). Per frame k it
-//! publishes each live agent's observation, waits for the plan of every live agent that is a
-//! planning instance (or the frame deadline), scores them with [`Scorer`], and advances. Who is
-//! alive comes from the agents' liveliness tokens: a killed agent's token disappears and it is
-//! not waited for again; its instances are counted as lost. Malformed or stale plans are
+//! `sim-server serve`: lockstep frames over Zenoh (docs/design.md, "Processes"). Per frame k
+//! it publishes each live agent's observation, waits for the plan of every live agent that is
+//! a planning instance (or the frame deadline), scores them with [`Scorer`], and advances. Who
+//! is alive comes from the agents' liveliness tokens: a killed agent's token disappears and it
+//! is not waited for again; its instances are counted as lost. Malformed or stale plans are
 //! counted and dropped.
 
 use crate::groundtruth::{GenerateError, GroundTruth};
@@ -16,10 +16,14 @@ use mate_wire::message::{self, Control, FrameId, PlanMsg};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::future::Future;
+use std::pin::Pin;
 use std::time::{Duration, Instant};
 use tracing::warn;
+use zenoh::Session;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
-use zenoh::sample::SampleKind;
+use zenoh::sample::{Sample, SampleKind};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
@@ -91,210 +95,382 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<ServeReport, ServeError> {
     let started = Instant::now();
-    let run = cfg.run.as_str();
-    let n = cfg.n_com;
-    let session = zenoh::open(cfg.net.client_config()?).await.map_err(zerr)?;
-    let plans = session
-        .declare_subscriber(keys::plan_all(run))
-        .await
-        .map_err(zerr)?;
-    let alive_sub = session
-        .liveliness()
-        .declare_subscriber(keys::alive_all(run))
-        .history(true)
-        .await
-        .map_err(zerr)?;
-    let mut obs_pub = Vec::with_capacity(n);
-    for slot in 0..n as u32 {
-        obs_pub.push(
-            session
-                .declare_publisher(keys::obs(run, slot))
-                .congestion_control(CongestionControl::Block)
-                .await
-                .map_err(zerr)?,
-        );
-    }
+    let endpoints = Endpoints::open(&cfg).await?;
     tokio::pin!(shutdown);
+    let alive = endpoints.wait_for_agents(&cfg, &mut shutdown).await?;
+    let mut server = Server::new(&cfg, alive)?;
+    for e in 0..cfg.episodes {
+        server
+            .episode(&endpoints, e, progress, &mut shutdown)
+            .await?;
+    }
+    endpoints.announce_done(&cfg.run).await?;
+    let mut report = server.report;
+    report.lost_agents = server.lost.into_iter().collect();
+    report.wall_s = started.elapsed().as_secs_f64();
+    let _ = endpoints.session.close().await;
+    Ok(report)
+}
 
-    // Start-up: wait for every agent's token.
-    let mut alive: BTreeSet<u32> = BTreeSet::new();
-    let until = tokio::time::Instant::now() + cfg.startup_timeout;
-    while alive.len() < n {
-        tokio::select! {
-            _ = &mut shutdown => return Err(ServeError::Interrupted),
-            _ = tokio::time::sleep_until(until) => break,
-            s = alive_sub.recv_async() => {
-                let Ok(s) = s else { break };
-                if let Some(id) = keys::agent_id_of(s.key_expr().as_str()).filter(|&i| (i as usize) < n) {
-                    match s.kind() {
-                        SampleKind::Put => { alive.insert(id); }
-                        SampleKind::Delete => { alive.remove(&id); }
+/// The run's Zenoh session and what it declared: every agent's plans and liveliness, and one
+/// observation publisher per slot.
+struct Endpoints {
+    session: Session,
+    plans: Subscriber<FifoChannelHandler<Sample>>,
+    alive: Subscriber<FifoChannelHandler<Sample>>,
+    observations: Vec<Publisher<'static>>,
+}
+
+impl Endpoints {
+    async fn open(cfg: &ServeConfig) -> Result<Self, ServeError> {
+        let run = cfg.run.as_str();
+        let session = zenoh::open(cfg.net.client_config()?).await.map_err(zerr)?;
+        let plans = session
+            .declare_subscriber(keys::plan_all(run))
+            .await
+            .map_err(zerr)?;
+        let alive = session
+            .liveliness()
+            .declare_subscriber(keys::alive_all(run))
+            .history(true)
+            .await
+            .map_err(zerr)?;
+        let mut observations = Vec::with_capacity(cfg.n_com);
+        for slot in 0..cfg.n_com as u32 {
+            observations.push(
+                session
+                    .declare_publisher(keys::obs(run, slot))
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                    .map_err(zerr)?,
+            );
+        }
+        Ok(Self {
+            session,
+            plans,
+            alive,
+            observations,
+        })
+    }
+
+    /// Start-up: collects the slots whose token appears before `cfg.startup_timeout`, until
+    /// all n_com are alive. Fewer is a warning, none an error.
+    async fn wait_for_agents<F: Future<Output = ()>>(
+        &self,
+        cfg: &ServeConfig,
+        shutdown: &mut Pin<&mut F>,
+    ) -> Result<BTreeSet<u32>, ServeError> {
+        let n = cfg.n_com;
+        let mut alive: BTreeSet<u32> = BTreeSet::new();
+        let until = tokio::time::Instant::now() + cfg.startup_timeout;
+        while alive.len() < n {
+            tokio::select! {
+                _ = shutdown.as_mut() => return Err(ServeError::Interrupted),
+                _ = tokio::time::sleep_until(until) => break,
+                s = self.alive.recv_async() => {
+                    let Ok(s) = s else { break };
+                    if let Some(id) = keys::agent_id_of(s.key_expr().as_str()).filter(|&i| (i as usize) < n) {
+                        match s.kind() {
+                            SampleKind::Put => { alive.insert(id); }
+                            SampleKind::Delete => { alive.remove(&id); }
+                        }
                     }
                 }
             }
         }
-    }
-    if alive.is_empty() {
-        return Err(ServeError::NoAgents {
-            run: cfg.run.clone(),
-            secs: cfg.startup_timeout.as_secs(),
-            expected: n,
-        });
-    }
-    if alive.len() < n {
-        warn!(
-            "run {run}: only {} of {n} agents alive at the start",
-            alive.len()
-        );
+        if alive.is_empty() {
+            return Err(ServeError::NoAgents {
+                run: cfg.run.clone(),
+                secs: cfg.startup_timeout.as_secs(),
+                expected: n,
+            });
+        }
+        if alive.len() < n {
+            warn!(
+                "run {}: only {} of {n} agents alive at the start",
+                cfg.run,
+                alive.len()
+            );
+        }
+        Ok(alive)
     }
 
-    let scorer = Scorer::new()?;
-    let mut sensors = Sensors::new(&cfg.scenario.sensors);
-    let mut report = ServeReport {
-        n_com: n,
-        episodes: cfg.episodes,
-        seed: cfg.seed,
-        ..ServeReport::default()
-    };
-    let mut observations: Vec<Observation> = vec![Observation::default(); n];
-    let mut lost_agents: BTreeSet<u32> = (0..n as u32).filter(|i| !alive.contains(i)).collect();
-    for e in 0..cfg.episodes {
-        let seed = cfg.seed.wrapping_add(e as u64);
-        let gt = GroundTruth::generate(&cfg.scenario, seed)?;
-        let comm = gt.communicating(n);
+    /// End of run: tells the agents to exit.
+    async fn announce_done(&self, run: &str) -> Result<(), ServeError> {
+        let control = self
+            .session
+            .declare_publisher(keys::control(run))
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(zerr)?;
+        if let Err(err) = control.put(message::encode(&Control::Done)).await {
+            warn!("end of run not announced: {err}");
+        }
+        // Let the announcement leave before the session closes.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        Ok(())
+    }
+}
+
+/// One episode's ground truth and who sits in which slot (`comm[slot]` is the vehicle).
+struct Episode {
+    gt: GroundTruth,
+    comm: Vec<usize>,
+}
+
+/// What a run carries from frame to frame: who is alive, the sensors and the report.
+struct Server<'c> {
+    cfg: &'c ServeConfig,
+    scorer: Scorer,
+    sensors: Sensors,
+    /// Each slot's latest sensor output; its `visible` list feeds the visible-only oracle.
+    observations: Vec<Observation>,
+    /// Slots whose liveliness token is present.
+    alive: BTreeSet<u32>,
+    /// Slots never waited for again: not alive at the start, or whose token disappeared.
+    lost: BTreeSet<u32>,
+    report: ServeReport,
+}
+
+impl<'c> Server<'c> {
+    fn new(cfg: &'c ServeConfig, alive: BTreeSet<u32>) -> Result<Self, ServeError> {
+        let n = cfg.n_com;
+        Ok(Self {
+            cfg,
+            scorer: Scorer::new()?,
+            sensors: Sensors::new(&cfg.scenario.sensors),
+            observations: vec![Observation::default(); n],
+            lost: (0..n as u32).filter(|i| !alive.contains(i)).collect(),
+            alive,
+            report: ServeReport {
+                n_com: n,
+                episodes: cfg.episodes,
+                seed: cfg.seed,
+                ..ServeReport::default()
+            },
+        })
+    }
+
+    async fn episode<F: Future<Output = ()>>(
+        &mut self,
+        endpoints: &Endpoints,
+        e: usize,
+        progress: &mut dyn FnMut(&str),
+        shutdown: &mut Pin<&mut F>,
+    ) -> Result<(), ServeError> {
+        let n = self.cfg.n_com;
+        let seed = self.cfg.seed.wrapping_add(e as u64);
+        let gt = GroundTruth::generate(&self.cfg.scenario, seed)?;
+        let episode = Episode {
+            comm: gt.communicating(n),
+            gt,
+        };
+        let frames = episode.gt.frames();
         let episode_start = Instant::now();
-        let before = report.tally.instances;
-        for k in 0..gt.frames() {
+        let before = self.report.tally.instances;
+        for k in 0..frames {
             let at = FrameId {
                 episode: e as u32,
                 frame: k as u32,
             };
-            let mut expected: BTreeSet<u32> = BTreeSet::new();
-            for (slot, &vehicle) in comm.iter().enumerate() {
-                let slot_id = slot as u32;
-                let msg =
-                    observation_message(&gt, &mut sensors, vehicle, at, &mut observations[slot]);
-                if !alive.contains(&slot_id) {
-                    report.eligible += msg.plan as u64;
-                    report.lost_instances += msg.plan as u64;
-                    continue;
-                }
-                if msg.plan {
-                    report.eligible += 1;
-                    expected.insert(slot_id);
-                }
-                if let Err(err) = obs_pub[slot].put(message::encode(&msg)).await {
-                    warn!("observation for agent {slot} not sent: {err}");
-                }
-            }
-            let deadline = tokio::time::Instant::now() + cfg.frame_deadline;
-            let mut scored: Vec<(u64, InstanceRecord)> = Vec::new();
-            while !expected.is_empty() {
-                tokio::select! {
-                    _ = &mut shutdown => return Err(ServeError::Interrupted),
-                    _ = tokio::time::sleep_until(deadline) => {
-                        warn!("episode {e} frame {k}: no plan from agents {expected:?} by the deadline");
-                        report.missed_deadlines += expected.len() as u64;
-                        report.lost_instances += expected.len() as u64;
-                        break;
-                    }
-                    s = alive_sub.recv_async() => {
-                        let Ok(s) = s else { continue };
-                        let Some(id) = keys::agent_id_of(s.key_expr().as_str()) else { continue };
-                        match s.kind() {
-                            SampleKind::Delete if alive.remove(&id) => {
-                                progress(&format!("agent {id} is gone (liveliness token lost) at episode {e} frame {k}"));
-                                lost_agents.insert(id);
-                                if expected.remove(&id) {
-                                    report.lost_instances += 1;
-                                }
-                            }
-                            SampleKind::Put if (id as usize) < n && !lost_agents.contains(&id) => {
-                                alive.insert(id);
-                            }
-                            _ => {}
-                        }
-                    }
-                    s = plans.recv_async() => {
-                        let Ok(s) = s else { continue };
-                        let plan = match PlanMsg::decode(&s.payload().to_bytes(), mate_wire::defaults::CANDIDATES) {
-                            Ok(p) => p,
-                            Err(err) => {
-                                report.malformed += 1;
-                                warn!("dropped a plan on {}: {err}", s.key_expr());
-                                continue;
-                            }
-                        };
-                        if plan.at != at || !expected.remove(&plan.agent) {
-                            warn!("ignored a plan of agent {} for {:?} at {at:?} (exchange {} µs, timed out: {})", plan.agent, plan.at, plan.latency_us, plan.timed_out);
-                            report.stale_plans += 1;
-                            continue;
-                        }
-                        let slot = plan.agent as usize;
-                        let vehicle = comm[slot];
-                        let score = match scorer.score(&gt, vehicle, k, DictionaryId(plan.dictionary), &plan.ranking, &observations[slot].visible) {
-                            Ok(s) => s,
-                            Err(err) => {
-                                report.malformed += 1;
-                                report.lost_instances += 1;
-                                warn!("agent {slot}: unscorable plan: {err}");
-                                continue;
-                            }
-                        };
-                        report.timed_out_queries += plan.timed_out as u64;
-                        report.latencies_us.push(plan.latency_us);
-                        scored.push((plan.reply_bytes, InstanceRecord {
-                            episode: at.episode,
-                            frame: at.frame,
-                            slot: plan.agent,
-                            vehicle: vehicle as u32,
-                            ranking: plan.ranking,
-                            replies: plan.replies,
-                            payload_bytes: plan.payload_bytes,
-                            score,
-                        }));
-                    }
-                }
-            }
-            // In slot order, whatever the arrival order: the tallies' float sums then match the
-            // in-process run bit for bit.
-            scored.sort_by_key(|(_, r)| r.slot);
-            for (reply_bytes, r) in scored {
-                report
-                    .tally
-                    .add(&r.score, r.replies, r.payload_bytes, reply_bytes);
-                report.instances.push(r);
-            }
+            let expected = self.publish_observations(endpoints, &episode, at).await;
+            let scored = self
+                .collect_plans(endpoints, &episode, at, expected, progress, shutdown)
+                .await?;
+            self.tally(scored);
             if k % 10 == 9 {
                 tracing::info!(
-                    "n_com {n}: episode {}/{} frame {k}/{}",
+                    "n_com {n}: episode {}/{} frame {k}/{frames}",
                     e + 1,
-                    cfg.episodes,
-                    gt.frames()
+                    self.cfg.episodes,
                 );
             }
         }
         progress(&format!(
             "n_com {n}: episode {}/{} (seed {seed}): {} instances scored, {} lost so far, {:.1} s",
             e + 1,
-            cfg.episodes,
-            report.tally.instances - before,
-            report.lost_instances,
+            self.cfg.episodes,
+            self.report.tally.instances - before,
+            self.report.lost_instances,
             episode_start.elapsed().as_secs_f64()
         ));
+        Ok(())
     }
-    let control = session
-        .declare_publisher(keys::control(run))
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(zerr)?;
-    if let Err(err) = control.put(message::encode(&Control::Done)).await {
-        warn!("end of run not announced: {err}");
+
+    /// Senses every slot's vehicle and sends the live ones their observation; returns the
+    /// slots whose plan is awaited (alive and a planning instance). A dead slot's instances
+    /// count as lost.
+    async fn publish_observations(
+        &mut self,
+        endpoints: &Endpoints,
+        episode: &Episode,
+        at: FrameId,
+    ) -> BTreeSet<u32> {
+        let mut expected = BTreeSet::new();
+        for (slot, &vehicle) in episode.comm.iter().enumerate() {
+            let slot_id = slot as u32;
+            let msg = observation_message(
+                &episode.gt,
+                &mut self.sensors,
+                vehicle,
+                at,
+                &mut self.observations[slot],
+            );
+            if !self.alive.contains(&slot_id) {
+                self.report.eligible += msg.plan as u64;
+                self.report.lost_instances += msg.plan as u64;
+                continue;
+            }
+            if msg.plan {
+                self.report.eligible += 1;
+                expected.insert(slot_id);
+            }
+            if let Err(err) = endpoints.observations[slot]
+                .put(message::encode(&msg))
+                .await
+            {
+                warn!("observation for agent {slot} not sent: {err}");
+            }
+        }
+        expected
     }
-    // Let the announcement leave before the session closes.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    report.lost_agents = lost_agents.into_iter().collect();
-    report.wall_s = started.elapsed().as_secs_f64();
-    let _ = session.close().await;
-    Ok(report)
+
+    /// Waits until every `expected` slot has planned, died or missed the frame deadline;
+    /// returns the scored plans with their reply bytes, in arrival order.
+    async fn collect_plans<F: Future<Output = ()>>(
+        &mut self,
+        endpoints: &Endpoints,
+        episode: &Episode,
+        at: FrameId,
+        mut expected: BTreeSet<u32>,
+        progress: &mut dyn FnMut(&str),
+        shutdown: &mut Pin<&mut F>,
+    ) -> Result<Vec<(u64, InstanceRecord)>, ServeError> {
+        let deadline = tokio::time::Instant::now() + self.cfg.frame_deadline;
+        let mut scored = Vec::new();
+        while !expected.is_empty() {
+            tokio::select! {
+                _ = shutdown.as_mut() => return Err(ServeError::Interrupted),
+                _ = tokio::time::sleep_until(deadline) => {
+                    warn!("episode {} frame {}: no plan from agents {expected:?} by the deadline", at.episode, at.frame);
+                    self.report.missed_deadlines += expected.len() as u64;
+                    self.report.lost_instances += expected.len() as u64;
+                    break;
+                }
+                s = endpoints.alive.recv_async() => {
+                    let Ok(s) = s else { continue };
+                    self.on_liveliness(&s, at, &mut expected, progress);
+                }
+                s = endpoints.plans.recv_async() => {
+                    let Ok(s) = s else { continue };
+                    if let Some(record) = self.on_plan(&s, episode, at, &mut expected) {
+                        scored.push(record);
+                    }
+                }
+            }
+        }
+        Ok(scored)
+    }
+
+    /// A token that disappears loses its slot for the rest of the run (and the instance it
+    /// owed); one that appears again is taken back only if it was never lost.
+    fn on_liveliness(
+        &mut self,
+        s: &Sample,
+        at: FrameId,
+        expected: &mut BTreeSet<u32>,
+        progress: &mut dyn FnMut(&str),
+    ) {
+        let Some(id) = keys::agent_id_of(s.key_expr().as_str()) else {
+            return;
+        };
+        match s.kind() {
+            SampleKind::Delete if self.alive.remove(&id) => {
+                progress(&format!(
+                    "agent {id} is gone (liveliness token lost) at episode {} frame {}",
+                    at.episode, at.frame
+                ));
+                self.lost.insert(id);
+                if expected.remove(&id) {
+                    self.report.lost_instances += 1;
+                }
+            }
+            SampleKind::Put if (id as usize) < self.cfg.n_com && !self.lost.contains(&id) => {
+                self.alive.insert(id);
+            }
+            _ => {}
+        }
+    }
+
+    /// Decodes and scores one plan of frame `at`. A plan that does not decode or score is
+    /// malformed, one for another frame or from a slot not awaited is stale; both are dropped.
+    fn on_plan(
+        &mut self,
+        s: &Sample,
+        episode: &Episode,
+        at: FrameId,
+        expected: &mut BTreeSet<u32>,
+    ) -> Option<(u64, InstanceRecord)> {
+        let report = &mut self.report;
+        let plan = match PlanMsg::decode(&s.payload().to_bytes(), mate_wire::defaults::CANDIDATES) {
+            Ok(p) => p,
+            Err(err) => {
+                report.malformed += 1;
+                warn!("dropped a plan on {}: {err}", s.key_expr());
+                return None;
+            }
+        };
+        if plan.at != at || !expected.remove(&plan.agent) {
+            warn!(
+                "ignored a plan of agent {} for {:?} at {at:?} (exchange {} µs, timed out: {})",
+                plan.agent, plan.at, plan.latency_us, plan.timed_out
+            );
+            report.stale_plans += 1;
+            return None;
+        }
+        let slot = plan.agent as usize;
+        let vehicle = episode.comm[slot];
+        let score = match self.scorer.score(
+            &episode.gt,
+            vehicle,
+            at.frame as usize,
+            DictionaryId(plan.dictionary),
+            &plan.ranking,
+            &self.observations[slot].visible,
+        ) {
+            Ok(s) => s,
+            Err(err) => {
+                report.malformed += 1;
+                report.lost_instances += 1;
+                warn!("agent {slot}: unscorable plan: {err}");
+                return None;
+            }
+        };
+        report.timed_out_queries += plan.timed_out as u64;
+        report.latencies_us.push(plan.latency_us);
+        let record = InstanceRecord {
+            episode: at.episode,
+            frame: at.frame,
+            slot: plan.agent,
+            vehicle: vehicle as u32,
+            ranking: plan.ranking,
+            replies: plan.replies,
+            payload_bytes: plan.payload_bytes,
+            score,
+        };
+        Some((plan.reply_bytes, record))
+    }
+
+    /// Adds one frame's scored plans to the report.
+    fn tally(&mut self, mut scored: Vec<(u64, InstanceRecord)>) {
+        // In slot order, whatever the arrival order: the tallies' float sums then match the
+        // in-process run bit for bit.
+        scored.sort_by_key(|(_, r)| r.slot);
+        for (reply_bytes, r) in scored {
+            self.report
+                .tally
+                .add(&r.score, r.replies, r.payload_bytes, reply_bytes);
+            self.report.instances.push(r);
+        }
+    }
 }

@@ -90,8 +90,8 @@ fn ground_truth_is_collision_free_and_goal_reaching_over_many_seeds() {
 #[test]
 fn shipped_families_match_the_paper() {
     let cc = load("crisscross");
-    // The paper has 20 agents; 30 is the calibration (RESULTS.md "Calibration"): with 20,
-    // random candidates collided on 17 %, far from the paper's 41 %.
+    // The paper has 20 agents; 30 brings random candidates near the paper's collision rate
+    // (RESULTS.md, "Calibration").
     assert_eq!(cc.agent_count(), 30);
     assert_eq!(cc.communication.n_com, vec![1, 5, 10, 15]);
     for name in ["red_light", "blind_corner"] {
