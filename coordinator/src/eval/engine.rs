@@ -1,4 +1,8 @@
-//! One episode of the evaluation, every n_com of the sweep and every planner at once.
+//! One episode of the evaluation, every n_com of the sweep and every planner at once, in stages
+//! that take and return data: observe a frame, build the perfect-forecast maps (the
+//! [`Contributor`]s), answer one ego's query ([`Exchange`]), fuse per (n_com, planner)
+//! ([`Fused`]) and score ([`InstanceRow`]). A caller that wants more than the record (the
+//! picture, an explanation) watches every scored [`Instance`] instead of steering the stages.
 //!
 //! Why at once: a vehicle's observation, forecast and maps do not depend on how many others
 //! communicate (the communicating sets are nested, [`GroundTruth::communicating`]), and a
@@ -7,30 +11,30 @@
 //! self-exclusion mode, and each (n_com, planner) only re-fuses a subset of those replies.
 //! Every planner is then scored on the very same instances, so the ablations are paired.
 //!
-//! The arithmetic is the runtime's own: [`Vehicle`] for history, forecast and maps, the
-//! planner crate's [`Responder`] and [`plan`] for replies and fusion, [`Scorer`] for the
-//! collisions. The in-process reference run ([`crate::reference`]) and the distributed run
-//! produce the `mate` planner's rankings for one n_com; a test checks that this engine gives
-//! the same.
+//! The arithmetic is the runtime's own: [`Vehicle`] for history, forecast and maps and
+//! [`VehicleConfig::in_range`] for who hears whom, the planner crate's [`Responder`] and [`plan`]
+//! for replies and fusion, [`Scorer`] for the collisions. The in-process reference run
+//! ([`crate::reference`]) and the distributed run produce the `mate` planner's rankings for one
+//! n_com; a test checks that this engine gives the same.
 
-use super::explain::{Decision, InstanceKey};
 use mate_agent::quality::Confusion;
-use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
+use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
-    CostParams, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, PlannerConfig,
-    Reply, Responder, SelfExclusion,
+    CostParams, Dictionary, DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy,
+    Plan, PlannerConfig, Reply, Responder, SelfExclusion,
 };
 use mate_scenario::Scenario;
 use mate_sim::scoring::{InstanceTruth, Scorer, TOP_K, observation_message};
-use mate_sim::segmentation::future_segmentation_of;
+use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
-use mate_wire::defaults::T_FUTURE;
-use mate_wire::message::FrameId;
-use mate_wire::{Class, Pose2};
+use mate_wire::Pose2;
+use mate_wire::message::{FrameId, Query};
 use serde::{Deserialize, Serialize};
+use std::borrow::Borrow;
+use std::ops::{ControlFlow, Index, IndexMut};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -59,11 +63,7 @@ pub enum Planner {
 }
 
 impl Planner {
-    /// Position in [`Planner::ALL`] (and in every instance's outcomes).
-    pub fn index(self) -> usize {
-        self as usize
-    }
-
+    /// Every planner, in the order of the tables and of [`PerPlanner`].
     pub const ALL: [Planner; 7] = [
         Planner::Mate,
         Planner::PaperEq6,
@@ -103,11 +103,66 @@ impl Planner {
     }
 }
 
-/// The two self-exclusion modes replies are computed in (index into per-peer reply arrays).
+/// One value per planner, serialised as an array in [`Planner::ALL`] order.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct PerPlanner<T>([T; Planner::ALL.len()]);
+
+impl<T> PerPlanner<T> {
+    pub fn from_fn(f: impl FnMut(Planner) -> T) -> Self {
+        Self(Planner::ALL.map(f))
+    }
+
+    /// Every planner with its value, in [`Planner::ALL`] order.
+    pub fn iter(&self) -> impl Iterator<Item = (Planner, &T)> {
+        Planner::ALL.into_iter().zip(&self.0)
+    }
+
+    pub fn values(&self) -> impl Iterator<Item = &T> {
+        self.0.iter()
+    }
+
+    pub fn values_mut(&mut self) -> impl Iterator<Item = &mut T> {
+        self.0.iter_mut()
+    }
+}
+
+impl<T> Index<Planner> for PerPlanner<T> {
+    type Output = T;
+
+    fn index(&self, p: Planner) -> &T {
+        // The variants are declared in `ALL` order (a test checks it).
+        &self.0[p as usize]
+    }
+}
+
+impl<T> IndexMut<Planner> for PerPlanner<T> {
+    fn index_mut(&mut self, p: Planner) -> &mut T {
+        &mut self.0[p as usize]
+    }
+}
+
+/// The two self-exclusion modes replies are computed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Exclusion {
-    Footprint = 0,
-    Off = 1,
+    Footprint,
+    Off,
+}
+
+/// One value per self-exclusion mode.
+#[derive(Clone, Debug)]
+struct PerExclusion<T> {
+    footprint: T,
+    off: T,
+}
+
+impl<T> PerExclusion<T> {
+    fn get(&self, mode: Exclusion) -> &T {
+        match mode {
+            Exclusion::Footprint => &self.footprint,
+            Exclusion::Off => &self.off,
+        }
+    }
 }
 
 /// Wall time per stage, summed over an episode.
@@ -134,6 +189,11 @@ impl StageSeconds {
         self.agent_frames += o.agent_frames;
         self.instances += o.instances;
     }
+}
+
+/// Seconds since `started`.
+fn since(started: Instant) -> f64 {
+    started.elapsed().as_secs_f64()
 }
 
 /// What one planner did on one instance at one n_com.
@@ -167,16 +227,66 @@ impl Outcome {
 pub struct InstanceRow {
     pub frame: u32,
     pub vehicle: u32,
-    /// Its position in the communication order: it communicates at every n_com > rank.
-    pub rank: u32,
+    /// Its slot in the communication order: it communicates at every n_com > slot.
+    pub slot: u32,
     pub random: f32,
     pub oracle: bool,
     pub visible_oracle: bool,
     pub floor: bool,
-    /// Per n_com of the sweep (None where the ego does not communicate): replies it fused.
-    pub replies: Vec<Option<u32>>,
-    /// Per n_com of the sweep, per planner: the outcome.
-    pub outcomes: Vec<Option<Vec<Outcome>>>,
+    /// Per n_com of the sweep, in its order; None where the ego does not communicate.
+    pub per_n_com: Vec<Option<Planned>>,
+}
+
+/// One instance at one n_com: the replies the ego fused and what every planner did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Planned {
+    pub replies: u32,
+    pub outcomes: PerPlanner<Outcome>,
+}
+
+impl InstanceRow {
+    /// The last stage: every planner's ranking at every n_com scored against the truth.
+    fn score(
+        frame: usize,
+        slot: usize,
+        vehicle: usize,
+        truth: &InstanceTruth,
+        fused: &[Option<Fused>],
+        gt: &GroundTruth,
+    ) -> Self {
+        // Keep speed fuses nothing: dictionary order.
+        let keep_speed: Vec<u16> = (0..truth.collides.len() as u16).collect();
+        let planned = |f: &Fused| Planned {
+            replies: f.heard as u32,
+            outcomes: PerPlanner::from_fn(|p| match &f.plans[p] {
+                Some(plan) => {
+                    let ranking: Vec<u16> = plan.ranking.iter().map(|&i| i as u16).collect();
+                    Outcome::of(truth, &ranking, gt)
+                }
+                None => Outcome::of(truth, &keep_speed, gt),
+            }),
+        };
+        Self {
+            frame: frame as u32,
+            vehicle: vehicle as u32,
+            slot: slot as u32,
+            random: truth.random() as f32,
+            oracle: truth.oracle,
+            visible_oracle: truth.visible_oracle,
+            floor: truth.floor(),
+            per_n_com: fused.iter().map(|f| f.as_ref().map(planned)).collect(),
+        }
+    }
+
+    /// What the ego did at position `pos` of the sweep (None where it does not communicate).
+    pub fn at(&self, pos: usize) -> Option<&Planned> {
+        self.per_n_com.get(pos)?.as_ref()
+    }
+
+    /// `planner`'s outcome at position `pos` of the sweep.
+    pub fn outcome(&self, pos: usize, planner: Planner) -> Option<&Outcome> {
+        Some(&self.at(pos)?.outcomes[planner])
+    }
 }
 
 /// Mean over instances of the fused cost and of collisions at each rank position, for the
@@ -236,36 +346,6 @@ pub struct EpisodeRecord {
     pub seconds: StageSeconds,
 }
 
-/// One planning instance as pictures show it (`bev.png`): the ego's forecast, own cost map and
-/// entropy map at the last forecast frame t = T⁺, its candidates and their fused cost under the
-/// `mate` planner at the largest n_com. Planes are S × S row-major in the ego's grid (row 0 far
-/// front, column 0 far left). Kept in memory only, not in `episodes.jsonl`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Picture {
-    pub seed: u64,
-    pub frame: u32,
-    pub vehicle: u32,
-    pub n_com: usize,
-    /// Peer replies fused into `scores`.
-    pub replies: u32,
-    pub grid: mate_wire::BevGrid,
-    /// The forecast frame of the planes (0-based; T⁺ − 1).
-    pub t: usize,
-    /// max(P_ego, P_allo) at frame `t`.
-    pub forecast: Vec<f32>,
-    /// C^t of the ego's own map (others only, as the ego fuses it).
-    pub cost: Vec<f32>,
-    /// U^t.
-    pub entropy: Vec<f32>,
-    /// Ego-frame waypoint positions (x forward, y left, metres), candidate-major.
-    pub positions: Vec<[f32; 2]>,
-    pub waypoints: usize,
-    /// Fused cost F per candidate (may be infinite).
-    pub scores: Vec<f32>,
-    /// The `mate` planner's ranking (best first).
-    pub ranking: Vec<usize>,
-}
-
 /// The reference run's error: both wrap the same vehicle, generation, scoring and planner errors.
 pub use crate::reference::ReferenceError as EngineError;
 
@@ -280,11 +360,195 @@ pub struct Engine {
     scorer: Scorer,
 }
 
-/// One communicating vehicle's contribution at the current frame.
-struct Contributor {
-    pose: Pose2,
-    /// Perfect-forecast maps: served (every class) and own (others only).
-    perfect: Option<(Maps, Maps)>,
+/// One episode's world and vehicles, advanced a frame at a time (stage 1).
+pub struct Episode {
+    pub seed: u64,
+    pub gt: GroundTruth,
+    /// The communicating vehicles of the largest n_com (agent ids), by slot.
+    pub comm: Vec<usize>,
+    /// Per n_com of the sweep: how many of `comm` communicate. The sets are nested prefixes,
+    /// so slot s talks at n_com when s < size(n_com).
+    sizes: Vec<usize>,
+    vehicles: Vec<Vehicle>,
+    /// By slot, rebuilt in place each frame (a fresh set per frame costs page faults).
+    perfect: Vec<PerfectMaps>,
+    sensors: Sensors,
+    observations: Vec<Observation>,
+}
+
+/// A vehicle's maps of a perfect forecast of what it sees now: the true future of itself and
+/// the vehicles in its lidar.
+struct PerfectMaps {
+    /// The frame they are of.
+    at: Option<FrameId>,
+    /// Every class an obstacle: what it answers from.
+    served: Maps,
+    /// Others only: what its own candidates are sampled against.
+    own: Maps,
+}
+
+/// A vehicle with maps of the current frame: its forecast's and its perfect forecast's.
+pub struct Contributor<'a> {
+    pub maps: FrameState<'a>,
+    perfect: &'a PerfectMaps,
+}
+
+/// Everything one ego's query gathers: its own map sampled, and the reply of every peer in
+/// radio range, each in both self-exclusion modes and from the perfect forecast.
+pub struct Exchange {
+    /// The querying ego's slot.
+    slot: usize,
+    own: PerExclusion<Reply>,
+    own_perfect: Reply,
+    /// By ascending slot: the fusion order, and the peers of a smaller n_com come first.
+    peers: Vec<PeerReplies>,
+}
+
+struct PeerReplies {
+    slot: usize,
+    forecast: PerExclusion<Reply>,
+    perfect: Reply,
+}
+
+/// One reply in fusion order, and the slot of the vehicle that gave it.
+#[derive(Clone, Copy)]
+pub struct Contribution<'a> {
+    pub slot: usize,
+    pub reply: &'a Reply,
+}
+
+impl Borrow<Reply> for Contribution<'_> {
+    fn borrow(&self) -> &Reply {
+        self.reply
+    }
+}
+
+impl Exchange {
+    /// How many peers an ego hears when the first `size` slots communicate.
+    pub fn heard(&self, size: usize) -> usize {
+        self.peers.partition_point(|p| p.slot < size)
+    }
+
+    /// What `planner` fuses when the ego hears the first `heard` peers: its own map first, then
+    /// the peers by slot. Empty for keep speed, which fuses nothing.
+    pub fn contributions(&self, planner: Planner, heard: usize) -> Vec<Contribution<'_>> {
+        let own = |reply| Contribution {
+            slot: self.slot,
+            reply,
+        };
+        let peers = self.peers.iter().take(heard);
+        let mode = planner.exclusion();
+        let mut out = Vec::with_capacity(heard + 1);
+        match planner {
+            Planner::KeepSpeed => {}
+            Planner::EgoOnly => out.push(own(self.own.get(mode))),
+            Planner::PerfectForecast => {
+                out.push(own(&self.own_perfect));
+                out.extend(peers.map(|p| Contribution {
+                    slot: p.slot,
+                    reply: &p.perfect,
+                }));
+            }
+            _ => {
+                out.push(own(self.own.get(mode)));
+                out.extend(peers.map(|p| Contribution {
+                    slot: p.slot,
+                    reply: p.forecast.get(mode),
+                }));
+            }
+        }
+        out
+    }
+}
+
+/// One instance at one n_com: how many peers the ego heard and every planner's fused plan.
+pub struct Fused {
+    pub n_com: usize,
+    /// The first `heard` peers of the [`Exchange`].
+    pub heard: usize,
+    /// None for keep speed, which fuses nothing.
+    pub plans: PerPlanner<Option<Plan>>,
+}
+
+/// One scored instance as an observer sees it: what every stage produced for it.
+pub struct Instance<'a> {
+    pub episode: &'a Episode,
+    pub frame: usize,
+    pub slot: usize,
+    /// The ego's agent id.
+    pub vehicle: usize,
+    pub dict: &'a Dictionary,
+    pub ego: &'a Contributor<'a>,
+    pub exchange: &'a Exchange,
+    pub truth: &'a InstanceTruth,
+    /// Per n_com of the sweep, in its order; None where the ego does not communicate.
+    pub fused: &'a [Option<Fused>],
+    pub row: &'a InstanceRow,
+}
+
+/// What a caller does with each instance once it is scored; `Break` ends the episode there.
+pub type Observer<'o> = dyn FnMut(&Instance<'_>) -> ControlFlow<()> + 'o;
+
+fn frame_id(k: usize) -> FrameId {
+    FrameId {
+        episode: 0,
+        frame: k as u32,
+    }
+}
+
+/// The exchange's stale-frame rule: a vehicle answers and contributes only with maps of the
+/// query's frame (as [`Vehicle::answer`] does).
+fn maps_of_frame(vehicle: &Vehicle, at: FrameId) -> Option<FrameState<'_>> {
+    vehicle.frame_state().filter(|s| s.at == at)
+}
+
+impl Episode {
+    /// Stage 1: every communicating vehicle observes frame `k`, forecasts and builds its maps
+    /// when the scenario asks it to, and returns its query when it plans. Counts forecasts.
+    fn observe(
+        &mut self,
+        k: usize,
+        forecasts: &mut u64,
+    ) -> Result<Vec<(usize, Query)>, EngineError> {
+        let mut queries = Vec::new();
+        for (slot, &vehicle) in self.comm.iter().enumerate() {
+            let msg = observation_message(
+                &self.gt,
+                &mut self.sensors,
+                vehicle,
+                frame_id(k),
+                &mut self.observations[slot],
+            );
+            if let Some(q) = self.vehicles[slot].on_observation(&msg)? {
+                queries.push((slot, q));
+            }
+            *forecasts += msg.forecast as u64;
+        }
+        Ok(queries)
+    }
+
+    /// Every vehicle with both its maps and its perfect maps of frame `k`, by slot.
+    fn contributors(&self, k: usize) -> Vec<Option<Contributor<'_>>> {
+        let at = frame_id(k);
+        self.vehicles
+            .iter()
+            .zip(&self.perfect)
+            .map(|(v, perfect)| {
+                let maps = maps_of_frame(v, at)?;
+                (perfect.at == Some(at)).then_some(Contributor { maps, perfect })
+            })
+            .collect()
+    }
+
+    /// The forecast confusion of every ego that plans at frame `k`.
+    fn add_confusion(&self, k: usize, queries: &[(usize, Query)], confusion: &mut Confusion) {
+        for &(slot, _) in queries {
+            if let Some(state) = self.vehicles[slot].frame_state() {
+                let labels = future_segmentation(&self.gt, self.comm[slot], k);
+                confusion.add(state.forecast.data(), &labels);
+            }
+        }
+    }
 }
 
 impl Engine {
@@ -324,54 +588,95 @@ impl Engine {
 
     /// Runs episode `seed`.
     pub fn episode(&self, seed: u64) -> Result<EpisodeRecord, EngineError> {
-        Ok(self.run(seed, Capture::None)?.record)
+        self.run(seed, &mut |_| ControlFlow::Continue(()))
     }
 
-    /// Every planner's decision at every n_com on one instance of episode `seed` (stops after
-    /// its frame); empty when that vehicle does not plan at that frame.
-    pub fn explain(&self, seed: u64, key: InstanceKey) -> Result<Vec<Decision>, EngineError> {
-        Ok(self.run(seed, Capture::Explain(key))?.decisions)
-    }
-
-    /// Runs episode `seed` and captures a [`Picture`] at the largest n_com: the first instance
-    /// where the exchange avoided a collision the ego-only map chose, else the first instance
-    /// with at least one reply.
-    pub fn episode_with_picture(
-        &self,
-        seed: u64,
-    ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
-        let run = self.run(seed, Capture::Picture)?;
-        Ok((run.record, run.picture))
-    }
-
-    /// Only the [`Picture`] of episode `seed` (stops at the first telling instance).
-    pub fn picture(&self, seed: u64) -> Result<Option<Picture>, EngineError> {
-        Ok(self.run(seed, Capture::PictureOnly)?.picture)
-    }
-
-    fn run(&self, seed: u64, capture: Capture) -> Result<Run, EngineError> {
-        // `picture` is a telling instance, `fallback` the first with a reply (see below).
-        let mut picture: Option<Picture> = None;
-        let mut fallback: Option<Picture> = None;
-        let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let max_n = self.sweep.last().copied().unwrap_or(0);
-        let comm = gt.communicating(max_n);
-        let mut decisions = Vec::new();
-        let explained = match capture {
-            Capture::Explain(key) => Some((
-                key.frame as usize,
-                key.vehicle
-                    .map_or(comm.first().copied(), |v| Some(v as usize)),
-            )),
-            _ => None,
+    /// Runs episode `seed`, showing `observer` every instance once it is scored; the record
+    /// holds the instances up to the one the observer stopped at.
+    pub fn run(&self, seed: u64, observer: &mut Observer) -> Result<EpisodeRecord, EngineError> {
+        let mut episode = self.start(seed)?;
+        let mut record = EpisodeRecord {
+            seed,
+            instances: Vec::new(),
+            confusion: Confusion::new(episode.gt.t_future),
+            rank_curve: RankCurve::default(),
+            seconds: StageSeconds::default(),
         };
-        // The sets are nested prefixes of `comm`: slot s talks at n_com when s < size(n_com).
-        let sizes: Vec<usize> = self
+        let seconds = &mut record.seconds;
+        let mut responder = Responder::new();
+        let mut edt = DistanceTransform::new();
+        for k in 0..episode.gt.frames() {
+            let started = Instant::now();
+            let queries = episode.observe(k, &mut seconds.agent_frames)?;
+            seconds.forecast += since(started);
+            episode.add_confusion(k, &queries, &mut record.confusion);
+            if queries.is_empty() {
+                continue;
+            }
+            let started = Instant::now();
+            self.build_perfect_maps(&mut episode, k, &mut edt)?;
+            seconds.perfect_maps += since(started);
+            let contributors = episode.contributors(k);
+            for (slot, query) in queries {
+                let Some(ego) = &contributors[slot] else {
+                    continue;
+                };
+                let started = Instant::now();
+                let vehicle = episode.comm[slot];
+                let id = DictionaryId(query.dictionary);
+                let visible = &episode.observations[slot].visible;
+                let truth = self.scorer.truth(&episode.gt, vehicle, k, id, visible)?;
+                seconds.scoring += since(started);
+                seconds.instances += 1;
+
+                let started = Instant::now();
+                let dict = self.set.get(id)?;
+                let exchange = self.exchange(
+                    dict,
+                    slot,
+                    &query.pose.pose(),
+                    ego,
+                    &contributors,
+                    &mut responder,
+                );
+                let fused = self.fuse_sweep(&exchange, slot, &episode.sizes)?;
+                let row = InstanceRow::score(k, slot, vehicle, &truth, &fused, &episode.gt);
+                if let Some(Some(largest)) = fused.last()
+                    && let Some(mate) = &largest.plans[Planner::Mate]
+                {
+                    record.rank_curve.add(&mate.scores, &mate.ranking, &truth);
+                }
+                seconds.exchange += since(started);
+                let flow = observer(&Instance {
+                    episode: &episode,
+                    frame: k,
+                    slot,
+                    vehicle,
+                    dict,
+                    ego,
+                    exchange: &exchange,
+                    truth: &truth,
+                    fused: &fused,
+                    row: &row,
+                });
+                record.instances.push(row);
+                if flow.is_break() {
+                    return Ok(record);
+                }
+            }
+        }
+        Ok(record)
+    }
+
+    fn start(&self, seed: u64) -> Result<Episode, EngineError> {
+        let gt = GroundTruth::generate(&self.scenario, seed)?;
+        let comm = gt.communicating(self.sweep.last().copied().unwrap_or(0));
+        let sizes = self
             .sweep
             .iter()
             .map(|&n| gt.communicating(n).len())
             .collect();
-        let mut vehicles = (0..comm.len() as u32)
+        let vehicles = (0..comm.len() as u32)
             .map(|i| {
                 Vehicle::new(
                     i,
@@ -382,321 +687,159 @@ impl Engine {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let cfg = &self.vehicle_cfg;
-        let mut sensors = Sensors::new(&self.scenario.sensors);
-        let mut observations = vec![Observation::default(); comm.len()];
-        let mut confusion = Confusion::new(gt.t_future);
-        let mut rank_curve = RankCurve::default();
-        let mut seconds = StageSeconds::default();
-        let mut rows = Vec::new();
-        let mut responder = Responder::new();
-        let mut edt = DistanceTransform::new();
-        let grid = cfg.grid;
-        for k in 0..gt.frames() {
-            if explained.is_some_and(|(frame, _)| k > frame) {
-                break;
-            }
-            let at = FrameId {
-                episode: 0,
-                frame: k as u32,
-            };
-            // Observe, forecast, build maps.
-            let started = Instant::now();
-            let mut queries = Vec::new();
-            for (slot, &vehicle) in comm.iter().enumerate() {
-                let msg =
-                    observation_message(&gt, &mut sensors, vehicle, at, &mut observations[slot]);
-                if let Some(q) = vehicles[slot].on_observation(&msg)? {
-                    queries.push((slot, q));
-                }
-                if msg.forecast {
-                    seconds.agent_frames += 1;
-                }
-            }
-            seconds.forecast += started.elapsed().as_secs_f64();
-            for &(slot, _) in &queries {
-                if let Some(state) = vehicles[slot].frame_state() {
-                    let labels = mate_sim::segmentation::future_segmentation(&gt, comm[slot], k);
-                    confusion.add(state.forecast.data(), &labels);
-                }
-            }
-            if queries.is_empty() {
-                continue;
-            }
-            // Perfect-forecast maps of every vehicle with maps this frame.
-            let started = Instant::now();
-            let mut contributors: Vec<Option<Contributor>> = Vec::with_capacity(comm.len());
-            for (slot, v) in vehicles.iter().enumerate() {
-                let Some(state) = v.frame_state().filter(|s| s.at == at) else {
-                    contributors.push(None);
-                    continue;
-                };
-                let visible = &observations[slot].visible;
-                let labels = future_segmentation_of(&gt, comm[slot], k, &|j| visible.contains(&j));
-                let truth = Forecast::from_labels(grid, &labels)?;
-                let served =
-                    Maps::build(&truth, cfg.planner.cost, Occupancy::EgoAndAllo, &mut edt)?;
-                let own = Maps::build(&truth, cfg.planner.cost, Occupancy::AlloOnly, &mut edt)?;
-                contributors.push(Some(Contributor {
-                    pose: state.pose,
-                    perfect: Some((served, own)),
-                }));
-            }
-            seconds.perfect_maps += started.elapsed().as_secs_f64();
-
-            for (slot, q) in queries {
-                let started = Instant::now();
-                let vehicle = comm[slot];
-                let id = DictionaryId(q.dictionary);
-                let truth = self
-                    .scorer
-                    .truth(&gt, vehicle, k, id, &observations[slot].visible)?;
-                seconds.scoring += started.elapsed().as_secs_f64();
-                seconds.instances += 1;
-
-                let started = Instant::now();
-                let dict = self.set.get(id)?;
-                let ego = q.pose.pose();
-                let (n_cand, w) = (dict.candidates(), dict.waypoints_per_candidate());
-                let identity: Vec<u16> = (0..n_cand as u16).collect();
-                let Some(own_state) = vehicles[slot].frame_state() else {
-                    continue;
-                };
-                // The ego's own contributions: forecast (self-excluded or not) and perfect.
-                let mut own = [Reply::new(n_cand, w), Reply::new(n_cand, w)];
-                sample_reply(
-                    dict,
-                    &ego,
-                    &ego,
-                    own_state.own,
-                    &mut own[Exclusion::Footprint as usize],
-                );
-                sample_reply(
-                    dict,
-                    &ego,
-                    &ego,
-                    own_state.served,
-                    &mut own[Exclusion::Off as usize],
-                );
-                let mut own_perfect = Reply::new(n_cand, w);
-                if let Some(Some(Contributor {
-                    perfect: Some((_, own_maps)),
-                    ..
-                })) = contributors.get(slot)
-                {
-                    sample_reply(dict, &ego, &ego, own_maps, &mut own_perfect);
-                }
-                // Every peer in radio range answers once per mode.
-                struct PeerReplies {
-                    rank: usize,
-                    forecast: [Reply; 2],
-                    perfect: Reply,
-                }
-                let mut peers: Vec<PeerReplies> = Vec::new();
-                for (j, v) in vehicles.iter().enumerate() {
-                    if j == slot {
-                        continue;
-                    }
-                    let (Some(state), Some(Some(c))) = (v.frame_state(), contributors.get(j))
-                    else {
-                        continue;
-                    };
-                    if state.at != at || ego.distance(&c.pose) > cfg.radio_range {
-                        continue;
-                    }
-                    let mut forecast = [Reply::new(n_cand, w), Reply::new(n_cand, w)];
-                    responder.reply(
-                        dict,
-                        &ego,
-                        &c.pose,
-                        state.served,
-                        &cfg.planner.exclusion,
-                        &mut forecast[Exclusion::Footprint as usize],
-                    );
-                    responder.reply(
-                        dict,
-                        &ego,
-                        &c.pose,
-                        state.served,
-                        &SelfExclusion::Off,
-                        &mut forecast[Exclusion::Off as usize],
-                    );
-                    let mut perfect = Reply::new(n_cand, w);
-                    if let Some((served, _)) = &c.perfect {
-                        responder.reply(
-                            dict,
-                            &ego,
-                            &c.pose,
-                            served,
-                            &cfg.planner.exclusion,
-                            &mut perfect,
-                        );
-                    }
-                    peers.push(PeerReplies {
-                        rank: j,
-                        forecast,
-                        perfect,
-                    });
-                }
-                let explaining = explained == Some((k, Some(vehicle)));
-                let name_of = |slot: usize| {
-                    let v = comm[slot];
-                    format!("{} (vehicle {v})", gt.agents[v].group)
-                };
-                // Fuse per n_com and planner.
-                let mut replies = Vec::with_capacity(self.sweep.len());
-                let mut outcomes = Vec::with_capacity(self.sweep.len());
-                for (si, &n) in self.sweep.iter().enumerate() {
-                    if slot >= sizes[si] {
-                        replies.push(None);
-                        outcomes.push(None);
-                        continue;
-                    }
-                    let heard: Vec<&PeerReplies> =
-                        peers.iter().filter(|p| p.rank < sizes[si]).collect();
-                    replies.push(Some(heard.len() as u32));
-                    let mut per_planner = Vec::with_capacity(Planner::ALL.len());
-                    let mut mate_at_largest = None;
-                    for planner in Planner::ALL {
-                        if planner == Planner::KeepSpeed {
-                            per_planner.push(Outcome::of(&truth, &identity, &gt));
-                            continue;
-                        }
-                        let mode = planner.exclusion() as usize;
-                        let mut contributions: Vec<&Reply> = Vec::with_capacity(heard.len() + 1);
-                        match planner {
-                            Planner::PerfectForecast => {
-                                contributions.push(&own_perfect);
-                                contributions.extend(heard.iter().map(|p| &p.perfect));
-                            }
-                            Planner::EgoOnly | Planner::KeepSpeed => contributions.push(&own[mode]),
-                            _ => {
-                                contributions.push(&own[mode]);
-                                contributions.extend(heard.iter().map(|p| &p.forecast[mode]));
-                            }
-                        }
-                        let (rule, tolerance) = planner.fusion(cfg);
-                        let fused = plan(rule, rule.default_epsilon(), tolerance, &contributions)?;
-                        let ranking: Vec<u16> = fused.ranking.iter().map(|&i| i as u16).collect();
-                        per_planner.push(Outcome::of(&truth, &ranking, &gt));
-                        if explaining {
-                            // Names in fusion order: the ego's own map, then the peers heard.
-                            let mut names = vec![format!("own map, {}", name_of(slot))];
-                            if contributions.len() > 1 {
-                                names.extend(heard.iter().map(|h| name_of(h.rank)));
-                            }
-                            decisions.push(Decision::new(
-                                n,
-                                planner,
-                                &fused,
-                                &truth.collides,
-                                dict,
-                                &contributions,
-                                &names,
-                            ));
-                        }
-                        if planner == Planner::Mate && Some(&n) == self.sweep.last() {
-                            rank_curve.add(&fused.scores, &fused.ranking, &truth);
-                            let pictured =
-                                matches!(capture, Capture::Picture | Capture::PictureOnly);
-                            if pictured && picture.is_none() && !heard.is_empty() {
-                                mate_at_largest = Some(fused);
-                            }
-                        }
-                    }
-                    // The picture: preferably an instance where the exchange avoided the
-                    // collision the ego's own map would have chosen, else the first with a reply.
-                    if let Some(fused) = mate_at_largest.take() {
-                        let top1 = |p: Planner| per_planner[p.index()].top1;
-                        let telling = !top1(Planner::Mate) && top1(Planner::EgoOnly);
-                        if telling || fallback.is_none() {
-                            let t = T_FUTURE - 1;
-                            let fc = own_state.forecast;
-                            let forecast = fc
-                                .plane(t, Class::Ego)
-                                .iter()
-                                .zip(fc.plane(t, Class::Allo))
-                                .map(|(a, b)| a.max(*b))
-                                .collect();
-                            let shot = Picture {
-                                seed,
-                                frame: k as u32,
-                                vehicle: vehicle as u32,
-                                n_com: n,
-                                replies: heard.len() as u32,
-                                grid: *own_state.own.grid(),
-                                t,
-                                forecast,
-                                cost: own_state.own.cost_map().cost(t).to_vec(),
-                                entropy: own_state.own.entropy_map().frame(t).to_vec(),
-                                positions: dict.positions_f32().to_vec(),
-                                waypoints: w,
-                                scores: fused.scores,
-                                ranking: fused.ranking,
-                            };
-                            if telling {
-                                picture = Some(shot);
-                            } else {
-                                fallback = Some(shot);
-                            }
-                        }
-                    }
-                    outcomes.push(Some(per_planner));
-                }
-                seconds.exchange += started.elapsed().as_secs_f64();
-                rows.push(InstanceRow {
-                    frame: k as u32,
-                    vehicle: vehicle as u32,
-                    rank: slot as u32,
-                    random: truth.random() as f32,
-                    oracle: truth.oracle,
-                    visible_oracle: truth.visible_oracle,
-                    floor: truth.floor(),
-                    replies,
-                    outcomes,
-                });
-                if capture == Capture::PictureOnly && picture.is_some() {
-                    break;
-                }
-            }
-            if capture == Capture::PictureOnly && picture.is_some() {
-                break;
-            }
-        }
-        let record = EpisodeRecord {
+        let perfect = (0..comm.len())
+            .map(|_| {
+                Ok(PerfectMaps {
+                    at: None,
+                    served: Maps::new(cfg.grid, cfg.planner.cost, Occupancy::EgoAndAllo)?,
+                    own: Maps::new(cfg.grid, cfg.planner.cost, Occupancy::AlloOnly)?,
+                })
+            })
+            .collect::<Result<Vec<_>, mate_planner::Error>>()?;
+        Ok(Episode {
             seed,
-            instances: rows,
-            confusion,
-            rank_curve,
-            seconds,
-        };
-        Ok(Run {
-            record,
-            picture: picture.or(fallback),
-            decisions,
+            perfect,
+            sensors: Sensors::new(&self.scenario.sensors),
+            observations: vec![Observation::default(); comm.len()],
+            gt,
+            comm,
+            sizes,
+            vehicles,
         })
     }
-}
 
-/// What [`Engine::run`] captures besides the record: a [`Picture`] (and whether it stops once
-/// it has one), or the decisions on one instance (and stops after its frame).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Capture {
-    None,
-    Picture,
-    PictureOnly,
-    Explain(InstanceKey),
-}
+    /// Stage 2: the perfect-forecast maps of every vehicle with maps of frame `k`.
+    fn build_perfect_maps(
+        &self,
+        episode: &mut Episode,
+        k: usize,
+        edt: &mut DistanceTransform,
+    ) -> Result<(), mate_planner::Error> {
+        let at = frame_id(k);
+        for (slot, v) in episode.vehicles.iter().enumerate() {
+            if maps_of_frame(v, at).is_none() {
+                continue;
+            }
+            let visible = &episode.observations[slot].visible;
+            let labels = future_segmentation_of(&episode.gt, episode.comm[slot], k, &|j| {
+                visible.contains(&j)
+            });
+            let truth = Forecast::from_labels(self.vehicle_cfg.grid, &labels)?;
+            let perfect = &mut episode.perfect[slot];
+            perfect.served.update(&truth, edt);
+            perfect.own.update(&truth, edt);
+            perfect.at = Some(at);
+        }
+        Ok(())
+    }
 
-/// One run of [`Engine::run`].
-struct Run {
-    record: EpisodeRecord,
-    picture: Option<Picture>,
-    decisions: Vec<Decision>,
+    /// Stage 3: the ego at `slot` (`own`, at world pose `ego` as its query says) samples its own
+    /// maps, and every other contributor in radio range answers in both self-exclusion modes
+    /// and from its perfect maps.
+    fn exchange(
+        &self,
+        dict: &Dictionary,
+        slot: usize,
+        ego: &Pose2,
+        own: &Contributor,
+        contributors: &[Option<Contributor>],
+        responder: &mut Responder,
+    ) -> Exchange {
+        let cfg = &self.vehicle_cfg;
+        let new_reply = || Reply::new(dict.candidates(), dict.waypoints_per_candidate());
+        let sampled = |maps: &Maps| {
+            let mut reply = new_reply();
+            sample_reply(dict, ego, ego, maps, &mut reply);
+            reply
+        };
+        let own_replies = PerExclusion {
+            footprint: sampled(own.maps.own),
+            off: sampled(own.maps.served),
+        };
+        let own_perfect = sampled(&own.perfect.own);
+        let mut answer = |peer: &Pose2, maps: &Maps, exclusion: &SelfExclusion| {
+            let mut reply = new_reply();
+            responder.reply(dict, ego, peer, maps, exclusion, &mut reply);
+            reply
+        };
+        let mut peers = Vec::new();
+        for (j, c) in contributors.iter().enumerate() {
+            let Some(c) = c
+                .as_ref()
+                .filter(|c| j != slot && cfg.in_range(ego, &c.maps.pose))
+            else {
+                continue;
+            };
+            let peer = &c.maps.pose;
+            peers.push(PeerReplies {
+                slot: j,
+                forecast: PerExclusion {
+                    footprint: answer(peer, c.maps.served, &cfg.planner.exclusion),
+                    off: answer(peer, c.maps.served, &SelfExclusion::Off),
+                },
+                perfect: answer(peer, &c.perfect.served, &cfg.planner.exclusion),
+            });
+        }
+        Exchange {
+            slot,
+            own: own_replies,
+            own_perfect,
+            peers,
+        }
+    }
+
+    /// Stage 4 for every n_com of the sweep (None where the ego at `slot` does not
+    /// communicate); `sizes` as [`Episode`]'s.
+    fn fuse_sweep(
+        &self,
+        exchange: &Exchange,
+        slot: usize,
+        sizes: &[usize],
+    ) -> Result<Vec<Option<Fused>>, mate_planner::Error> {
+        self.sweep
+            .iter()
+            .zip(sizes)
+            .map(|(&n_com, &size)| {
+                (slot < size)
+                    .then(|| self.fuse(exchange, n_com, exchange.heard(size)))
+                    .transpose()
+            })
+            .collect()
+    }
+
+    /// Stage 4: every planner's fused plan at `n_com`, the ego hearing the first `heard` peers.
+    fn fuse(
+        &self,
+        exchange: &Exchange,
+        n_com: usize,
+        heard: usize,
+    ) -> Result<Fused, mate_planner::Error> {
+        let mut plans = PerPlanner::default();
+        for planner in Planner::ALL {
+            let contributions = exchange.contributions(planner, heard);
+            if contributions.is_empty() {
+                continue;
+            }
+            let (rule, tolerance) = planner.fusion(&self.vehicle_cfg);
+            plans[planner] = Some(plan(
+                rule,
+                rule.default_epsilon(),
+                tolerance,
+                &contributions,
+            )?);
+        }
+        Ok(Fused {
+            n_com,
+            heard,
+            plans,
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::explain::{self, Decision, InstanceKey};
     use mate_agent::forecaster::ForecasterError;
     use mate_sim::scoring::ORACLE_COST;
     use mate_wire::{BevGrid, Class};
@@ -735,31 +878,42 @@ groups:
 ";
 
     #[test]
-    fn mate_matches_the_reference_run_and_ablations_are_paired() {
+    fn per_planner_follows_the_order_of_all() {
+        for (i, p) in Planner::ALL.into_iter().enumerate() {
+            assert_eq!(p as usize, i, "{p:?}");
+        }
+        let names = PerPlanner::from_fn(Planner::name);
+        assert!(names.iter().all(|(p, &name)| names[p] == name));
+    }
+
+    fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
         let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
         let engine = Engine::new(
             sc.clone(),
-            vec![3, 1],
+            sweep,
             model(),
             PlannerConfig::default(),
             ORACLE_COST,
         )
         .unwrap();
+        (sc, engine)
+    }
+
+    #[test]
+    fn mate_matches_the_reference_run_and_ablations_are_paired() {
+        let (sc, engine) = four_cars(vec![3, 1]);
         assert_eq!(engine.sweep, vec![1, 3]);
         let seed = 7;
         let rec = engine.episode(seed).unwrap();
         assert!(!rec.instances.is_empty());
-        for (si, n) in [(0, 1), (1, 3)] {
+        for (pos, n) in [(0, 1), (1, 3)] {
             let reference =
                 crate::reference::run(&sc, 1, seed, n, &engine.vehicle_cfg, model(), &mut |_| {})
                     .unwrap();
             let ours: Vec<_> = rec
                 .instances
                 .iter()
-                .filter_map(|i| {
-                    let o = i.outcomes[si].as_ref()?;
-                    Some((i.frame, i.vehicle, o[0].top1))
-                })
+                .filter_map(|i| Some((i.frame, i.vehicle, i.outcome(pos, Planner::Mate)?.top1)))
                 .collect();
             let theirs: Vec<_> = reference
                 .instances
@@ -771,15 +925,16 @@ groups:
         }
         for inst in &rec.instances {
             // At n_com = 1 nobody answers, so exchange equals the ego alone.
-            if let Some(o) = &inst.outcomes[0] {
-                assert_eq!(inst.replies[0], Some(0));
-                assert_eq!(o[0], o[Planner::EgoOnly.index()]);
+            if let Some(at_1) = inst.at(0) {
+                assert_eq!(at_1.replies, 0);
+                assert_eq!(
+                    at_1.outcomes[Planner::Mate],
+                    at_1.outcomes[Planner::EgoOnly]
+                );
             }
-            // Every planner was scored on every instance it exists at, and a top-1 collision
-            // names the group it hit (the only one here).
-            for o in inst.outcomes.iter().flatten() {
-                assert_eq!(o.len(), Planner::ALL.len());
-                for outcome in o {
+            // A top-1 collision names the group it hit (the only one here).
+            for planned in inst.per_n_com.iter().flatten() {
+                for outcome in planned.outcomes.values() {
                     let expected = outcome.top1.then(|| "traffic".to_string());
                     assert_eq!(outcome.partner, expected);
                 }
@@ -789,31 +944,42 @@ groups:
     }
 
     #[test]
+    fn an_observer_sees_every_scored_instance_and_can_stop_the_episode() {
+        let (_, engine) = four_cars(vec![1, 3]);
+        let whole = engine.episode(7).unwrap();
+        let mut seen = Vec::new();
+        let stopped = engine
+            .run(7, &mut |i| {
+                seen.push(i.row.clone());
+                if seen.len() == 3 {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .unwrap();
+        assert_eq!(seen, whole.instances[..3]);
+        assert_eq!(stopped.instances, seen);
+    }
+
+    #[test]
     fn an_explained_instance_shows_the_decisions_the_episode_scored() {
-        let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
-        let engine = Engine::new(
-            sc,
-            vec![1, 3],
-            model(),
-            PlannerConfig::default(),
-            ORACLE_COST,
-        )
-        .unwrap();
+        let (_, engine) = four_cars(vec![1, 3]);
         let seed = 7;
         let rec = engine.episode(seed).unwrap();
         // An instance with replies at n_com = 3, so peers show among the contributors.
         let inst = rec
             .instances
             .iter()
-            .find(|i| i.replies[1].is_some_and(|r| r > 0))
+            .find(|i| i.at(1).is_some_and(|at| at.replies > 0))
             .expect("an instance with replies");
         let key = InstanceKey {
             frame: inst.frame,
             vehicle: Some(inst.vehicle),
         };
-        let decisions = engine.explain(seed, key).unwrap();
-        for (si, n) in [(0, 1), (1, 3)] {
-            let Some(outcomes) = &inst.outcomes[si] else {
+        let decisions = explain::decisions(&engine, seed, key).unwrap();
+        for (pos, n) in [(0, 1), (1, 3)] {
+            let Some(planned) = inst.at(pos) else {
                 continue;
             };
             let at_n: Vec<&Decision> = decisions.iter().filter(|d| d.n_com == n).collect();
@@ -825,11 +991,11 @@ groups:
                 .collect();
             assert_eq!(planners, expected, "n_com {n}");
             for d in at_n {
-                assert_eq!(d.best[0].collides, outcomes[d.planner.index()].top1);
+                assert_eq!(d.best[0].collides, planned.outcomes[d.planner].top1);
                 let peers = if d.planner == Planner::EgoOnly {
                     0
                 } else {
-                    inst.replies[si].unwrap() as usize
+                    planned.replies as usize
                 };
                 assert_eq!(d.contributors.len(), 1 + peers, "{:?}", d.planner);
                 assert!(d.contributors[0].0.starts_with("own map"));
@@ -840,6 +1006,6 @@ groups:
             frame: 0,
             vehicle: Some(inst.vehicle),
         };
-        assert!(engine.explain(seed, none).unwrap().is_empty());
+        assert!(explain::decisions(&engine, seed, none).unwrap().is_empty());
     }
 }

@@ -1,15 +1,17 @@
 //! `coordinator explain`: why each planner chose what it chose on one planning instance. For
 //! every planner it shows the best candidates by fused cost and whether they collide, and, per
 //! contributor (the ego's own map, then each peer heard), what that contributor reported for
-//! the chosen candidate and for keeping speed. This is where a peer's confident "free" over
-//! the ego's caution shows (RESULTS.md, "Planner choices", session 9).
+//! the chosen candidate and for keeping speed: where a peer's confident "free" overrides the
+//! ego's caution, this shows it. The decisions are read off the very stages that score the
+//! instance in `coordinator eval` ([`decisions`]).
 
-use super::engine::{Engine, Planner};
+use super::engine::{Engine, EngineError, Instance, Planner};
 use anyhow::{Context, Result, bail};
 use mate_planner::entropy::MAX_ENTROPY;
-use mate_planner::{Dictionary, Plan, PlannerConfig, Reply};
+use mate_planner::{Plan, PlannerConfig, Reply};
 use mate_scenario::Scenario;
 use std::fmt::Write;
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -47,8 +49,7 @@ pub fn explain(
         planner,
         mate_sim::scoring::ORACLE_COST,
     )?;
-    let decisions: Vec<Decision> = engine
-        .explain(seed, key)?
+    let decisions: Vec<Decision> = decisions(&engine, seed, key)?
         .into_iter()
         .filter(|d| d.n_com == n)
         .collect();
@@ -77,6 +78,38 @@ pub struct InstanceKey {
     pub frame: u32,
     /// None: the first of the communicating order (the designed ego).
     pub vehicle: Option<u32>,
+}
+
+impl InstanceKey {
+    fn is(&self, i: &Instance) -> bool {
+        i.frame == self.frame as usize
+            && match self.vehicle {
+                Some(v) => i.vehicle == v as usize,
+                None => i.slot == 0,
+            }
+    }
+}
+
+/// Every planner's decision at every n_com on instance `key` of episode `seed`, running the
+/// episode only up to it; empty when that vehicle does not plan at that frame.
+pub fn decisions(
+    engine: &Engine,
+    seed: u64,
+    key: InstanceKey,
+) -> Result<Vec<Decision>, EngineError> {
+    let mut decisions = Vec::new();
+    engine.run(seed, &mut |i| {
+        if key.is(i) {
+            decisions = Decision::all(i);
+            return ControlFlow::Break(());
+        }
+        if i.frame > key.frame as usize {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    })?;
+    Ok(decisions)
 }
 
 /// What one contributor reported for one candidate, over its waypoints.
@@ -131,22 +164,49 @@ pub struct Decision {
 const SHOWN: usize = 5;
 
 impl Decision {
-    /// `names` parallel to `contributions`; `collides` per candidate.
-    pub fn new(
+    /// Every planner's decision at every n_com of instance `i`, in sweep and [`Planner::ALL`]
+    /// order.
+    fn all(i: &Instance) -> Vec<Self> {
+        let name = |slot: usize| {
+            let v = i.episode.comm[slot];
+            let group = &i.episode.gt.agents[v].group;
+            if slot == i.slot {
+                format!("own map, {group} (vehicle {v})")
+            } else {
+                format!("{group} (vehicle {v})")
+            }
+        };
+        let mut out = Vec::new();
+        for fused in i.fused.iter().flatten() {
+            for (planner, plan) in fused.plans.iter() {
+                let Some(plan) = plan else { continue };
+                let contributors: Vec<(String, &Reply)> = i
+                    .exchange
+                    .contributions(planner, fused.heard)
+                    .into_iter()
+                    .map(|c| (name(c.slot), c.reply))
+                    .collect();
+                out.push(Self::new(fused.n_com, planner, plan, i, &contributors));
+            }
+        }
+        out
+    }
+
+    /// `planner`'s decision from its `fused` plan on instance `i`; `contributors` named, in
+    /// fusion order.
+    fn new(
         n_com: usize,
         planner: Planner,
         fused: &Plan,
-        collides: &[bool],
-        dict: &Dictionary,
-        contributions: &[&Reply],
-        names: &[String],
+        i: &Instance,
+        contributors: &[(String, &Reply)],
     ) -> Self {
         let ranked = |index: usize| {
-            let m = dict.maneuver(index);
+            let m = i.dict.maneuver(index);
             Ranked {
                 index,
                 score: fused.scores[index],
-                collides: collides[index],
+                collides: i.truth.collides[index],
                 accel: m.accel,
                 turn: m.turn,
             }
@@ -162,9 +222,8 @@ impl Decision {
                 .map(|&i| ranked(i))
                 .collect(),
             keep: ranked(0),
-            contributors: names
+            contributors: contributors
                 .iter()
-                .zip(contributions)
                 .map(|(name, r)| (name.clone(), Report::of(r, plan), Report::of(r, 0)))
                 .collect(),
         }

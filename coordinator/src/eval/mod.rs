@@ -1,13 +1,17 @@
 //! `coordinator eval`: every family's suite over its n_com sweep, every planner on the same
-//! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]).
+//! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]) and drawn ([`plot`],
+//! one instance of each family chosen by [`picture`]). `coordinator explain` ([`explain`])
+//! reads one instance's decisions off the same engine.
 
 pub mod engine;
 pub mod explain;
+pub mod picture;
 pub mod plot;
 pub mod report;
 pub mod store;
 
-pub use engine::{Engine, EpisodeRecord, Picture, Planner};
+pub use engine::{Engine, EpisodeRecord, Planner};
+pub use picture::Picture;
 
 use anyhow::{Context, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -38,7 +42,7 @@ pub fn run_suite(
     }
     let started = Instant::now();
     let next = AtomicUsize::new(0);
-    let mut picture = None;
+    let mut shown = None;
     let (tx, rx) = mpsc::channel();
     std::thread::scope(|scope| -> Result<()> {
         for _ in 0..threads.max(1).min(todo.len().max(1)) {
@@ -49,7 +53,7 @@ pub fn run_suite(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&seed) = todo.get(i) else { break };
                     let result = if Some(seed) == first {
-                        engine.episode_with_picture(seed)
+                        picture::episode_with_picture(engine, seed)
                     } else {
                         engine.episode(seed).map(|r| (r, None))
                     };
@@ -65,7 +69,7 @@ pub fn run_suite(
         for (seed, result) in rx {
             let (record, pic) = result.with_context(|| format!("{name}: episode seed {seed}"))?;
             if pic.is_some() {
-                picture = pic;
+                shown = pic;
             }
             store.append(&record)?;
             done += 1;
@@ -80,11 +84,10 @@ pub fn run_suite(
         Ok(())
     })?;
     if let Some(seed) = first.filter(|s| !todo.contains(s)) {
-        picture = engine
-            .picture(seed)
+        shown = picture::picture(engine, seed)
             .with_context(|| format!("{name}: picture of episode seed {seed}"))?;
     }
-    Ok((store.records(seeds)?, picture))
+    Ok((store.records(seeds)?, shown))
 }
 
 /// What `coordinator eval` was asked to do.
@@ -145,6 +148,7 @@ pub fn evaluate(
         let engine = Engine::new(sc.clone(), sweep, model, opts.planner, opts.oracle_cost)?;
         let dir = opts.out.join(&sc.name);
         let header = store::Header {
+            format: store::FORMAT,
             family: sc.name.clone(),
             scenario_hash: store::hash_file(path)?,
             model_hash: model_hash.clone(),
@@ -158,7 +162,7 @@ pub fn evaluate(
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
         let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
-        let result = report::aggregate(&sc.name, &engine.sweep, engine.planners(), &records);
+        let result = report::aggregate(&sc.name, &engine.sweep, &records);
         write_family(&dir, &result, picture.as_ref())?;
         results.push(result);
     }

@@ -9,7 +9,8 @@
 //! Text is drawn with DejaVu Sans, embedded in the binary (`assets/`), so no system font
 //! configuration is needed.
 
-use super::engine::{Picture, Planner};
+use super::engine::Planner;
+use super::picture::Picture;
 use super::report::{FamilyResult, Row};
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
@@ -53,53 +54,60 @@ fn seeds_label(r: &FamilyResult) -> String {
     )
 }
 
-/// Top-1 collision rate (%) against n_com: mate, paper-eq6, ego-only, perfect-forecast,
-/// keep-speed, random, oracle and visible oracle.
-pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
-    fonts()?;
-    let e = err(path);
-    let rows: Vec<_> = r.rows.iter().filter(|row| row.instances > 0).collect();
-    let planner = |p: Planner| r.planners.iter().position(|&q| q == p);
-    // (name, colour, dashed, points)
-    type Series = (String, RGBColor, bool, Vec<(f64, f64)>);
-    let mut series: Vec<Series> = Vec::new();
-    for (p, color) in [
+/// One line of a plot: its legend, colour, whether dashed (the references), and points.
+struct Series {
+    name: String,
+    color: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+/// Top-1 collision rate (%) against n_com of the planners shown, then of the references, over
+/// `rows`.
+fn collision_series(rows: &[&Row]) -> Vec<Series> {
+    let line = |name: &str, color, dashed, rate: &dyn Fn(&Row) -> f64| Series {
+        name: name.to_string(),
+        color,
+        dashed,
+        points: rows
+            .iter()
+            .map(|row| (row.n_com as f64, 100.0 * rate(row)))
+            .collect(),
+    };
+    let planners = [
         (Planner::Mate, RGBColor(214, 39, 40)),
         (Planner::PaperEq6, RGBColor(255, 127, 14)),
         (Planner::EgoOnly, RGBColor(31, 119, 180)),
         (Planner::PerfectForecast, RGBColor(44, 160, 44)),
         (Planner::KeepSpeed, RGBColor(148, 103, 189)),
-    ] {
-        let Some(i) = planner(p) else { continue };
-        let points = rows
-            .iter()
-            .map(|row| (row.n_com as f64, 100.0 * row.top1[i]))
-            .collect();
-        series.push((p.name().to_string(), color, false, points));
-    }
-    for (name, color, f) in [
-        (
-            "random",
-            RGBColor(127, 127, 127),
-            (|row| row.random) as fn(&Row) -> f64,
-        ),
-        ("oracle", RGBColor(0, 0, 0), |row| row.oracle),
-        ("visible oracle", RGBColor(23, 190, 207), |row| {
+    ];
+    let mut series: Vec<Series> = planners
+        .into_iter()
+        .map(|(p, color)| line(p.name(), color, false, &|row| row.top1[p]))
+        .collect();
+    series.extend([
+        line("random", RGBColor(127, 127, 127), true, &|row| row.random),
+        line("oracle", RGBColor(0, 0, 0), true, &|row| row.oracle),
+        line("visible oracle", RGBColor(23, 190, 207), true, &|row| {
             row.visible_oracle
         }),
-    ] {
-        let points = rows
-            .iter()
-            .map(|row| (row.n_com as f64, 100.0 * f(row)))
-            .collect();
-        series.push((name.to_string(), color, true, points));
-    }
+    ]);
+    series
+}
+
+/// Top-1 collision rate (%) against n_com: mate, paper-eq6, ego-only, perfect-forecast,
+/// keep-speed, random, oracle and visible oracle.
+pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
+    fonts()?;
+    let e = err(path);
+    let rows: Vec<&Row> = r.rows.iter().filter(|row| row.instances > 0).collect();
+    let series = collision_series(&rows);
     let x_min = rows.iter().map(|r| r.n_com).min().unwrap_or(1) as f64;
     let x_max = rows.iter().map(|r| r.n_com).max().unwrap_or(1) as f64;
     let pad = ((x_max - x_min) * 0.04).max(0.5);
     let y_max = series
         .iter()
-        .flat_map(|s| s.3.iter().map(|p| p.1))
+        .flat_map(|s| s.points.iter().map(|p| p.1))
         .fold(1.0f64, f64::max)
         // Headroom for the legend in the upper right.
         * 1.55;
@@ -132,7 +140,13 @@ pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(&e)?;
-    for (name, color, dashed, points) in &series {
+    for Series {
+        name,
+        color,
+        dashed,
+        points,
+    } in &series
+    {
         let style = ShapeStyle::from(color).stroke_width(if *dashed { 2 } else { 3 });
         if *dashed {
             chart
@@ -343,6 +357,116 @@ fn clip_to_square(points: &[(f64, f64)], h: f64) -> Vec<Vec<(f64, f64)>> {
     runs
 }
 
+/// Where the parts of `bev.png` go, in pixels: three square panels side by side under two
+/// lines of title, the colour bars below.
+struct BevLayout {
+    /// A panel's raster, square.
+    side: u32,
+    /// Room for the axis labels left of and below a raster.
+    label: u32,
+    margin: u32,
+    /// Height of the title lines.
+    top: u32,
+    /// Height of the colour bars.
+    bottom: u32,
+}
+
+impl BevLayout {
+    fn for_grid(cells: usize) -> Self {
+        let scale = (400 / cells).max(1) as u32;
+        Self {
+            side: cells as u32 * scale,
+            label: 44,
+            margin: 20,
+            top: 86,
+            bottom: 110,
+        }
+    }
+
+    fn panel_width(&self) -> u32 {
+        self.side + self.label + self.margin
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (
+            3 * self.panel_width() + self.margin,
+            self.top + self.side + self.label + self.bottom,
+        )
+    }
+}
+
+/// The trajectories' colour scale: fused cost F from the lowest finite one (0) to the highest
+/// (1); an infinite F is drawn as the highest.
+struct CostScale {
+    lo: f32,
+    hi: f32,
+}
+
+impl CostScale {
+    fn of(scores: &[f32]) -> Self {
+        let finite = || scores.iter().copied().filter(|v| v.is_finite());
+        if finite().next().is_none() {
+            return Self { lo: 0.0, hi: 1.0 };
+        }
+        Self {
+            lo: finite().fold(f32::INFINITY, f32::min),
+            hi: finite().fold(f32::NEG_INFINITY, f32::max),
+        }
+    }
+
+    fn norm(&self, v: f32) -> f64 {
+        if !v.is_finite() {
+            1.0
+        } else if self.hi > self.lo {
+            ((v - self.lo) / (self.hi - self.lo)) as f64
+        } else {
+            0.0
+        }
+    }
+}
+
+/// A polyline in chart coordinates, metres (right, up).
+type Run = Vec<(f64, f64)>;
+
+/// The candidates as every panel draws them: the others worst first, so that the cheapest lie
+/// on top, each with its colour; then the chosen one.
+struct CandidatePaths {
+    others: Vec<(RGBColor, Vec<Run>)>,
+    chosen: Option<Vec<Run>>,
+}
+
+impl CandidatePaths {
+    fn of(p: &Picture, scale: &CostScale) -> Self {
+        let h = p.grid.half_extent();
+        let w = p.waypoints.max(1);
+        // Ego frame (x forward, y left) to the chart's (right, up).
+        let to_chart = |xy: &[f32; 2]| (-(xy[1] as f64), xy[0] as f64);
+        // Candidates longer than the raster's half-extent are cut at its edge.
+        let runs = |i: usize| {
+            let mut v = vec![(0.0, 0.0)];
+            v.extend(
+                p.positions
+                    .get(i * w..(i + 1) * w)
+                    .unwrap_or(&[])
+                    .iter()
+                    .map(to_chart),
+            );
+            clip_to_square(&v, h)
+        };
+        let mut order: Vec<usize> = (0..p.scores.len()).collect();
+        order.sort_by(|&a, &b| scale.norm(p.scores[b]).total_cmp(&scale.norm(p.scores[a])));
+        let chosen = p.ranking.first().copied();
+        Self {
+            others: order
+                .into_iter()
+                .filter(|&i| Some(i) != chosen)
+                .map(|i| (ramp(&TRAJ, scale.norm(p.scores[i])), runs(i)))
+                .collect(),
+            chosen: chosen.map(runs),
+        }
+    }
+}
+
 /// One planning instance: forecast, cost map and entropy map of the ego (heading up, left on
 /// the left), each with the 80 candidates coloured by their fused cost; the chosen one in white.
 pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
@@ -356,190 +480,60 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
     {
         return Err(anyhow!("picture planes are not {s} × {s}"));
     }
-    let h = p.grid.half_extent();
-    let res = p.grid.resolution;
-    let scale = (400 / s).max(1) as u32;
-    let side = s as u32 * scale;
-    let (margin, top, bottom) = (20u32, 86u32, 110u32);
-    let label = 44u32;
-    let panel_w = side + label + margin;
-    let width = 3 * panel_w + margin;
-    let height = top + side + label + bottom;
-
-    let finite: Vec<f32> = p.scores.iter().copied().filter(|v| v.is_finite()).collect();
-    let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
-    let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let (lo, hi) = if finite.is_empty() {
-        (0.0, 1.0)
-    } else {
-        (lo, hi)
-    };
-    let norm = |v: f32| {
-        if !v.is_finite() {
-            1.0
-        } else if hi > lo {
-            ((v - lo) / (hi - lo)) as f64
-        } else {
-            0.0
-        }
-    };
-    let n_cand = p.scores.len();
-    let w = p.waypoints.max(1);
-    // Worst first, so the cheapest lie on top; the chosen candidate last.
-    let mut order: Vec<usize> = (0..n_cand).collect();
-    order.sort_by(|&a, &b| norm(p.scores[b]).total_cmp(&norm(p.scores[a])));
-    let best = p.ranking.first().copied();
-    // Ego frame (x forward, y left) to the chart's (right, up).
-    let to_chart = |xy: &[f32; 2]| (-(xy[1] as f64), xy[0] as f64);
-    // Candidates longer than the raster's half-extent are cut at its edge.
-    let path_of = |i: usize| -> Vec<Vec<(f64, f64)>> {
-        let mut v = vec![(0.0, 0.0)];
-        v.extend(
-            p.positions
-                .get(i * w..(i + 1) * w)
-                .unwrap_or(&[])
-                .iter()
-                .map(to_chart),
-        );
-        clip_to_square(&v, h)
-    };
-
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
+    let layout = BevLayout::for_grid(s);
+    let scale = CostScale::of(&p.scores);
+    let candidates = CandidatePaths::of(p, &scale);
+    let root = BitMapBackend::new(path, layout.size()).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    root.draw(&Text::new(
-        format!(
-            "{family}: seed {}, frame {}, vehicle {} planning at n_com = {} ({} peer replies)",
-            p.seed, p.frame, p.vehicle, p.n_com, p.replies
-        ),
-        (margin as i32, 12),
-        (FONT, 24),
-    ))
-    .map_err(&e)?;
-    root.draw(&Text::new(
-        format!(
-            "heading up, {:.0} m × {:.0} m, {s} × {s} cells; maps at forecast frame t = {} of {}; \
-             {n_cand} candidates coloured by mate's fused cost (cut at the edge), chosen one white",
-            2.0 * h,
-            2.0 * h,
-            p.t + 1,
-            mate_wire::defaults::T_FUTURE
-        ),
-        (margin as i32, 46),
-        (FONT, 16),
-    ))
-    .map_err(&e)?;
+    bev_titles(&root, &layout, family, p).map_err(&e)?;
     let max_entropy = mate_planner::entropy::MAX_ENTROPY as f64;
     let planes: [(&str, &[f32], f64); 3] = [
         ("forecast max(P_ego, P_allo)", &p.forecast, 1.0),
         ("cost map C (own, others only)", &p.cost, 1.0),
         ("entropy map U", &p.entropy, max_entropy),
     ];
-    for (k, (title, plane, max)) in planes.iter().enumerate() {
-        let x0 = (margin + k as u32 * panel_w) as i32;
+    for (k, (title, plane, max)) in planes.into_iter().enumerate() {
+        let x0 = (layout.margin + k as u32 * layout.panel_width()) as i32;
         let area = root.clone().shrink(
-            (x0, top as i32 - 26),
-            (side + label + 10, side + label + 26),
+            (x0, layout.top as i32 - 26),
+            (
+                layout.side + layout.label + 10,
+                layout.side + layout.label + 26,
+            ),
         );
-        let mut chart = ChartBuilder::on(&area)
-            .caption(*title, (FONT, 18))
-            .x_label_area_size(label - 4)
-            .y_label_area_size(label)
-            .build_cartesian_2d(-h..h, -h..h)
-            .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .disable_mesh()
-            .label_style((FONT, 13))
-            .x_labels(5)
-            .y_labels(5)
-            .x_label_formatter(&|x| format!("{:.0}", 0.0 - x))
-            .y_label_formatter(&|y| format!("{y:.0}"))
-            .x_desc("left (m)")
-            .y_desc("front (m)")
-            .axis_desc_style((FONT, 13))
-            .draw()
-            .map_err(&e)?;
-        chart
-            .draw_series((0..s * s).map(|i| {
-                let (r, c) = (i / s, i % s);
-                // Cell (r, c): forward (S/2 − r)·res at its top edge, left (S/2 − c)·res.
-                let top_edge = (s as f64 / 2.0 - r as f64) * res;
-                let left_edge = -(s as f64 / 2.0 - c as f64) * res;
-                Rectangle::new(
-                    [(left_edge, top_edge), (left_edge + res, top_edge - res)],
-                    ramp(&PLANE, plane[i] as f64 / max).filled(),
-                )
-            }))
-            .map_err(&e)?;
-        // The ego (drawn first: slow candidates are short and must stay visible).
-        chart
-            .draw_series(std::iter::once(Circle::new((0.0, 0.0), 4, WHITE.filled())))
-            .map_err(&e)?;
-        for &i in &order {
-            if Some(i) == best {
-                continue;
-            }
-            let color = ramp(&TRAJ, norm(p.scores[i]));
-            chart
-                .draw_series(
-                    path_of(i)
-                        .into_iter()
-                        .map(|run| PathElement::new(run, color.stroke_width(2))),
-                )
-                .map_err(&e)?;
-        }
-        if let Some(b) = best {
-            let runs = path_of(b);
-            for style in [BLACK.stroke_width(6), WHITE.stroke_width(3)] {
-                chart
-                    .draw_series(runs.iter().map(|run| PathElement::new(run.clone(), style)))
-                    .map_err(&e)?;
-            }
-        }
+        bev_panel(
+            &area,
+            &layout,
+            (title, plane),
+            p,
+            |v| v as f64 / max,
+            &candidates,
+            path,
+        )?;
     }
     // Colour bars: trajectory cost and plane value.
-    let bar_y = (top + side + label + 30) as i32;
-    let bar = |x0: i32, anchors: &[(u8, u8, u8)], left: String, right: String, name: &str| {
-        let len = 300;
-        for j in 0..len {
-            root.draw(&Rectangle::new(
-                [(x0 + j, bar_y), (x0 + j + 1, bar_y + 18)],
-                ramp(anchors, j as f64 / (len - 1) as f64).filled(),
-            ))?;
-        }
-        root.draw(&Rectangle::new(
-            [(x0, bar_y), (x0 + len, bar_y + 18)],
-            BLACK.stroke_width(1),
-        ))?;
-        root.draw(&Text::new(name.to_string(), (x0, bar_y - 24), (FONT, 16)))?;
-        root.draw(&Text::new(left, (x0, bar_y + 24), (FONT, 14)))?;
-        let right_w = root
-            .estimate_text_size(&right, &TextStyle::from((FONT, 14).into_font()))?
-            .0 as i32;
-        root.draw(&Text::new(
-            right,
-            (x0 + len - right_w, bar_y + 24),
-            (FONT, 14),
-        ))
-    };
-    let inf = p.scores.iter().filter(|v| !v.is_finite()).count();
-    bar(
-        margin as i32 + label as i32,
+    let bar_y = (layout.top + layout.side + layout.label + 30) as i32;
+    let infinite = p.scores.iter().filter(|v| !v.is_finite()).count();
+    colour_bar(
+        &root,
+        (layout.margin as i32 + layout.label as i32, bar_y),
         &TRAJ,
-        format!("{lo:.3}"),
-        format!("{hi:.3}"),
-        &if inf > 0 {
-            format!("trajectory: fused cost F ({inf} infinite, drawn red)")
+        [format!("{:.3}", scale.lo), format!("{:.3}", scale.hi)],
+        &if infinite > 0 {
+            format!("trajectory: fused cost F ({infinite} infinite, drawn red)")
         } else {
             "trajectory: fused cost F".to_string()
         },
     )
     .map_err(&e)?;
-    bar(
-        (margin + panel_w + label) as i32,
+    colour_bar(
+        &root,
+        (
+            (layout.margin + layout.panel_width() + layout.label) as i32,
+            bar_y,
+        ),
         &PLANE,
-        "0".into(),
-        format!("1 (entropy: ln 3 = {max_entropy:.2})"),
+        ["0".into(), format!("1 (entropy: ln 3 = {max_entropy:.2})")],
         "map value (probability, cost, entropy)",
     )
     .map_err(&e)?;
@@ -547,17 +541,145 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The two title lines: which instance, and how to read the panels.
+fn bev_titles<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &BevLayout,
+    family: &str,
+    p: &Picture,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let s = p.grid.size;
+    let h = p.grid.half_extent();
+    root.draw(&Text::new(
+        format!(
+            "{family}: seed {}, frame {}, vehicle {} planning at n_com = {} ({} peer replies)",
+            p.seed, p.frame, p.vehicle, p.n_com, p.replies
+        ),
+        (layout.margin as i32, 12),
+        (FONT, 24),
+    ))?;
+    root.draw(&Text::new(
+        format!(
+            "heading up, {:.0} m × {:.0} m, {s} × {s} cells; maps at forecast frame t = {} of {}; \
+             {} candidates coloured by mate's fused cost (cut at the edge), chosen one white",
+            2.0 * h,
+            2.0 * h,
+            p.t + 1,
+            mate_wire::defaults::T_FUTURE,
+            p.scores.len()
+        ),
+        (layout.margin as i32, 46),
+        (FONT, 16),
+    ))
+}
+
+/// One panel: `title`, the plane of the picture behind it (`value` maps a cell to [0, 1]),
+/// the ego and the candidates on top.
+fn bev_panel(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    layout: &BevLayout,
+    (title, plane): (&str, &[f32]),
+    p: &Picture,
+    value: impl Fn(f32) -> f64,
+    candidates: &CandidatePaths,
+    path: &Path,
+) -> Result<()> {
+    let e = err(path);
+    let s = p.grid.size;
+    let h = p.grid.half_extent();
+    let res = p.grid.resolution;
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 18))
+        .x_label_area_size(layout.label - 4)
+        .y_label_area_size(layout.label)
+        .build_cartesian_2d(-h..h, -h..h)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .label_style((FONT, 13))
+        .x_labels(5)
+        .y_labels(5)
+        .x_label_formatter(&|x| format!("{:.0}", 0.0 - x))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .x_desc("left (m)")
+        .y_desc("front (m)")
+        .axis_desc_style((FONT, 13))
+        .draw()
+        .map_err(&e)?;
+    chart
+        .draw_series((0..s * s).map(|i| {
+            let (r, c) = (i / s, i % s);
+            // Cell (r, c): forward (S/2 − r)·res at its top edge, left (S/2 − c)·res.
+            let top_edge = (s as f64 / 2.0 - r as f64) * res;
+            let left_edge = -(s as f64 / 2.0 - c as f64) * res;
+            Rectangle::new(
+                [(left_edge, top_edge), (left_edge + res, top_edge - res)],
+                ramp(&PLANE, value(plane[i])).filled(),
+            )
+        }))
+        .map_err(&e)?;
+    // The ego (drawn first: slow candidates are short and must stay visible).
+    chart
+        .draw_series(std::iter::once(Circle::new((0.0, 0.0), 4, WHITE.filled())))
+        .map_err(&e)?;
+    for (color, runs) in &candidates.others {
+        chart
+            .draw_series(
+                runs.iter()
+                    .map(|run| PathElement::new(run.clone(), color.stroke_width(2))),
+            )
+            .map_err(&e)?;
+    }
+    if let Some(runs) = &candidates.chosen {
+        for style in [BLACK.stroke_width(6), WHITE.stroke_width(3)] {
+            chart
+                .draw_series(runs.iter().map(|run| PathElement::new(run.clone(), style)))
+                .map_err(&e)?;
+        }
+    }
+    Ok(())
+}
+
+/// A horizontal colour bar of `anchors` at `(x0, y)`, `name` above it and `ends` (left,
+/// right) below.
+fn colour_bar<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    (x0, y): (i32, i32),
+    anchors: &[(u8, u8, u8)],
+    [left, right]: [String; 2],
+    name: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let len = 300;
+    for j in 0..len {
+        root.draw(&Rectangle::new(
+            [(x0 + j, y), (x0 + j + 1, y + 18)],
+            ramp(anchors, j as f64 / (len - 1) as f64).filled(),
+        ))?;
+    }
+    root.draw(&Rectangle::new(
+        [(x0, y), (x0 + len, y + 18)],
+        BLACK.stroke_width(1),
+    ))?;
+    root.draw(&Text::new(name.to_string(), (x0, y - 24), (FONT, 16)))?;
+    root.draw(&Text::new(left, (x0, y + 24), (FONT, 14)))?;
+    let right_w = root
+        .estimate_text_size(&right, &TextStyle::from((FONT, 14).into_font()))?
+        .0 as i32;
+    root.draw(&Text::new(right, (x0 + len - right_w, y + 24), (FONT, 14)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::{RankCurve, StageSeconds};
+    use crate::eval::engine::{PerPlanner, RankCurve, StageSeconds};
     use crate::eval::report::Payload;
     use mate_agent::quality::Confusion;
     use mate_wire::BevGrid;
 
     fn family() -> FamilyResult {
         let planners = Planner::ALL.to_vec();
-        let p = planners.len();
+        let position = |p: Planner| planners.iter().position(|&q| q == p).unwrap();
         let rows = [1usize, 5, 10, 15]
             .iter()
             .enumerate()
@@ -565,13 +687,13 @@ mod tests {
                 n_com,
                 instances: 100 * (i as u64 + 1),
                 replies_per_instance: i as f64,
-                top1: (0..p).map(|j| 0.3 - 0.02 * (i + j) as f64).collect(),
-                topk: vec![0.3; p],
-                first_ego_top1: vec![0.2; p],
+                top1: PerPlanner::from_fn(|p| 0.3 - 0.02 * (i + position(p)) as f64),
+                topk: PerPlanner::from_fn(|_| 0.3),
+                first_ego_top1: PerPlanner::from_fn(|_| 0.2),
                 first_ego_instances: 50,
                 only_with_exchange: 3,
                 only_without_exchange: 5,
-                partners: vec![Default::default(); p],
+                partners: PerPlanner::default(),
                 random: 0.4,
                 oracle: 0.05,
                 visible_oracle: 0.15,

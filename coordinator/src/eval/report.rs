@@ -1,4 +1,4 @@
-//! Aggregates a family's episodes into the evaluation tables (DESIGN.md "Metrics").
+//! Aggregates a family's episodes into the evaluation tables (docs/design.md, "Metrics").
 //!
 //! Two comparisons across n_com, both printed:
 //! - the paper's: every communicating ego at each n_com (so each row averages over a different,
@@ -8,7 +8,9 @@
 //!   effect being measured. The instances where only one of the two collides, and the exact
 //!   McNemar p of their split, say whether the paired Δ is more than chance.
 
-use super::engine::{EpisodeRecord, Planner, RankCurve, StageSeconds};
+use super::engine::{
+    EpisodeRecord, InstanceRow, PerPlanner, Planned, Planner, RankCurve, StageSeconds,
+};
 use mate_agent::quality::{Confusion, QualityReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -20,18 +22,18 @@ pub struct Row {
     pub instances: u64,
     /// Mean replies an ego fused.
     pub replies_per_instance: f64,
-    /// Per planner (order of `FamilyResult::planners`): top-1 and top-k collision rates.
-    pub top1: Vec<f64>,
-    pub topk: Vec<f64>,
+    /// Per planner: top-1 and top-k collision rates.
+    pub top1: PerPlanner<f64>,
+    pub topk: PerPlanner<f64>,
     /// Top-1 rate of each planner on the instances of the first ego in the communication
     /// order only (the same ego at every n_com).
-    pub first_ego_top1: Vec<f64>,
+    pub first_ego_top1: PerPlanner<f64>,
     pub first_ego_instances: u64,
     /// Instances where `mate` collides (top-1) and `ego-only` does not, and the other way round.
     pub only_with_exchange: u64,
     pub only_without_exchange: u64,
     /// Per planner: top-1 collision rate split by the scenario group of the vehicle hit.
-    pub partners: Vec<BTreeMap<String, f64>>,
+    pub partners: PerPlanner<BTreeMap<String, f64>>,
     pub random: f64,
     pub oracle: f64,
     pub visible_oracle: f64,
@@ -44,13 +46,107 @@ pub struct Row {
 /// references would have (the rows average over different egos, and these tell them apart).
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct EgoRow {
-    /// Position in the communication order (the scenario file lists it); 0 is the designed ego.
+    /// Slot in the communication order (the scenario file lists it); 0 is the designed ego.
+    /// Called rank in `result.json` and `egos.md`.
     pub rank: u32,
     pub instances: u64,
-    /// Per planner (order of `FamilyResult::planners`): top-1 collision rate.
-    pub top1: Vec<f64>,
+    /// Per planner: top-1 collision rate.
+    pub top1: PerPlanner<f64>,
     pub oracle: f64,
     pub floor: f64,
+}
+
+impl Row {
+    fn empty(n_com: usize) -> Self {
+        Self {
+            n_com,
+            instances: 0,
+            replies_per_instance: 0.0,
+            top1: PerPlanner::default(),
+            topk: PerPlanner::default(),
+            first_ego_top1: PerPlanner::default(),
+            first_ego_instances: 0,
+            only_with_exchange: 0,
+            only_without_exchange: 0,
+            partners: PerPlanner::default(),
+            random: 0.0,
+            oracle: 0.0,
+            visible_oracle: 0.0,
+            floor: 0.0,
+            egos_per_frame: 0.0,
+        }
+    }
+
+    /// Sums one instance planned at this n_com.
+    fn add(&mut self, inst: &InstanceRow, planned: &Planned) {
+        self.instances += 1;
+        self.replies_per_instance += planned.replies as f64;
+        self.random += inst.random as f64;
+        self.oracle += inst.oracle as u64 as f64;
+        self.visible_oracle += inst.visible_oracle as u64 as f64;
+        self.floor += inst.floor as u64 as f64;
+        let first = inst.slot == 0;
+        self.first_ego_instances += first as u64;
+        for (p, o) in planned.outcomes.iter() {
+            self.top1[p] += o.top1 as u64 as f64;
+            self.topk[p] += o.topk as f64;
+            if let Some(group) = &o.partner {
+                *self.partners[p].entry(group.clone()).or_default() += 1.0;
+            }
+            if first {
+                self.first_ego_top1[p] += o.top1 as u64 as f64;
+            }
+        }
+        let mate = planned.outcomes[Planner::Mate].top1;
+        let ego = planned.outcomes[Planner::EgoOnly].top1;
+        self.only_with_exchange += (mate && !ego) as u64;
+        self.only_without_exchange += (ego && !mate) as u64;
+    }
+
+    /// From sums to means; `frames`: how many frames had an instance at this n_com.
+    fn average(&mut self, frames: usize) {
+        self.egos_per_frame = self.instances as f64 / frames.max(1) as f64;
+        let n = self.instances.max(1) as f64;
+        self.replies_per_instance /= n;
+        self.random /= n;
+        self.oracle /= n;
+        self.visible_oracle /= n;
+        self.floor /= n;
+        for v in self.top1.values_mut().chain(self.topk.values_mut()) {
+            *v /= n;
+        }
+        for v in self.partners.values_mut().flat_map(|m| m.values_mut()) {
+            *v /= n;
+        }
+        let f = self.first_ego_instances.max(1) as f64;
+        for v in self.first_ego_top1.values_mut() {
+            *v /= f;
+        }
+    }
+}
+
+impl EgoRow {
+    /// Sums one instance of this ego at the largest n_com.
+    fn add(&mut self, inst: &InstanceRow, planned: &Planned) {
+        self.instances += 1;
+        self.oracle += inst.oracle as u64 as f64;
+        self.floor += inst.floor as u64 as f64;
+        for (p, o) in planned.outcomes.iter() {
+            self.top1[p] += o.top1 as u64 as f64;
+        }
+    }
+
+    fn average(mut self) -> Self {
+        let n = self.instances.max(1) as f64;
+        for v in self
+            .top1
+            .values_mut()
+            .chain([&mut self.oracle, &mut self.floor])
+        {
+            *v /= n;
+        }
+        self
+    }
 }
 
 /// The planners the breakdown tables show: the method, its two baselines of information
@@ -105,6 +201,7 @@ pub struct FamilyResult {
     pub family: String,
     pub seeds: [u64; 2],
     pub episodes: usize,
+    /// [`Planner::ALL`]: the order of every per-planner array in `result.json`.
     pub planners: Vec<Planner>,
     pub rows: Vec<Row>,
     /// Per ego at the largest n_com, in communication order.
@@ -116,42 +213,15 @@ pub struct FamilyResult {
     pub payload: Payload,
 }
 
-pub fn aggregate(
-    family: &str,
-    sweep: &[usize],
-    planners: &[Planner],
-    records: &[EpisodeRecord],
-) -> FamilyResult {
-    let p = planners.len();
-    let mut rows: Vec<Row> = sweep
-        .iter()
-        .map(|&n_com| Row {
-            n_com,
-            instances: 0,
-            replies_per_instance: 0.0,
-            top1: vec![0.0; p],
-            topk: vec![0.0; p],
-            first_ego_top1: vec![0.0; p],
-            first_ego_instances: 0,
-            only_with_exchange: 0,
-            only_without_exchange: 0,
-            partners: vec![BTreeMap::new(); p],
-            random: 0.0,
-            oracle: 0.0,
-            visible_oracle: 0.0,
-            floor: 0.0,
-            egos_per_frame: 0.0,
-        })
-        .collect();
+/// The tables' figures of `records`, one row per n_com of `sweep`.
+pub fn aggregate(family: &str, sweep: &[usize], records: &[EpisodeRecord]) -> FamilyResult {
+    let mut rows: Vec<Row> = sweep.iter().map(|&n_com| Row::empty(n_com)).collect();
     let mut frames = vec![std::collections::BTreeSet::new(); sweep.len()];
     let mut egos: BTreeMap<u32, EgoRow> = BTreeMap::new();
-    let t_future = mate_wire::defaults::T_FUTURE;
-    let mut confusion = Confusion::new(t_future);
+    let mut confusion = Confusion::new(mate_wire::defaults::T_FUTURE);
     let mut rank_curve = RankCurve::default();
     let mut seconds = StageSeconds::default();
     let mut forecast_samples = 0;
-    let position = |q: Planner| planners.iter().position(|&x| x == q);
-    let paired = position(Planner::Mate).zip(position(Planner::EgoOnly));
     for rec in records {
         confusion.merge(&rec.confusion);
         rank_curve.merge(&rec.rank_curve);
@@ -159,82 +229,24 @@ pub fn aggregate(
         for inst in &rec.instances {
             // Every communicating ego is scored once per frame it plans in.
             forecast_samples += 1;
-            if let Some(Some(outcomes)) = inst.outcomes.get(sweep.len().saturating_sub(1)) {
-                let ego = egos.entry(inst.rank).or_insert_with(|| EgoRow {
-                    rank: inst.rank,
-                    top1: vec![0.0; p],
+            if let Some(planned) = sweep.len().checked_sub(1).and_then(|last| inst.at(last)) {
+                let ego = egos.entry(inst.slot).or_insert_with(|| EgoRow {
+                    rank: inst.slot,
                     ..EgoRow::default()
                 });
-                ego.instances += 1;
-                ego.oracle += inst.oracle as u64 as f64;
-                ego.floor += inst.floor as u64 as f64;
-                for (v, o) in ego.top1.iter_mut().zip(outcomes) {
-                    *v += o.top1 as u64 as f64;
-                }
+                ego.add(inst, planned);
             }
-            for (si, row) in rows.iter_mut().enumerate() {
-                let (Some(Some(outcomes)), Some(Some(replies))) =
-                    (inst.outcomes.get(si), inst.replies.get(si))
-                else {
-                    continue;
-                };
-                row.instances += 1;
-                frames[si].insert((rec.seed, inst.frame));
-                row.replies_per_instance += *replies as f64;
-                row.random += inst.random as f64;
-                row.oracle += inst.oracle as u64 as f64;
-                row.visible_oracle += inst.visible_oracle as u64 as f64;
-                row.floor += inst.floor as u64 as f64;
-                let first = inst.rank == 0;
-                row.first_ego_instances += first as u64;
-                for (i, o) in outcomes.iter().enumerate().take(p) {
-                    row.top1[i] += o.top1 as u64 as f64;
-                    row.topk[i] += o.topk as f64;
-                    if let Some(group) = &o.partner {
-                        *row.partners[i].entry(group.clone()).or_default() += 1.0;
-                    }
-                    if first {
-                        row.first_ego_top1[i] += o.top1 as u64 as f64;
-                    }
-                }
-                if let Some((Some(m), Some(e))) =
-                    paired.map(|(m, e)| (outcomes.get(m), outcomes.get(e)))
-                {
-                    row.only_with_exchange += (m.top1 && !e.top1) as u64;
-                    row.only_without_exchange += (e.top1 && !m.top1) as u64;
+            for (pos, row) in rows.iter_mut().enumerate() {
+                if let Some(planned) = inst.at(pos) {
+                    row.add(inst, planned);
+                    frames[pos].insert((rec.seed, inst.frame));
                 }
             }
         }
     }
     for (row, frames) in rows.iter_mut().zip(&frames) {
-        row.egos_per_frame = row.instances as f64 / frames.len().max(1) as f64;
-        let n = row.instances.max(1) as f64;
-        row.replies_per_instance /= n;
-        row.random /= n;
-        row.oracle /= n;
-        row.visible_oracle /= n;
-        row.floor /= n;
-        for v in row.top1.iter_mut().chain(row.topk.iter_mut()) {
-            *v /= n;
-        }
-        for v in row.partners.iter_mut().flat_map(|m| m.values_mut()) {
-            *v /= n;
-        }
-        let f = row.first_ego_instances.max(1) as f64;
-        for v in &mut row.first_ego_top1 {
-            *v /= f;
-        }
+        row.average(frames.len());
     }
-    let egos: Vec<EgoRow> = egos
-        .into_values()
-        .map(|mut e| {
-            let n = e.instances.max(1) as f64;
-            for v in e.top1.iter_mut().chain([&mut e.oracle, &mut e.floor]) {
-                *v /= n;
-            }
-            e
-        })
-        .collect();
     let seeds = [
         records.iter().map(|r| r.seed).min().unwrap_or(0),
         records.iter().map(|r| r.seed).max().unwrap_or(0),
@@ -243,9 +255,9 @@ pub fn aggregate(
         family: family.to_string(),
         seeds,
         episodes: records.len(),
-        planners: planners.to_vec(),
+        planners: Planner::ALL.to_vec(),
         rows,
-        egos,
+        egos: egos.into_values().map(EgoRow::average).collect(),
         forecast: confusion.report(),
         forecast_samples,
         rank_curve,
@@ -296,14 +308,9 @@ fn change(x: f64, base: f64) -> String {
 }
 
 impl FamilyResult {
-    fn planner(&self, p: Planner) -> usize {
-        self.planners.iter().position(|&q| q == p).unwrap_or(0)
-    }
-
     /// The collision table (rates in %), the paper's columns first.
     pub fn collision_table(&self) -> Table {
-        let mate = self.planner(Planner::Mate);
-        let ego = self.planner(Planner::EgoOnly);
+        let (mate, ego) = (Planner::Mate, Planner::EgoOnly);
         let base = self.rows.first().map_or(0.0, |r| r.top1[mate]);
         let first_base = self.rows.first().map_or(0.0, |r| r.first_ego_top1[mate]);
         let mut t = Table::new(&[
@@ -353,11 +360,7 @@ impl FamilyResult {
     /// multiple of the oracle. A goal that perfect-forecast exchange or the oracle also miss
     /// asks mate for more than those references get from knowing the future.
     pub fn headroom_table(&self) -> Table {
-        let mate = self.planner(Planner::Mate);
-        let perfect = self
-            .planners
-            .iter()
-            .position(|&q| q == Planner::PerfectForecast);
+        let mate = Planner::Mate;
         let base = self.rows.first().map_or(0.0, |r| r.top1[mate]);
         let ratio = |x: f64, oracle: f64| {
             if oracle > 0.0 {
@@ -386,10 +389,12 @@ impl FamilyResult {
                 change(r.top1[mate], base),
                 ratio(r.top1[mate], r.oracle),
             ];
-            match perfect.map(|i| r.top1[i]) {
-                Some(x) => cells.extend([pct(x), change(x, base), ratio(x, r.oracle)]),
-                None => cells.extend(["–".to_string(), "–".into(), "–".into()]),
-            }
+            let perfect = r.top1[Planner::PerfectForecast];
+            cells.extend([
+                pct(perfect),
+                change(perfect, base),
+                ratio(perfect, r.oracle),
+            ]);
             cells.extend([
                 pct(r.oracle),
                 change(r.oracle, base),
@@ -404,12 +409,12 @@ impl FamilyResult {
     /// Top-1 (%) of every planner on the same instances.
     pub fn ablation_table(&self) -> Table {
         let mut head = vec!["n_com".to_string(), "instances".to_string()];
-        head.extend(self.planners.iter().map(|p| p.name().to_string()));
+        head.extend(Planner::ALL.iter().map(|p| p.name().to_string()));
         head.extend(["oracle".to_string(), "visible oracle".to_string()]);
         let mut t = Table::with_head(head);
         for r in &self.rows {
             let mut cells = vec![r.n_com.to_string(), r.instances.to_string()];
-            cells.extend(r.top1.iter().map(|&x| pct(x)));
+            cells.extend(r.top1.values().map(|&x| pct(x)));
             cells.extend([pct(r.oracle), pct(r.visible_oracle)]);
             t.push(cells);
         }
@@ -422,7 +427,7 @@ impl FamilyResult {
         let groups: std::collections::BTreeSet<&String> = self
             .rows
             .iter()
-            .flat_map(|r| r.partners.iter().flat_map(|m| m.keys()))
+            .flat_map(|r| r.partners.values().flat_map(|m| m.keys()))
             .collect();
         let mut head = vec![
             "n_com".to_string(),
@@ -432,13 +437,12 @@ impl FamilyResult {
         head.extend(groups.iter().map(|g| format!("hits {g}")));
         let mut t = Table::with_head(head);
         for r in &self.rows {
-            for p in BREAKDOWN.iter().filter(|p| self.planners.contains(p)) {
-                let i = self.planner(*p);
-                let mut cells = vec![r.n_com.to_string(), p.name().to_string(), pct(r.top1[i])];
+            for p in BREAKDOWN {
+                let mut cells = vec![r.n_com.to_string(), p.name().to_string(), pct(r.top1[p])];
                 cells.extend(
                     groups
                         .iter()
-                        .map(|g| pct(r.partners[i].get(*g).copied().unwrap_or(0.0))),
+                        .map(|g| pct(r.partners[p].get(*g).copied().unwrap_or(0.0))),
                 );
                 t.push(cells);
             }
@@ -449,17 +453,13 @@ impl FamilyResult {
     /// Top-1 (%) per ego of the communication order at the largest n_com, with the oracle and
     /// the floor on that ego's instances.
     pub fn ego_table(&self) -> Table {
-        let shown: Vec<Planner> = BREAKDOWN
-            .into_iter()
-            .filter(|p| self.planners.contains(p))
-            .collect();
         let mut head = vec!["rank".to_string(), "instances".to_string()];
-        head.extend(shown.iter().map(|p| p.name().to_string()));
+        head.extend(BREAKDOWN.iter().map(|p| p.name().to_string()));
         head.extend(["oracle".to_string(), "floor".to_string()]);
         let mut t = Table::with_head(head);
         for e in &self.egos {
             let mut cells = vec![e.rank.to_string(), e.instances.to_string()];
-            cells.extend(shown.iter().map(|&p| pct(e.top1[self.planner(p)])));
+            cells.extend(BREAKDOWN.iter().map(|&p| pct(e.top1[p])));
             cells.extend([pct(e.oracle), pct(e.floor)]);
             t.push(cells);
         }
@@ -612,7 +612,7 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::{InstanceRow, Outcome};
+    use crate::eval::engine::Outcome;
 
     fn outcome(partner: Option<&str>) -> Outcome {
         Outcome {
@@ -642,18 +642,29 @@ mod tests {
         assert!((mcnemar_p(1500, 1500) - 1.0).abs() < 1e-9);
     }
 
-    /// Instance `k` of one n_com with `replies` and one outcome per planner.
-    fn instance(k: usize, replies: u32, outcomes: Vec<Outcome>) -> InstanceRow {
+    /// Instance `k` at every n_com of `per_n_com` (replies, or None where it does not plan),
+    /// planner `p` colliding with group `hit(n_com position, p)` if any.
+    fn instance(
+        k: usize,
+        slot: u32,
+        per_n_com: &[Option<u32>],
+        hit: impl Fn(usize, Planner) -> Option<&'static str>,
+    ) -> InstanceRow {
+        let planned = |(pos, replies): (usize, &Option<u32>)| {
+            replies.map(|replies| Planned {
+                replies,
+                outcomes: PerPlanner::from_fn(|p| outcome(hit(pos, p))),
+            })
+        };
         InstanceRow {
             frame: k as u32,
             vehicle: 0,
-            rank: 0,
+            slot,
             random: 0.5,
             oracle: false,
             visible_oracle: false,
             floor: false,
-            replies: vec![Some(replies)],
-            outcomes: vec![Some(outcomes)],
+            per_n_com: per_n_com.iter().enumerate().map(planned).collect(),
         }
     }
 
@@ -669,7 +680,6 @@ mod tests {
 
     #[test]
     fn paired_counts_take_the_instances_where_only_one_collides() {
-        let planners = Planner::ALL.to_vec();
         let (mate, ego) = (Planner::Mate, Planner::EgoOnly);
         // (mate collides, ego-only collides) on four instances.
         let cases = [(true, false), (false, true), (false, true), (true, true)];
@@ -678,11 +688,10 @@ mod tests {
             .enumerate()
             .map(|(k, &(m, e))| {
                 let hit = |p: Planner| (p == mate && m) || (p == ego && e);
-                let outcomes = planners.iter().map(|&p| outcome(hit(p).then_some("x")));
-                instance(k, 1, outcomes.collect())
+                instance(k, 0, &[Some(1)], |_, p| hit(p).then_some("x"))
             })
             .collect();
-        let r = aggregate("f", &[2], &planners, &[record(instances)]);
+        let r = aggregate("f", &[2], &[record(instances)]);
         let row = &r.rows[0];
         assert_eq!((row.only_with_exchange, row.only_without_exchange), (1, 2));
         let t = r.collision_table();
@@ -693,33 +702,24 @@ mod tests {
 
     #[test]
     fn headroom_takes_every_reference_against_mates_single_ego() {
-        let planners = Planner::ALL.to_vec();
         let perfect = Planner::PerfectForecast;
         // n_com 1: mate collides on 2 of 4. n_com 2: mate on 1 of 4, perfect forecasts on none;
         // the oracle collides on 1 of the 4 instances, the floor on none.
         let instances = (0..4)
             .map(|k| {
-                let at = |n: usize, p: Planner| match p {
-                    Planner::Mate => (n == 1 && k < 2) || (n == 2 && k == 0),
-                    q => q == perfect && n == 1 && k < 2,
-                };
-                let outcomes = |n| {
-                    Some(
-                        planners
-                            .iter()
-                            .map(|&p| outcome(at(n, p).then_some("x")))
-                            .collect(),
-                    )
+                let at = |pos: usize, p: Planner| match p {
+                    Planner::Mate => (pos == 0 && k < 2) || (pos == 1 && k == 0),
+                    q => q == perfect && pos == 0 && k < 2,
                 };
                 InstanceRow {
                     oracle: k == 3,
-                    replies: vec![Some(0), Some(1)],
-                    outcomes: vec![outcomes(1), outcomes(2)],
-                    ..instance(k, 0, Vec::new())
+                    ..instance(k, 0, &[Some(0), Some(1)], |pos, p| {
+                        at(pos, p).then_some("x")
+                    })
                 }
             })
             .collect();
-        let r = aggregate("f", &[1, 2], &planners, &[record(instances)]);
+        let r = aggregate("f", &[1, 2], &[record(instances)]);
         let t = r.headroom_table();
         let col = |name: &str| t.head.iter().position(|h| h == name).unwrap();
         let last = &t.rows[1];
@@ -734,25 +734,20 @@ mod tests {
     }
 
     #[test]
-    fn ego_table_splits_the_largest_n_com_by_communication_rank() {
-        let planners = Planner::ALL.to_vec();
+    fn ego_table_splits_the_largest_n_com_by_communication_slot() {
         // Ego 0 plans at both n_com, ego 1 only at n_com 2; mate collides on one of ego 0's
         // two instances, the oracle on ego 1's one.
-        let row = |k: usize, rank: u32, mate_hits: bool| {
-            let outcomes: Vec<Outcome> = planners
-                .iter()
-                .map(|&p| outcome((p == Planner::Mate && mate_hits).then_some("x")))
-                .collect();
+        let row = |k: usize, slot: u32, mate_hits: bool| {
+            let per_n_com = [(slot == 0).then_some(0), Some(1)];
             InstanceRow {
-                rank,
-                oracle: rank == 1,
-                replies: vec![(rank == 0).then_some(0), Some(1)],
-                outcomes: vec![(rank == 0).then(|| outcomes.clone()), Some(outcomes)],
-                ..instance(k, 0, Vec::new())
+                oracle: slot == 1,
+                ..instance(k, slot, &per_n_com, |_, p| {
+                    (p == Planner::Mate && mate_hits).then_some("x")
+                })
             }
         };
         let instances = vec![row(0, 0, true), row(1, 0, false), row(0, 1, false)];
-        let r = aggregate("f", &[1, 2], &planners, &[record(instances)]);
+        let r = aggregate("f", &[1, 2], &[record(instances)]);
         let t = r.ego_table();
         assert_eq!(
             t.head,
@@ -779,14 +774,13 @@ mod tests {
 
     #[test]
     fn partner_table_splits_top1_by_the_group_hit() {
-        let planners = Planner::ALL.to_vec();
         // Four instances at one n_com: mate hits the trailing car once and a crosser once.
         let instances = [Some("trailing"), Some("crosser"), None, None]
-            .iter()
+            .into_iter()
             .enumerate()
-            .map(|(k, hit)| instance(k, 0, planners.iter().map(|_| outcome(*hit)).collect()))
+            .map(|(k, hit)| instance(k, 0, &[Some(0)], |_, _| hit))
             .collect();
-        let r = aggregate("f", &[1], &planners, &[record(instances)]);
+        let r = aggregate("f", &[1], &[record(instances)]);
         let t = r.partner_table();
         assert_eq!(
             t.head,

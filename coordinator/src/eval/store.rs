@@ -2,8 +2,8 @@
 //! then one [`EpisodeRecord`] per line, appended and flushed as each episode finishes. A run
 //! that dies loses at most the episodes in flight; a restart reads what is there (dropping a
 //! torn last line) and runs only the rest. A header that does not match the current model,
-//! scenario file, sweep or planner settings is an error rather than a silent mix of two
-//! configurations.
+//! scenario file, sweep or planner settings, or a line layout of another build ([`FORMAT`]), is
+//! an error rather than a silent mix of two configurations.
 
 use super::engine::{EpisodeRecord, Planner};
 use anyhow::{Context, Result, bail};
@@ -13,9 +13,16 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
+/// The layout of an [`EpisodeRecord`] line; changed with it, so that a store another layout
+/// wrote is refused instead of misread. Stores without one are of layout 1.
+pub const FORMAT: u32 = 2;
+
 /// What a set of episodes depends on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
+    /// [`FORMAT`] of the build that wrote it (a header to open a store with says [`FORMAT`]).
+    #[serde(default = "first_format")]
+    pub format: u32,
     pub family: String,
     /// FNV-1a of the scenario file's bytes.
     pub scenario_hash: String,
@@ -32,6 +39,10 @@ pub struct Header {
     pub exclusion: mate_planner::SelfExclusion,
     /// The reference oracles' cost (`--oracle-safe-distance`, `--oracle-footprint-offset`).
     pub oracle_cost: mate_planner::CostParams,
+}
+
+fn first_format() -> u32 {
+    1
 }
 
 pub struct Store {
@@ -66,6 +77,14 @@ impl Store {
                     let found: Header = serde_json::from_slice(&line).with_context(|| {
                         format!("{}: line 1 is not an evaluation header", path.display())
                     })?;
+                    if found.format != FORMAT {
+                        bail!(
+                            "{} holds episodes in the layout of format {} (this build writes \
+                             {FORMAT}); delete it or pass another --out",
+                            path.display(),
+                            found.format
+                        );
+                    }
                     // Compared as written, not as parsed: a field that an older build did not
                     // write would parse to today's default and pass for today's setting.
                     let as_written: serde_json::Value = serde_json::from_slice(&line)?;
@@ -161,6 +180,7 @@ mod tests {
 
     fn header(sweep: Vec<usize>) -> Header {
         Header {
+            format: FORMAT,
             family: "f".into(),
             scenario_hash: "1".into(),
             model_hash: "2".into(),
@@ -175,7 +195,7 @@ mod tests {
     }
 
     #[test]
-    fn resumes_after_a_torn_line_and_refuses_another_configuration() {
+    fn resumes_after_a_torn_line_and_refuses_another_configuration_or_layout() {
         let dir = std::env::temp_dir().join(format!("mate-store-{}", std::process::id()));
         let path = dir.join("episodes.jsonl");
         let _ = std::fs::remove_dir_all(&dir);
@@ -219,6 +239,16 @@ mod tests {
             format!("{err:#}").contains("another configuration"),
             "{err:#}"
         );
+        // A store of the line layout before `format` was written is refused as such.
+        let mut first_layout: serde_json::Value = serde_json::from_str(first).unwrap();
+        first_layout
+            .as_object_mut()
+            .unwrap()
+            .remove("format")
+            .unwrap();
+        std::fs::write(&path, format!("{first_layout}\n{rest}")).unwrap();
+        let err = Store::open(&path, &header(vec![1, 5])).err().unwrap();
+        assert!(format!("{err:#}").contains("layout of format 1"), "{err:#}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
