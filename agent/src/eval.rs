@@ -22,18 +22,25 @@ pub enum EvalError {
 pub struct Evaluation {
     pub scenario: String,
     pub seeds: [u64; 2],
+    /// Episodes scored: all asked for, or those that finished before a stop.
+    #[serde(skip)]
+    pub episodes: usize,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
     pub samples: usize,
     #[serde(flatten)]
     pub quality: QualityReport,
 }
 
 /// Scores `model` on episodes `seed .. seed + episodes` of `scenario`, every mobile vehicle at
-/// every frame with a full future (the frames `sim-server export` would write).
+/// every frame with a full future (the frames `sim-server export` would write). Checks `stop`
+/// before each episode and scores only the episodes that finished once it says so.
 pub fn evaluate(
     model: &Path,
     scenario: &Scenario,
     episodes: usize,
     seed: u64,
+    stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Evaluation, EvalError> {
     let grid = scenario.sensors.raster.grid();
@@ -43,7 +50,11 @@ pub fn evaluate(
     let mut confusion = Confusion::new(t_future);
     let opts = ExportOptions::default();
     let mut samples = 0;
+    let mut done: usize = 0;
     for e in 0..episodes {
+        if stop() {
+            break;
+        }
         let episode_seed = seed.wrapping_add(e as u64);
         let gt = GroundTruth::generate(scenario, episode_seed)?;
         visit_episode(&gt, &mut sensors, &opts, episode_seed, |sample| {
@@ -52,6 +63,7 @@ pub fn evaluate(
             samples += 1;
             Ok::<(), EvalError>(())
         })?;
+        done += 1;
         progress(&format!(
             "{}: episode {}/{episodes} (seed {episode_seed}), {samples} samples",
             scenario.name,
@@ -60,7 +72,9 @@ pub fn evaluate(
     }
     Ok(Evaluation {
         scenario: scenario.name.clone(),
-        seeds: [seed, seed.wrapping_add(episodes.saturating_sub(1) as u64)],
+        seeds: [seed, seed.wrapping_add(done.saturating_sub(1) as u64)],
+        episodes: done,
+        interrupted: done < episodes,
         samples,
         quality: confusion.report(),
     })

@@ -97,9 +97,16 @@ struct BenchForecastArgs {
 }
 
 fn main() {
-    if let Err(e) = run(Cli::parse()) {
+    let cli = Cli::parse();
+    if let Err(e) = mate_cli::interrupt::install()
+        .map_err(anyhow::Error::msg)
+        .and_then(|()| run(cli))
+    {
         eprintln!("error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(mate_cli::interrupt::exit_status().unwrap_or(1));
+    }
+    if let Some(status) = mate_cli::interrupt::exit_status() {
+        std::process::exit(status);
     }
 }
 
@@ -132,9 +139,16 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
         a.episodes.episodes.unwrap_or(20),
         a.episodes.seed.unwrap_or(0),
     );
-    let result = eval::evaluate(&a.model.model, &sc, episodes, seed, &mut |line| {
+    let stop = mate_cli::interrupt::requested;
+    let result = eval::evaluate(&a.model.model, &sc, episodes, seed, &stop, &mut |line| {
         eprintln!("{line}")
     })?;
+    if result.interrupted {
+        eprintln!(
+            "interrupted: the table covers the {} episodes that finished",
+            result.episodes
+        );
+    }
     print!("{}", eval::table(&result));
     if let Some(path) = a.json {
         let text = serde_json::to_string_pretty(&result)?;
@@ -171,9 +185,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let report = rt.block_on(node::run(node_cfg, vehicle, async {
-        let _ = tokio::signal::ctrl_c().await;
-    }))?;
+    let report = rt.block_on(node::run(node_cfg, vehicle, mate_cli::interrupt::wait()))?;
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

@@ -5,7 +5,10 @@
 //! ([`mate_planner::PlannerConfig`], [`mate_net::NetSettings`]), and the blocks a coordinator
 //! passes on to its children have `to_args()`, tested to round-trip.
 //!
-//! Also the one logging set-up of every process ([`init_logging`]).
+//! Also the one logging set-up of every process ([`init_logging`]) and the one handling of
+//! SIGINT and SIGTERM ([`interrupt`]).
+
+pub mod interrupt;
 
 use mate_net::NetSettings;
 use mate_planner::{FusionRule, PlannerConfig, SelfExclusion};
@@ -131,9 +134,9 @@ impl NetArgs {
 /// and the self-exclusion with its box. Unset flags keep [`PlannerConfig::default`].
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct PlannerArgs {
-    /// Fusion rule: waypoint-weighted-mean | entropy-weighted-mean | sum-cost-over-entropy
-    /// (paper eq. 6).
-    #[arg(long, default_value = "waypoint-weighted-mean")]
+    /// Fusion rule (`sum-cost-over-entropy` is the paper's eq. 6; planner/src/fusion.rs says
+    /// what each computes).
+    #[arg(long, default_value = "waypoint-weighted-mean", value_parser = fusion_rules())]
     pub fusion: FusionRule,
     /// Rank tolerance: candidates whose fused cost is within this of the best are taken in
     /// dictionary order (keep speed first). Defaults to the rule's (0.2 for the two weighted
@@ -211,6 +214,13 @@ impl PlannerArgs {
             .chain(set.into_iter().flatten().flatten())
             .collect()
     }
+}
+
+/// Every [`FusionRule`] by name, so that `--help` lists them and a new rule needs no change here.
+fn fusion_rules() -> impl clap::builder::TypedValueParser<Value = FusionRule> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(FusionRule::ALL.map(FusionRule::name))
+        .try_map(|name| name.parse::<FusionRule>())
 }
 
 /// `[name, value]` when the flag was given.

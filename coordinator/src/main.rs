@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
+use mate_cli::interrupt;
 use mate_cli::{
     EpisodeArgs, ModelArgs, NetArgs, PlannerArgs, ScenarioArg, ScenariosArg, parse_non_negative,
     parse_safe_distance,
@@ -167,7 +168,12 @@ struct RunArgs {
 }
 
 fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
     mate_cli::init_logging();
+    if let Err(e) = interrupt::install() {
+        eprintln!("coordinator: {e}");
+        return std::process::ExitCode::FAILURE;
+    }
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -179,20 +185,25 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::FAILURE;
         }
     };
-    // Children are owned by the run's future: interrupting drops it, which kills them.
-    let result = rt.block_on(async {
-        tokio::select! {
-            r = run(Cli::parse()) => r,
-            _ = tokio::signal::ctrl_c() => Err(anyhow::anyhow!("interrupted; child processes killed")),
-        }
-    });
-    drop(rt);
+    let result = rt.block_on(run(cli));
+    // A blocking task still running (an explanation cut short) is not waited for.
+    rt.shutdown_timeout(Duration::from_millis(100));
+    // A command stopped by a signal said what it kept; it ends with that signal's status.
+    let interrupted = interrupt::exit_status().map(|s| std::process::ExitCode::from(s as u8));
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => interrupted.unwrap_or(std::process::ExitCode::SUCCESS),
         Err(e) => {
             eprintln!("coordinator: {e:#}");
-            std::process::ExitCode::FAILURE
+            interrupted.unwrap_or(std::process::ExitCode::FAILURE)
         }
+    }
+}
+
+/// Runs `work` until it ends or a stop is asked for: for commands that keep nothing.
+async fn unless_interrupted(work: impl std::future::Future<Output = Result<()>>) -> Result<()> {
+    tokio::select! {
+        r = work => r,
+        _ = interrupt::wait() => Err(anyhow::anyhow!("interrupted; nothing to keep")),
     }
 }
 
@@ -200,27 +211,29 @@ async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Run(a) => run_cmd(a).await,
         Command::Eval(a) => tokio::task::spawn_blocking(move || eval_cmd(a)).await?,
-        Command::Explain(a) => {
-            let key = eval::explain::InstanceKey {
-                frame: a.frame,
-                vehicle: a.vehicle,
-            };
-            let text = tokio::task::spawn_blocking(move || {
-                eval::explain::explain(
-                    &a.scenario.scenario,
-                    &a.model.model,
-                    a.planner.config(),
-                    a.seed,
-                    key,
-                    a.n_com,
-                )
-            })
-            .await??;
-            print!("{text}");
-            Ok(())
-        }
-        Command::BenchExchange(a) => bench_cmd(a).await,
+        Command::Explain(a) => unless_interrupted(explain_cmd(a)).await,
+        Command::BenchExchange(a) => unless_interrupted(bench_cmd(a)).await,
     }
+}
+
+async fn explain_cmd(a: ExplainArgs) -> Result<()> {
+    let key = eval::explain::InstanceKey {
+        frame: a.frame,
+        vehicle: a.vehicle,
+    };
+    let text = tokio::task::spawn_blocking(move || {
+        eval::explain::explain(
+            &a.scenario.scenario,
+            &a.model.model,
+            a.planner.config(),
+            a.seed,
+            key,
+            a.n_com,
+        )
+    })
+    .await??;
+    print!("{text}");
+    Ok(())
 }
 
 async fn bench_cmd(a: BenchArgs) -> Result<()> {
@@ -282,10 +295,11 @@ impl RunPlan {
         if sweep.is_empty() || sweep.contains(&0) {
             bail!("--n-com: every value must be at least 1");
         }
-        if !a.model.model.exists() {
+        let eligible = sc.eligible_count();
+        if let Some(&n) = sweep.iter().find(|&&n| n > eligible) {
             bail!(
-                "--model {}: no such file; train one (models/train.py) or pass --model",
-                a.model.model.display()
+                "--n-com {n}: {} has {eligible} vehicles that may communicate, so at most {eligible}",
+                a.scenario.scenario.display()
             );
         }
         let out = a
@@ -305,10 +319,16 @@ impl RunPlan {
 
 async fn run_cmd(a: RunArgs) -> Result<()> {
     let p = RunPlan::new(&a)?;
+    // Load the model once here, so that a missing or unusable file fails now, with the
+    // agent's own message, and not in every child while the sim-server waits for them.
+    let t = &p.sc.timing;
+    let model =
+        Forecaster::load(&a.model.model, p.vcfg.grid, t.t_past, t.t_future).context("--model")?;
     std::fs::create_dir_all(&p.out).with_context(|| format!("creating {}", p.out.display()))?;
     let configs = if a.in_process {
-        run_in_process(&a, &p)?
+        run_in_process(&p, Arc::new(model))?
     } else {
+        drop(model);
         run_distributed(&a, &p).await?
     };
     let summary = Summary {
@@ -323,39 +343,45 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
         .into(),
         planner: PlannerSettings::new(&a.model.model, &p.vcfg),
         configs,
+        interrupted: interrupt::requested(),
     };
     write_json(&p.out.join("summary.json"), &summary)?;
     print!("{}", summary::table(&summary));
+    if summary.interrupted {
+        let last = summary.configs.last().map_or(0, |c| c.instances);
+        eprintln!(
+            "interrupted: summary.json holds {} n_com, the last with the {last} instances scored \
+             until then",
+            summary.configs.len()
+        );
+    }
     eprintln!("wrote {}", p.out.join("summary.json").display());
     Ok(())
 }
 
-fn run_in_process(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>> {
-    let t = &p.sc.timing;
-    let model = Arc::new(Forecaster::load(
-        &a.model.model,
-        p.vcfg.grid,
-        t.t_past,
-        t.t_future,
-    )?);
+fn run_in_process(p: &RunPlan, model: Arc<Forecaster>) -> Result<Vec<ConfigSummary>> {
     let mut configs = Vec::new();
     for &n in &p.sweep {
         let started = Instant::now();
-        let report = reference::run(
-            &p.sc,
-            p.episodes,
-            p.seed,
-            n,
-            &p.vcfg,
-            model.clone(),
-            &mut |l| eprintln!("{l}"),
-        )?;
+        let run = reference::Run {
+            scenario: &p.sc,
+            episodes: p.episodes,
+            seed: p.seed,
+            n_com: n,
+        };
+        let stop = interrupt::requested;
+        let report = reference::run_until(&run, &p.vcfg, model.clone(), &stop, &mut |l| {
+            eprintln!("{l}")
+        })?;
         write_json(&p.out.join(format!("serve-n{n}.json")), &report)?;
         configs.push(ConfigSummary::from_reports(
             &report,
             &[],
             started.elapsed().as_secs_f64(),
         ));
+        if report.interrupted {
+            break;
+        }
     }
     Ok(configs)
 }
@@ -390,6 +416,9 @@ async fn run_distributed(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>>
     };
     let mut configs = Vec::new();
     for &n in &p.sweep {
+        if interrupt::requested() {
+            break;
+        }
         let cfg = LaunchConfig {
             scenario: a.scenario.scenario.clone(),
             run: format!("r{}n{n}", std::process::id()),
@@ -404,12 +433,16 @@ async fn run_distributed(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>>
             query_deadline_ms: a.query_deadline_ms,
             agent_args: a.planner.to_args(),
         };
-        let outcome = launch::run(&cfg, &mut |l| eprintln!("{l}")).await?;
+        let stop = interrupt::requested;
+        let outcome = launch::run(&cfg, &stop, &mut |l| eprintln!("{l}")).await?;
+        let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
+        if outcome.serve.interrupted {
+            // Agents stopped by the same signal are not lost.
+            configs.push(c);
+            break;
+        }
         for (slot, how) in &outcome.dead {
             eprintln!("n_com {n}: agent {slot} lost ({how})");
-        }
-        let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
-        for (slot, _) in &outcome.dead {
             if !c.lost_agents.contains(slot) {
                 c.lost_agents.push(*slot);
             }

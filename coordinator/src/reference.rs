@@ -35,6 +35,38 @@ pub fn run(
     model: Arc<dyn ForecastModel>,
     progress: &mut dyn FnMut(&str),
 ) -> Result<ServeReport, ReferenceError> {
+    let run = Run {
+        scenario,
+        episodes,
+        seed,
+        n_com,
+    };
+    run_until(&run, vehicle_cfg, model, &|| false, progress)
+}
+
+/// What to run: `episodes` episodes of `scenario` from `seed`, `n_com` communicating.
+pub struct Run<'a> {
+    pub scenario: &'a Scenario,
+    pub episodes: usize,
+    pub seed: u64,
+    pub n_com: usize,
+}
+
+/// [`run`], checking `stop` before every frame: once it holds, the frame is not started and
+/// the report covers the frames before it, marked `interrupted` (as the sim-server's).
+pub fn run_until(
+    run: &Run,
+    vehicle_cfg: &VehicleConfig,
+    model: Arc<dyn ForecastModel>,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(&str),
+) -> Result<ServeReport, ReferenceError> {
+    let &Run {
+        scenario,
+        episodes,
+        seed,
+        n_com,
+    } = run;
     let started = Instant::now();
     let set = Arc::new(DictionarySet::new(Default::default())?);
     let scorer = Scorer::new()?;
@@ -55,6 +87,11 @@ pub fn run(
         let comm = gt.communicating(n_com);
         let before = report.tally.instances;
         for k in 0..gt.frames() {
+            if stop() {
+                report.interrupted = true;
+                report.wall_s = started.elapsed().as_secs_f64();
+                return Ok(report);
+            }
             let at = FrameId {
                 episode: e as u32,
                 frame: k as u32,

@@ -17,6 +17,10 @@ pub struct Summary {
     /// What every agent planned with, so a summary says which planner produced its figures.
     pub planner: PlannerSettings,
     pub configs: Vec<ConfigSummary>,
+    /// Stopped by a signal: the last config covers the frames scored until then, and the
+    /// sweep's later n_com did not run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
 }
 
 /// The model and the planner settings of a run.

@@ -150,9 +150,17 @@ pub fn run(cli: Cli) -> Result<()> {
 }
 
 fn serve_cmd(a: ServeArgs) -> Result<()> {
-    use mate_sim::serve::{self, ServeConfig};
+    use mate_sim::serve::{self, ServeConfig, ServeEvent};
     mate_cli::init_logging();
     let scenario = Scenario::load(&a.scenario.scenario)?;
+    let eligible = scenario.eligible_count();
+    if a.n_com > eligible {
+        bail!(
+            "--n-com {}: {} has {eligible} vehicles that may communicate, so at most {eligible}",
+            a.n_com,
+            a.scenario.scenario.display()
+        );
+    }
     let cfg = ServeConfig {
         run: a.run,
         seed: a.episodes.seed.unwrap_or(scenario.seed),
@@ -167,9 +175,17 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let report = rt.block_on(serve::run(cfg, &mut |line| eprintln!("{line}"), async {
-        let _ = tokio::signal::ctrl_c().await;
-    }))?;
+    let mut events = |event: ServeEvent| match event {
+        ServeEvent::Started { .. } => println!("{}", serve::STARTED_LINE),
+        ServeEvent::Progress(line) => eprintln!("{line}"),
+    };
+    let report = rt.block_on(serve::run(cfg, &mut events, mate_cli::interrupt::wait()))?;
+    if report.interrupted {
+        eprintln!(
+            "sim-server: interrupted; the report holds the {} instances scored until then",
+            report.tally.instances
+        );
+    }
     let text = serde_json::to_string(&report)?;
     match &a.out {
         Some(path) => {
@@ -217,12 +233,20 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
         include_arrived: a.include_arrived,
     };
     let started = Instant::now();
-    let summary = export(&scenarios, &opts, &a.out, &mut |line| eprintln!("{line}"))?;
+    let stop = mate_cli::interrupt::requested;
+    let summary = export(&scenarios, &opts, &a.out, &stop, &mut |line| {
+        eprintln!("{line}")
+    })?;
     eprintln!(
-        "wrote {} samples to {} in {:.1} s",
+        "wrote {} samples to {} in {:.1} s{}",
         summary.samples,
         a.out.display(),
-        started.elapsed().as_secs_f64()
+        started.elapsed().as_secs_f64(),
+        if summary.interrupted {
+            " (interrupted: the episodes that finished; meta.json says so)"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

@@ -60,8 +60,10 @@ pub enum ExportError {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExportSummary {
     pub samples: usize,
-    /// (scenario name, samples) per scenario.
+    /// (scenario name, samples) per scenario reached.
     pub per_scenario: Vec<(String, usize)>,
+    /// Stopped before the last episode: the files hold the episodes that finished.
+    pub interrupted: bool,
 }
 
 /// One exported sample's provenance, stored in `meta.json`.
@@ -74,11 +76,14 @@ struct SampleInfo {
 }
 
 /// Writes `X.npy`, `Y.npy` and `meta.json` into `out` for every scenario × episode.
-/// `scenarios` are (file, scenario); they must share raster size and T⁻/T⁺.
+/// `scenarios` are (file, scenario); they must share raster size and T⁻/T⁺. Checks `stop`
+/// before each episode; once it says so, the files are closed over the finished episodes (a
+/// consistent, smaller export whose `meta.json` says `interrupted`).
 pub fn export(
     scenarios: &[(String, Scenario)],
     opts: &ExportOptions,
     out: &Path,
+    stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<ExportSummary, ExportError> {
     let Some((first_file, first)) = scenarios.first() else {
@@ -126,11 +131,21 @@ pub fn export(
 
     let mut x_bytes = vec![0u8; input_channels(t_past) * grid.cells()];
     let mut samples: Vec<SampleInfo> = Vec::new();
-    let mut per_scenario = Vec::new();
+    // (name, samples, episodes) of every scenario reached.
+    let mut per_scenario: Vec<(String, usize, usize)> = Vec::new();
+    let mut interrupted = false;
     for (family, (_, sc)) in scenarios.iter().enumerate() {
+        if interrupted {
+            break;
+        }
         let before = samples.len();
         let mut sensors = Sensors::new(&sc.sensors);
+        let mut episodes = 0;
         for episode in 0..opts.episodes {
+            if stop() {
+                interrupted = true;
+                break;
+            }
             let seed = opts.seed.wrapping_add(episode as u64);
             let gt = GroundTruth::generate(sc, seed)?;
             visit_episode(&gt, &mut sensors, opts, seed, |sample| {
@@ -148,6 +163,7 @@ pub fn export(
                 });
                 Ok::<(), ExportError>(())
             })?;
+            episodes += 1;
             progress(&format!(
                 "{}: episode {}/{} (seed {seed}), {} samples in total",
                 sc.name,
@@ -156,12 +172,12 @@ pub fn export(
                 samples.len()
             ));
         }
-        per_scenario.push((sc.name.clone(), samples.len() - before));
+        per_scenario.push((sc.name.clone(), samples.len() - before, episodes));
     }
     let n = xw.finish().map_err(io(&x_path))?;
     yw.finish().map_err(io(&y_path))?;
 
-    let meta = json!({
+    let mut meta = json!({
         "format": "mate-sim export 1",
         "x": {
             "file": "X.npy",
@@ -189,11 +205,11 @@ pub fn export(
         "stride": opts.stride.max(1),
         "max_per_episode": opts.max_per_episode,
         "include_arrived": opts.include_arrived,
-        "scenarios": scenarios.iter().zip(&per_scenario).map(|((file, sc), (_, count))| json!({
+        "scenarios": scenarios.iter().zip(&per_scenario).map(|((file, sc), (_, count, episodes))| json!({
             "name": sc.name,
             "file": file,
             "samples": count,
-            "seeds": [opts.seed, opts.seed.wrapping_add(opts.episodes.saturating_sub(1) as u64)],
+            "seeds": [opts.seed, opts.seed.wrapping_add(episodes.saturating_sub(1) as u64)],
         })).collect::<Vec<_>>(),
         "samples": {
             "family": samples.iter().map(|s| s.family).collect::<Vec<_>>(),
@@ -203,12 +219,19 @@ pub fn export(
             "frame": samples.iter().map(|s| s.frame).collect::<Vec<_>>(),
         },
     });
+    if interrupted {
+        meta["interrupted"] = json!(true);
+    }
     let meta_path = out.join("meta.json");
     let text = serde_json::to_string_pretty(&meta).unwrap_or_default();
     std::fs::write(&meta_path, text).map_err(io(&meta_path))?;
     Ok(ExportSummary {
         samples: n,
-        per_scenario,
+        per_scenario: per_scenario
+            .into_iter()
+            .map(|(name, count, _)| (name, count))
+            .collect(),
+        interrupted,
     })
 }
 
@@ -318,6 +341,43 @@ groups:
 ";
 
     #[test]
+    fn a_stopped_export_keeps_the_finished_episodes_in_consistent_files() {
+        let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
+        let dir = std::env::temp_dir().join(format!("mate-export-stop-{}", std::process::id()));
+        let opts = ExportOptions {
+            episodes: 3,
+            seed: 40,
+            stride: 3,
+            ..ExportOptions::default()
+        };
+        // Asked to stop after the first episode.
+        let checks = std::cell::Cell::new(0);
+        let stop = || {
+            checks.set(checks.get() + 1);
+            checks.get() > 1
+        };
+        let summary = export(&[("two.yaml".into(), sc)], &opts, &dir, &stop, &mut |_| {}).unwrap();
+        assert!(summary.interrupted);
+        assert_eq!(
+            summary.samples,
+            2 * 4,
+            "one episode: two cars, four frames each"
+        );
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
+        assert_eq!(meta["interrupted"], true);
+        assert_eq!(meta["scenarios"][0]["seeds"], json!([40, 40]));
+        assert_eq!(meta["x"]["shape"][0], 8);
+        let x = std::fs::read(dir.join("X.npy")).unwrap();
+        assert_eq!(
+            x.len(),
+            128 + 8 * 10 * 96 * 96,
+            "the header counts what was written"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn export_writes_consistent_tensors_and_meta() {
         let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
         let dir = std::env::temp_dir().join(format!("mate-export-{}", std::process::id()));
@@ -328,9 +388,13 @@ groups:
             ..ExportOptions::default()
         };
         let mut lines = Vec::new();
-        let summary = export(&[("two.yaml".into(), sc.clone())], &opts, &dir, &mut |l| {
-            lines.push(l.to_string())
-        })
+        let summary = export(
+            &[("two.yaml".into(), sc.clone())],
+            &opts,
+            &dir,
+            &|| false,
+            &mut |l| lines.push(l.to_string()),
+        )
         .unwrap();
         assert_eq!(lines.len(), 2);
         // 21 frames, samples at k = 4, 7, 10, 13 (k + 5 <= 20); both cars arrive at 7.5 s (frame 15).

@@ -3,7 +3,8 @@
 //! a planning instance (or the frame deadline), scores them with [`Scorer`], and advances. Who
 //! is alive comes from the agents' liveliness tokens: a killed agent's token disappears and it
 //! is not waited for again; its instances are counted as lost. Malformed or stale plans are
-//! counted and dropped.
+//! counted and dropped. Stopped by `shutdown`, it discards the frame in flight, tells the
+//! agents the run is over and returns what it scored so far, marked `interrupted`.
 
 use crate::groundtruth::{GenerateError, GroundTruth};
 use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally, observation_message};
@@ -41,9 +42,23 @@ pub enum ServeError {
         secs: u64,
         expected: usize,
     },
+    /// `shutdown` resolved; [`run`] turns it into a report marked `interrupted`.
     #[error("interrupted")]
     Interrupted,
 }
+
+/// What [`run`] tells its caller as it goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ServeEvent<'a> {
+    /// Every agent that will take part is alive; frame 0 is next.
+    Started { alive: usize },
+    /// A line for the user (an episode done, an agent gone).
+    Progress(&'a str),
+}
+
+/// What `sim-server serve` prints on stdout at [`ServeEvent::Started`], so that a parent can
+/// tell a child that dies at start-up from one that dies during the run.
+pub const STARTED_LINE: &str = "started";
 
 fn zerr(e: impl std::fmt::Display) -> ServeError {
     ServeError::Zenoh(e.to_string())
@@ -86,28 +101,50 @@ pub struct ServeReport {
     /// Exchange round latency of every scored plan, microseconds.
     pub latencies_us: Vec<u64>,
     pub wall_s: f64,
+    /// Stopped before its last episode: the figures cover the frames scored until then.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
 }
 
 /// Runs the episodes of one n_com against the agents of `cfg.run`.
 pub async fn run(
     cfg: ServeConfig,
-    progress: &mut dyn FnMut(&str),
+    events: &mut dyn FnMut(ServeEvent<'_>),
     shutdown: impl Future<Output = ()>,
 ) -> Result<ServeReport, ServeError> {
     let started = Instant::now();
     let endpoints = Endpoints::open(&cfg).await?;
     tokio::pin!(shutdown);
-    let alive = endpoints.wait_for_agents(&cfg, &mut shutdown).await?;
+    let alive = match endpoints.wait_for_agents(&cfg, &mut shutdown).await {
+        Ok(alive) => alive,
+        Err(ServeError::Interrupted) => BTreeSet::new(),
+        Err(e) => return Err(e),
+    };
     let mut server = Server::new(&cfg, alive)?;
+    let mut interrupted = server.alive.is_empty();
+    if !interrupted {
+        events(ServeEvent::Started {
+            alive: server.alive.len(),
+        });
+    }
+    let mut progress = |line: &str| events(ServeEvent::Progress(line));
     for e in 0..cfg.episodes {
-        server
-            .episode(&endpoints, e, progress, &mut shutdown)
-            .await?;
+        if interrupted {
+            break;
+        }
+        match server
+            .episode(&endpoints, e, &mut progress, &mut shutdown)
+            .await
+        {
+            Err(ServeError::Interrupted) => interrupted = true,
+            other => other?,
+        }
     }
     endpoints.announce_done(&cfg.run).await?;
     let mut report = server.report;
     report.lost_agents = server.lost.into_iter().collect();
     report.wall_s = started.elapsed().as_secs_f64();
+    report.interrupted = interrupted;
     let _ = endpoints.session.close().await;
     Ok(report)
 }

@@ -6,6 +6,7 @@
 //!   they are fresh), because `cargo test` only builds the binaries of the package under test.
 //! - [`model`]: the forecaster the tests use (models/forecaster.onnx).
 //! - [`run_with_timeout`]: a child process that is killed at its deadline.
+//! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
@@ -64,13 +65,23 @@ pub fn bin_dir() -> &'static Path {
     })
 }
 
-/// The forecaster to run with: models/forecaster.onnx, or $MATE_TEST_MODEL.
+/// The forecaster to run with: $MATE_TEST_MODEL, or models/forecaster.onnx. Without one a
+/// test is skipped on a developer's machine, saying so loudly, and fails under CI (`CI` set),
+/// where a missing model means a broken checkout.
 pub fn model() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("MATE_TEST_MODEL") {
-        return Some(PathBuf::from(p));
+    let p = std::env::var_os("MATE_TEST_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join("models/forecaster.onnx"));
+    if p.exists() {
+        return Some(p);
     }
-    let p = workspace().join("models/forecaster.onnx");
-    p.exists().then_some(p)
+    let why = format!("no forecaster at {} (set MATE_TEST_MODEL)", p.display());
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{why}: CI runs with the shipped model"
+    );
+    eprintln!("\n*** SKIPPED: {why} ***\n");
+    None
 }
 
 /// A fresh, empty directory under the target dir.
@@ -93,6 +104,19 @@ pub fn start(program: &Path, args: &[&str]) -> Child {
         .stderr(Stdio::inherit())
         .spawn()
         .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()))
+}
+
+/// Runs `program args` to the end within `timeout`, its stderr captured too (for runs that
+/// print little: a full pipe would stall the child).
+pub fn run_capturing(program: &Path, args: &[&str], timeout: Duration) -> Output {
+    let child = Command::new(program)
+        .args(args)
+        .current_dir(workspace())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+    wait_with_timeout(child, timeout)
 }
 
 /// Waits for `child`, killing it and panicking at `timeout`.
@@ -124,4 +148,58 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let text =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+/// The pids of the processes (`/proc`), each with its parent pid and its arguments.
+fn processes() -> Vec<(u32, Option<u32>, Vec<String>)> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for e in entries.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        // Field 4 (after the parenthesised name) is the parent pid.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let args = cmd
+            .split(|&b| b == 0)
+            .map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect();
+        out.push((pid, ppid, args));
+    }
+    out
+}
+
+/// Direct children of `pid` whose command line contains every one of `needles`.
+pub fn children_matching(pid: u32, needles: &[&str]) -> Vec<u32> {
+    processes()
+        .into_iter()
+        .filter(|(_, ppid, args)| {
+            *ppid == Some(pid) && needles.iter().all(|n| args.iter().any(|a| a == n))
+        })
+        .map(|(p, _, _)| p)
+        .collect()
+}
+
+/// Live processes with an argument that contains `needle` (e.g. a test's scratch directory).
+pub fn processes_mentioning(needle: &str) -> Vec<u32> {
+    processes()
+        .into_iter()
+        .filter(|(p, _, args)| !is_dead(*p) && args.iter().any(|a| a.contains(needle)))
+        .map(|(p, _, _)| p)
+        .collect()
+}
+
+/// Gone, or a zombie nobody reaps (the child of a dead parent, re-parented to init).
+pub fn is_dead(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+        .is_none_or(|state| state == "Z" || state == "X")
 }

@@ -1,6 +1,9 @@
 //! `coordinator run` with real processes over Zenoh, against the in-process reference run.
 
-use mate_e2e::{bin_dir, model, read_json, run_with_timeout, scratch, wait_with_timeout};
+use mate_e2e::{
+    bin_dir, children_matching, is_dead, model, read_json, run_with_timeout, scratch,
+    wait_with_timeout,
+};
 use serde_json::Value;
 use std::time::Duration;
 
@@ -43,10 +46,7 @@ fn f(v: &Value, k: &str) -> f64 {
 
 #[test]
 fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
-    let Some(model) = model() else {
-        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
-        return;
-    };
+    let Some(model) = model() else { return };
     let (dist_dir, ref_dir) = (scratch("distributed"), scratch("in-process"));
     let dist = coordinator(&dist_dir, &model, &[]);
     let reference = coordinator(&ref_dir, &model, &["--in-process"]);
@@ -114,43 +114,9 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
     assert!(per_reply > 9600.0 && per_reply < 10_000.0, "{per_reply}");
 }
 
-/// Direct children of `pid` whose command line contains every one of `needles`.
-fn children_matching(pid: u32, needles: &[&str]) -> Vec<u32> {
-    let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in entries.flatten() {
-        let Some(child) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
-            continue;
-        };
-        let stat = std::fs::read_to_string(format!("/proc/{child}/stat")).unwrap_or_default();
-        // Field 4 (after the parenthesised name) is the parent pid.
-        let ppid = stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
-            .and_then(|p| p.parse::<u32>().ok());
-        if ppid != Some(pid) {
-            continue;
-        }
-        let cmd = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
-        let args: Vec<String> = cmd
-            .split(|&b| b == 0)
-            .map(|s| String::from_utf8_lossy(s).into_owned())
-            .collect();
-        if needles.iter().all(|n| args.iter().any(|a| a == n)) {
-            out.push(child);
-        }
-    }
-    out
-}
-
 #[test]
 fn a_killed_agent_is_reported_and_the_run_completes() {
-    let Some(model) = model() else {
-        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
-        return;
-    };
+    let Some(model) = model() else { return };
     let out = scratch("kill");
     let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
     let mut child = std::process::Command::new(bin_dir().join("coordinator"))
@@ -216,22 +182,10 @@ fn a_killed_agent_is_reported_and_the_run_completes() {
     );
 }
 
-/// Gone, or a zombie nobody reaps (the child of a dead parent, re-parented to init).
-#[cfg(target_os = "linux")]
-fn is_dead(pid: u32) -> bool {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    stat.rsplit_once(')')
-        .and_then(|(_, rest)| rest.split_whitespace().next())
-        .is_none_or(|state| state == "Z" || state == "X")
-}
-
 #[cfg(target_os = "linux")]
 #[test]
 fn children_die_with_a_coordinator_killed_by_sigkill() {
-    let Some(model) = model() else {
-        eprintln!("skipped: no models/forecaster.onnx (set MATE_TEST_MODEL)");
-        return;
-    };
+    let Some(model) = model() else { return };
     let out = scratch("sigkill");
     let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
     let mut child = std::process::Command::new(bin_dir().join("coordinator"))

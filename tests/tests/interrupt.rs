@@ -1,0 +1,126 @@
+//! SIGINT and SIGTERM partway through a long command: it exits promptly with the signal's
+//! status, leaves no child behind, and keeps what it finished.
+
+use mate_e2e::{bin_dir, model, processes_mentioning, read_json, scratch, wait_with_timeout};
+use std::io::BufRead;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A hang guard; the exits measured here take well under a second.
+const EXIT_GUARD: Duration = Duration::from_secs(5);
+const PROGRESS_GUARD: Duration = Duration::from_secs(300);
+
+/// Starts `program args`, waits until a stderr line contains `ready`, sends `signal`, and
+/// returns the exit status and the seconds from the signal to the exit.
+fn signal_partway(program: &Path, args: &[&str], ready: &str, signal: &str) -> (i32, f64) {
+    let mut child: Child = Command::new(program)
+        .args(args)
+        .current_dir(mate_e2e::workspace())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let needle = ready.to_string();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("{line}");
+            if line.contains(&needle) {
+                let _ = tx.send(());
+            }
+        }
+    });
+    if rx.recv_timeout(PROGRESS_GUARD).is_err() {
+        let _ = child.kill();
+        panic!("{args:?}: never reached a line with {ready:?}");
+    }
+    let sent = Instant::now();
+    let pid = child.id().to_string();
+    let killed = Command::new("kill").args([signal, &pid]).status();
+    assert!(killed.is_ok_and(|s| s.success()), "kill {signal} {pid}");
+    let o = wait_with_timeout(child, EXIT_GUARD);
+    let secs = sent.elapsed().as_secs_f64();
+    eprintln!(
+        "{args:?} after {signal}: exit {:?} in {secs:.2} s",
+        o.status
+    );
+    (o.status.code().unwrap_or(-1), secs)
+}
+
+fn assert_nothing_left(dir: &Path) {
+    std::thread::sleep(Duration::from_millis(300));
+    let left = processes_mentioning(&dir.display().to_string());
+    assert!(left.is_empty(), "still running: {left:?}");
+}
+
+#[test]
+fn an_interrupted_run_writes_a_partial_summary_and_leaves_no_child() {
+    let Some(model) = model() else { return };
+    for (signal, status) in [("-INT", 130), ("-TERM", 143)] {
+        let out = scratch(&format!("run{signal}"));
+        let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
+        let args = [
+            "run",
+            "scenarios/blind_corner.yaml",
+            "--episodes",
+            "4",
+            "--n-com",
+            "2,4",
+            "--out",
+            &out_s,
+            "--model",
+            &model_s,
+        ];
+        let coordinator = bin_dir().join("coordinator");
+        let (code, _) = signal_partway(&coordinator, &args, "n_com 2: episode 1/4", signal);
+        assert_eq!(code, status, "{signal}");
+        let s = read_json(&out.join("summary.json"));
+        assert_eq!(s["interrupted"], true, "{s}");
+        let configs = s["configs"].as_array().unwrap();
+        assert_eq!(configs.len(), 1, "the sweep stops at the interrupted n_com");
+        assert!(configs[0]["instances"].as_u64().unwrap() > 0, "{s}");
+        assert_eq!(configs[0]["lost_agents"], serde_json::json!([]), "{s}");
+        let serve = read_json(&out.join("serve-n2.json"));
+        assert_eq!(serve["interrupted"], true);
+        assert_nothing_left(&out);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
+#[test]
+fn an_interrupted_export_closes_consistent_files() {
+    for (signal, status) in [("-INT", 130), ("-TERM", 143)] {
+        let out = scratch(&format!("export{signal}"));
+        let out_s = out.display().to_string();
+        let args = [
+            "export",
+            "scenarios/crisscross.yaml",
+            "--episodes",
+            "200",
+            "--out",
+            &out_s,
+        ];
+        let sim = bin_dir().join("sim-server");
+        let (code, _) = signal_partway(&sim, &args, "episode 2/200", signal);
+        assert_eq!(code, status, "{signal}");
+        let meta = read_json(&out.join("meta.json"));
+        assert_eq!(meta["interrupted"], true);
+        let n = meta["x"]["shape"][0].as_u64().unwrap();
+        assert!(n > 0);
+        let x = std::fs::metadata(out.join("X.npy")).unwrap().len();
+        assert_eq!(
+            x,
+            128 + n * 10 * 96 * 96,
+            "X.npy holds exactly the samples its header says"
+        );
+        let y = std::fs::metadata(out.join("Y.npy")).unwrap().len();
+        assert_eq!(y, 128 + n * 5 * 96 * 96);
+        assert_nothing_left(&out);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
