@@ -54,11 +54,11 @@ struct RunArgs {
     #[command(flatten)]
     model: ModelArgs,
     /// How long this agent waits for its peers' replies, ms.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     query_deadline_ms: u64,
-    #[command(flatten)]
+    #[command(flatten, next_help_heading = "Planner")]
     planner: PlannerArgs,
-    #[command(flatten)]
+    #[command(flatten, next_help_heading = "Zenoh")]
     net: NetArgs,
 }
 
@@ -70,11 +70,11 @@ struct EvalForecastArgs {
     scenario: ScenarioArg,
     #[command(flatten)]
     model: ModelArgs,
-    #[command(flatten)]
-    episodes: mate_cli::EpisodeArgs,
     /// Also write {"accuracy": [...], "miou": [...], "accuracy_avg", "miou_avg"} here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    #[command(flatten, next_help_heading = "Episodes (default: 20 from seed 0)")]
+    episodes: mate_cli::EpisodeArgs,
 }
 
 #[cfg(feature = "sim")]
@@ -85,7 +85,7 @@ struct BenchForecastArgs {
     scenario: std::path::PathBuf,
     #[command(flatten)]
     model: ModelArgs,
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = mate_cli::parse_positive)]
     runs: usize,
     /// Python with numpy and onnxruntime (models/requirements-ort.txt); skip onnxruntime
     /// when not given.

@@ -169,6 +169,12 @@ impl Vehicle {
         })
     }
 
+    /// The exchange's stale-frame rule: a vehicle answers and contributes only with maps of
+    /// the query's frame `at`. Every path that decides who answers whom asks this.
+    pub fn maps_of_frame(&self, at: FrameId) -> Option<FrameState<'_>> {
+        self.frame_state().filter(|s| s.at == at)
+    }
+
     pub fn config(&self) -> &VehicleConfig {
         &self.cfg
     }

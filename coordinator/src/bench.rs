@@ -180,8 +180,8 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
 /// its own query, the query's frame, maps built, in radio range), `v`'s whole served maps of
 /// the frame (what it would have sampled) with its pose, instead of the sampled reply.
 pub fn dense_answer(v: &Vehicle, q: &Query) -> Option<DenseReplyMsg> {
-    let fs = v.frame_state()?;
-    if q.ego == v.id() || q.at != fs.at || !v.config().in_range(&q.pose.pose(), &fs.pose) {
+    let fs = v.maps_of_frame(q.at)?;
+    if q.ego == v.id() || !v.config().in_range(&q.pose.pose(), &fs.pose) {
         return None;
     }
     let c = fs.served.cost_map();

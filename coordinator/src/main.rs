@@ -56,7 +56,7 @@ struct BenchArgs {
     /// Vehicles, the ego included.
     #[arg(long, default_value_t = 15)]
     agents: usize,
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = mate_cli::parse_positive)]
     rounds: usize,
     /// Pause between rounds, ms (a real run has one round per 0.5 s frame).
     #[arg(long, default_value_t = 20)]
@@ -84,17 +84,9 @@ struct EvalArgs {
     out: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
-    /// Default: each file's `suite`. --episodes N runs its first N seeds (a quick look; the
-    /// tables say how many ran); --seed S starts at S instead, for tuning a planner on seeds
-    /// the reported tables never use.
-    #[command(flatten)]
-    episodes: EpisodeArgs,
     /// Episodes evaluated in parallel.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = mate_cli::parse_positive)]
     threads: usize,
-    /// The `mate` planner's fusion rule, rank tolerance and cost.
-    #[command(flatten)]
-    planner: PlannerArgs,
     /// The reference oracles' d_safe, metres. Default 1.25 (mate_sim::scoring::ORACLE_COST).
     /// For checking how strong the reference is with another cost; the tables are for the
     /// default.
@@ -103,6 +95,13 @@ struct EvalArgs {
     /// The reference oracles' footprint offset, metres. Default 1.5 (ORACLE_COST).
     #[arg(long, value_parser = parse_non_negative)]
     oracle_footprint_offset: Option<f64>,
+    #[command(
+        flatten,
+        next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
+    )]
+    episodes: EpisodeArgs,
+    #[command(flatten, next_help_heading = "The `mate` planner")]
+    planner: PlannerArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -124,8 +123,7 @@ struct ExplainArgs {
     n_com: Option<usize>,
     #[command(flatten)]
     model: ModelArgs,
-    /// The `mate` planner's fusion rule, rank tolerance and cost.
-    #[command(flatten)]
+    #[command(flatten, next_help_heading = "The `mate` planner")]
     planner: PlannerArgs,
 }
 
@@ -133,20 +131,12 @@ struct ExplainArgs {
 struct RunArgs {
     #[command(flatten)]
     scenario: ScenarioArg,
-    /// Default: 1 episode from the file's `seed`.
-    #[command(flatten)]
-    episodes: EpisodeArgs,
     /// Comma-separated n_com sweep; defaults to the file's `communication.n_com`.
     #[arg(long, value_delimiter = ',')]
     n_com: Vec<usize>,
     /// Output directory for summary.json and the per-n_com reports (serve-n<N>.json).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Every process's Zenoh session. Without --connect the coordinator embeds a router on a
-    /// free loopback port; with it (e.g. a zenohd that agents on other hosts also connect to)
-    /// it embeds none.
-    #[command(flatten)]
-    net: NetArgs,
     #[command(flatten)]
     model: ModelArgs,
     /// Run the same pipeline in this process, without child processes or Zenoh (the
@@ -154,17 +144,26 @@ struct RunArgs {
     #[arg(long)]
     in_process: bool,
     /// The sim-server's wait for one frame's plans, ms.
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
     frame_deadline_ms: u64,
     /// An ego's wait for its peers' replies, ms.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     query_deadline_ms: u64,
-    /// Fusion rule, rank tolerance, cost and self-exclusion, passed to every agent.
-    #[command(flatten)]
-    planner: PlannerArgs,
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    #[command(
+        flatten,
+        next_help_heading = "Episodes (default: 1 from the file's `seed`)"
+    )]
+    episodes: EpisodeArgs,
+    #[command(
+        flatten,
+        next_help_heading = "Zenoh (without --connect the coordinator embeds a router on a free loopback port; with it, e.g. a zenohd that agents on other hosts also reach, none)"
+    )]
+    net: NetArgs,
+    #[command(flatten, next_help_heading = "Planner (passed to every agent)")]
+    planner: PlannerArgs,
 }
 
 fn main() -> std::process::ExitCode {
@@ -487,7 +486,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         oracle_cost: oracle_cost(&a)?,
     };
     let started = Instant::now();
-    let results = eval::evaluate(&opts, &mut |l| eprintln!("{l}"))?;
+    let results = eval::evaluate(&opts, &interrupt::requested, &mut |l| eprintln!("{l}"))?;
     for r in &results {
         println!(
             "\n## {} (seeds {}..={}, {} episodes)\n\n{}\n{}\n{}",
@@ -516,6 +515,22 @@ fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bad_values_are_refused_by_flag_name() {
+        for args in [
+            ["run", "s.yaml", "--frame-deadline-ms", "0"],
+            ["run", "s.yaml", "--query-deadline-ms", "0"],
+            ["run", "s.yaml", "--episodes", "0"],
+            ["run", "s.yaml", "--fusion", "mean"],
+            ["eval", "scenarios/", "--threads", "0"],
+        ] {
+            let e = Cli::try_parse_from(std::iter::once("coordinator").chain(args))
+                .err()
+                .unwrap();
+            assert!(e.to_string().contains(args[2]), "{args:?}: {e}");
+        }
+    }
 
     #[test]
     fn bad_oracle_flags_are_refused_by_name() {

@@ -48,19 +48,21 @@ pub struct ServeArgs {
     /// Communicating vehicles (one agent process each, slots 0..N).
     #[arg(long, value_parser = parse_positive)]
     pub n_com: usize,
-    /// Default: 1 episode from the file's `seed`.
-    #[command(flatten)]
-    pub episodes: EpisodeArgs,
     /// Longest wait for one frame's plans, ms; a plan later than this is a missed deadline.
-    #[arg(long, default_value_t = 5000)]
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
     pub frame_deadline_ms: u64,
     /// Longest wait for the agents to come alive, s.
-    #[arg(long, default_value_t = 120)]
+    #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u64).range(1..))]
     pub startup_timeout_s: u64,
     /// Write the report (tallies, every instance's ranking and scores) here as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    #[command(flatten)]
+    #[command(
+        flatten,
+        next_help_heading = "Episodes (default: 1 from the file's `seed`)"
+    )]
+    pub episodes: EpisodeArgs,
+    #[command(flatten, next_help_heading = "Zenoh")]
     pub net: NetArgs,
 }
 
@@ -81,9 +83,6 @@ pub struct ExportArgs {
     /// Give several to mix families in one directory.
     #[command(flatten)]
     pub scenarios: ScenariosArg,
-    /// Episodes per scenario (required) and the first seed (default 0).
-    #[command(flatten)]
-    pub episodes: EpisodeArgs,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -96,6 +95,11 @@ pub struct ExportArgs {
     /// Also keep frames after a vehicle parked at its goal.
     #[arg(long)]
     pub include_arrived: bool,
+    #[command(
+        flatten,
+        next_help_heading = "Episodes (per scenario: --episodes is required, --seed defaults to 0)"
+    )]
+    pub episodes: EpisodeArgs,
 }
 
 #[derive(Debug, Args)]
@@ -128,15 +132,14 @@ pub struct RenderArgs {
 pub struct CriticalityArgs {
     #[command(flatten)]
     pub scenarios: ScenariosArg,
-    /// Seeds per scenario (default 20) from the first seed (default 0).
-    #[command(flatten)]
-    pub episodes: EpisodeArgs,
     /// A threat's footprint comes within this many metres of the ego's within the horizon.
     #[arg(long, default_value_t = 5.0)]
     pub radius: f64,
     /// Communicating agents; defaults to the largest of the scenario's n_com sweep.
     #[arg(long)]
     pub n_com: Option<usize>,
+    #[command(flatten, next_help_heading = "Seeds (default: 20 from seed 0)")]
+    pub episodes: EpisodeArgs,
 }
 
 pub fn run(cli: Cli) -> Result<()> {

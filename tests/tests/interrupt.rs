@@ -124,3 +124,77 @@ fn an_interrupted_export_closes_consistent_files() {
         let _ = std::fs::remove_dir_all(&out);
     }
 }
+
+/// Every table and plot of `coordinator eval` in `dir` but the wall-clock ones.
+fn eval_outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            !name.starts_with("timing")
+                && (name.ends_with(".md") || name.ends_with(".csv") || name.ends_with(".png"))
+        })
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn an_interrupted_eval_keeps_its_episodes_and_resumes_to_the_same_tables() {
+    let Some(model) = model() else { return };
+    let model_s = model.display().to_string();
+    let coordinator = bin_dir().join("coordinator");
+    let args = |out: &str| {
+        [
+            "eval",
+            "scenarios/blind_corner.yaml",
+            "--episodes",
+            "8",
+            "--threads",
+            "1",
+            "--model",
+            &model_s,
+            "--out",
+            out,
+        ]
+        .map(str::to_string)
+    };
+    let whole = scratch("eval-whole");
+    let whole_s = whole.display().to_string();
+    let whole_args = args(&whole_s);
+    let refs: Vec<&str> = whole_args.iter().map(String::as_str).collect();
+    let o = mate_e2e::run_with_timeout(&coordinator, &refs, PROGRESS_GUARD);
+    assert!(o.status.success());
+    let expected = eval_outputs(&whole.join("blind_corner"));
+    assert!(expected.len() > 10, "{expected:?}");
+    for (signal, status) in [("-INT", 130), ("-TERM", 143)] {
+        let out = scratch(&format!("eval{signal}"));
+        let out_s = out.display().to_string();
+        let a = args(&out_s);
+        let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+        let (code, _) = signal_partway(&coordinator, &refs, "episode 2/8", signal);
+        assert_eq!(code, status, "{signal}");
+        let store = std::fs::read_to_string(out.join("blind_corner/episodes.jsonl")).unwrap();
+        let kept = store.lines().count() - 1; // the header line
+        assert!((2..8).contains(&kept), "{kept} episodes kept");
+        assert!(store.ends_with('\n'), "no torn line");
+        assert_nothing_left(&out);
+        let o = mate_e2e::run_with_timeout(&coordinator, &refs, PROGRESS_GUARD);
+        assert!(o.status.success(), "the rerun resumes");
+        assert_eq!(
+            eval_outputs(&out.join("blind_corner")),
+            expected,
+            "{signal}"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    let _ = std::fs::remove_dir_all(&whole);
+}

@@ -496,12 +496,6 @@ fn frame_id(k: usize) -> FrameId {
     }
 }
 
-/// The exchange's stale-frame rule: a vehicle answers and contributes only with maps of the
-/// query's frame (as [`Vehicle::answer`] does).
-fn maps_of_frame(vehicle: &Vehicle, at: FrameId) -> Option<FrameState<'_>> {
-    vehicle.frame_state().filter(|s| s.at == at)
-}
-
 impl Episode {
     /// Stage 1: every communicating vehicle observes frame `k`, forecasts and builds its maps
     /// when the scenario asks it to, and returns its query when it plans. Counts forecasts.
@@ -534,7 +528,7 @@ impl Episode {
             .iter()
             .zip(&self.perfect)
             .map(|(v, perfect)| {
-                let maps = maps_of_frame(v, at)?;
+                let maps = v.maps_of_frame(at)?;
                 (perfect.at == Some(at)).then_some(Contributor { maps, perfect })
             })
             .collect()
@@ -717,7 +711,7 @@ impl Engine {
     ) -> Result<(), mate_planner::Error> {
         let at = frame_id(k);
         for (slot, v) in episode.vehicles.iter().enumerate() {
-            if maps_of_frame(v, at).is_none() {
+            if v.maps_of_frame(at).is_none() {
                 continue;
             }
             let visible = &episode.observations[slot].visible;

@@ -26,6 +26,7 @@ pub fn run_suite(
     seeds: &[u64],
     store: &mut store::Store,
     threads: usize,
+    stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<EpisodeRecord>, Option<Picture>)> {
     let first = seeds.first().copied();
@@ -53,10 +54,21 @@ pub fn run_suite(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&seed) = todo.get(i) else { break };
                     let result = if Some(seed) == first {
-                        picture::episode_with_picture(engine, seed)
+                        picture::episode_with_picture(engine, seed, stop)
                     } else {
-                        engine.episode(seed).map(|r| (r, None))
+                        let mut until_stopped = |_: &engine::Instance<'_>| {
+                            if stop() {
+                                std::ops::ControlFlow::Break(())
+                            } else {
+                                std::ops::ControlFlow::Continue(())
+                            }
+                        };
+                        engine.run(seed, &mut until_stopped).map(|r| (r, None))
                     };
+                    // An episode cut short by a stop is not a record.
+                    if stop() {
+                        break;
+                    }
                     let failed = result.is_err();
                     if tx.send((seed, result)).is_err() || failed {
                         break;
@@ -83,11 +95,36 @@ pub fn run_suite(
         }
         Ok(())
     })?;
+    if stop() {
+        return Err(Interrupted {
+            family: name,
+            kept: seeds.iter().filter(|s| store.has(**s)).count(),
+            of: seeds.len(),
+            store: store.path().to_owned(),
+        }
+        .into());
+    }
     if let Some(seed) = first.filter(|s| !todo.contains(s)) {
         shown = picture::picture(engine, seed)
             .with_context(|| format!("{name}: picture of episode seed {seed}"))?;
     }
     Ok((store.records(seeds)?, shown))
+}
+
+/// Polled by the evaluation's threads; once it holds, no episode is started or stored.
+pub type Stop = dyn Fn() -> bool + Sync;
+
+/// The evaluation stopped on request, keeping every finished episode in its store.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "interrupted: {family} keeps {kept} of its {of} episodes in {}; the same command resumes from there",
+    store.display()
+)]
+pub struct Interrupted {
+    pub family: String,
+    pub kept: usize,
+    pub of: usize,
+    pub store: std::path::PathBuf,
 }
 
 /// What `coordinator eval` was asked to do.
@@ -109,9 +146,11 @@ pub struct EvalOptions {
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
-/// Markdown and CSV and the plots as PNG, [`plot`]).
+/// Markdown and CSV and the plots as PNG, [`plot`]). Once `stop` holds it returns
+/// [`Interrupted`], every finished episode kept in its family's store.
 pub fn evaluate(
     opts: &EvalOptions,
+    stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<report::FamilyResult>> {
     let model_hash = store::hash_file(&opts.model)?;
@@ -161,7 +200,8 @@ pub fn evaluate(
             oracle_cost: engine.oracle_cost(),
         };
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
-        let (records, picture) = run_suite(&engine, &seeds, &mut store, opts.threads, progress)?;
+        let (records, picture) =
+            run_suite(&engine, &seeds, &mut store, opts.threads, stop, progress)?;
         let result = report::aggregate(&sc.name, &engine.sweep, &records);
         write_family(&dir, &result, picture.as_ref())?;
         results.push(result);

@@ -107,9 +107,13 @@ impl Choice {
 pub fn episode_with_picture(
     engine: &Engine,
     seed: u64,
+    stop: &dyn Fn() -> bool,
 ) -> Result<(EpisodeRecord, Option<Picture>), EngineError> {
     let mut choice = Choice::default();
     let record = engine.run(seed, &mut |i| {
+        if stop() {
+            return ControlFlow::Break(());
+        }
         choice.see(i);
         ControlFlow::Continue(())
     })?;
