@@ -18,6 +18,8 @@ pub enum BenchError {
     NoSample { scenario: String, seed: u64 },
     #[error("onnxruntime bench: {0}")]
     Ort(String),
+    #[error("interrupted; no figure kept")]
+    Interrupted,
 }
 
 pub struct BenchOptions {
@@ -27,6 +29,8 @@ pub struct BenchOptions {
     pub python: Option<PathBuf>,
     /// Also time every node of tract's plan (one more pass of `runs`).
     pub profile: bool,
+    /// Polled between runs; once it holds the bench ends with [`BenchError::Interrupted`].
+    pub stop: fn() -> bool,
 }
 
 /// Median milliseconds of each engine, and tract's nodes when profiled.
@@ -75,21 +79,26 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
     for _ in 0..10 {
         forecaster.predict(&input)?;
     }
-    let logits_ms = median_ms(runs, &mut || {
+    let median_ms =
+        |f: &mut dyn FnMut() -> Result<(), ForecasterError>| median_ms(runs, opts.stop, f);
+    let logits_ms = median_ms(&mut || {
         std::hint::black_box(forecaster.logits(&input)?);
         Ok(())
     })?;
     let logits = forecaster.logits(&input)?;
-    let softmax_ms = median_ms(runs, &mut || {
+    let softmax_ms = median_ms(&mut || {
         let mut v = logits.clone();
         softmax_classes(&mut v, grid.cells());
         std::hint::black_box(v);
         Ok(())
     })?;
-    let predict_ms = median_ms(runs, &mut || {
+    let predict_ms = median_ms(&mut || {
         std::hint::black_box(forecaster.predict(&input)?);
         Ok(())
     })?;
+    if (opts.stop)() {
+        return Err(BenchError::Interrupted);
+    }
     let (ort_ms, ort_no_nchwc_ms) = match &opts.python {
         Some(python) => {
             let (a, b) = onnxruntime_ms(python, &opts.model, &input, runs)?;
@@ -116,10 +125,14 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
 
 fn median_ms(
     runs: usize,
+    stop: fn() -> bool,
     f: &mut dyn FnMut() -> Result<(), ForecasterError>,
-) -> Result<f64, ForecasterError> {
+) -> Result<f64, BenchError> {
     let mut times = Vec::with_capacity(runs);
     for _ in 0..runs {
+        if stop() {
+            return Err(BenchError::Interrupted);
+        }
         let t = Instant::now();
         f()?;
         times.push(t.elapsed().as_secs_f64() * 1e3);

@@ -123,6 +123,7 @@ fn run(cli: Cli) -> Result<()> {
                 runs: a.runs,
                 python: a.python,
                 profile: a.profile,
+                stop: mate_cli::interrupt::requested,
             };
             let report = mate_agent::bench::run(&sc, &opts)?;
             print!("{}", mate_agent::bench::table(&report));

@@ -73,6 +73,10 @@ pub struct ConfigSummary {
     /// Eligible instances without a scored plan (dead agent or missed deadline).
     pub lost_instances: u64,
     pub missed_deadlines: u64,
+    /// Plans whose exchange ran to the query deadline (a peer that never answered or
+    /// declined): what Zenoh would otherwise log as a "Timeout" warning per query.
+    #[serde(default)]
+    pub timed_out_queries: u64,
     /// Agent slots that died during the run.
     pub lost_agents: Vec<u32>,
     /// Malformed payloads counted (and dropped) by the sim-server and the agents.
@@ -124,6 +128,7 @@ impl ConfigSummary {
             wire_tx_bytes_per_reply: per(tx),
             lost_instances: serve.lost_instances,
             missed_deadlines: serve.missed_deadlines,
+            timed_out_queries: serve.timed_out_queries,
             lost_agents: serve.lost_agents.clone(),
             malformed: serve.malformed + agents.iter().map(|a| a.malformed).sum::<u64>(),
             latency_p50_ms: quantile_ms(&serve.latencies_us, 0.5),

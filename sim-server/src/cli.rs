@@ -299,6 +299,9 @@ fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
             .unwrap_or_else(|| sc.communication.n_com.iter().copied().max().unwrap_or(1));
         let (mut first, mut all) = (Criticality::default(), Criticality::default());
         for s in 0..seeds as u64 {
+            if mate_cli::interrupt::requested() {
+                bail!("interrupted; the rows above are the scenarios that finished");
+            }
             let gt = GroundTruth::generate(&sc, seed0 + s)
                 .with_context(|| path.display().to_string())?;
             let ego = gt.communicating(1);
