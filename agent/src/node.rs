@@ -8,7 +8,7 @@
 //! tells Zenoh this queryable is done. The ego's reply stream therefore ends when every live
 //! peer answered or declined, or at the query deadline.
 
-use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError};
+use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
 use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, Observation, Query, ReplyMsg};
@@ -50,6 +50,9 @@ pub struct NodeConfig {
 pub struct NodeReport {
     pub id: u32,
     pub counters: VehicleCounters,
+    /// Seconds per stage of the vehicle's pipeline (forecast, maps, answering, fusion).
+    #[serde(default)]
+    pub times: VehicleTimes,
     /// Payloads that failed to decode or validate, on any key.
     pub malformed: u64,
     pub queries_timed_out: u64,
@@ -190,6 +193,7 @@ pub async fn run(
     } = node;
     drop(pending);
     report.counters = vehicle.counters;
+    report.times = vehicle.times;
     report.wire = wire_stats(&session, "client").await.unwrap_or_else(|e| {
         warn!(agent = id, "{e}");
         WireStats::default()

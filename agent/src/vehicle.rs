@@ -15,6 +15,7 @@ use mate_wire::history::{History, input_channels};
 use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// Anything that turns the input tensor into the forecast P (the ONNX forecaster, or a stub
 /// in tests).
@@ -81,6 +82,37 @@ pub struct VehicleCounters {
     pub replies_rejected: u64,
 }
 
+/// Wall time of each stage of a vehicle's own pipeline, seconds, summed over its frames: where
+/// an agent's CPU goes (the evaluation's timing table, an agent's report).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VehicleTimes {
+    /// History re-projection and the input tensor.
+    pub input: f64,
+    /// The forecaster (tract and the per-cell softmax).
+    pub forecast: f64,
+    /// B, SDF, cost and entropy maps.
+    pub maps: f64,
+    /// Sampling replies for peers.
+    pub answer: f64,
+    /// Sampling the ego's own map and fusing.
+    pub fuse: f64,
+}
+
+impl VehicleTimes {
+    pub fn add(&mut self, o: &VehicleTimes) {
+        self.input += o.input;
+        self.forecast += o.forecast;
+        self.maps += o.maps;
+        self.answer += o.answer;
+        self.fuse += o.fuse;
+    }
+}
+
+/// Seconds since `started`.
+fn since(started: Instant) -> f64 {
+    started.elapsed().as_secs_f64()
+}
+
 struct Current {
     at: FrameId,
     pose: Pose2,
@@ -105,6 +137,7 @@ pub struct Vehicle {
     /// The forecast the maps of the current frame were built from.
     forecast: Option<Forecast>,
     pub counters: VehicleCounters,
+    pub times: VehicleTimes,
 }
 
 /// A vehicle's state for the current frame, for callers that run the exchange arithmetic
@@ -146,6 +179,7 @@ impl Vehicle {
             own_reply: Reply::new(0, 0),
             forecast: None,
             counters: VehicleCounters::default(),
+            times: VehicleTimes::default(),
         })
     }
 
@@ -209,6 +243,7 @@ impl Vehicle {
                 current: None,
             });
         };
+        let started = Instant::now();
         let prev = history.current_pose();
         history.push(pose, &obs.hits);
         let speed = prev.map_or(0.0, |p| {
@@ -220,11 +255,16 @@ impl Vehicle {
             maps_ready: false,
         });
         if !obs.forecast {
+            self.times.input += since(started);
             return Ok(None);
         }
         history.write_input(&mut self.input);
+        self.times.input += since(started);
+        let started = Instant::now();
         let forecast = self.model.predict(&self.input)?;
         self.counters.forecasts += 1;
+        self.times.forecast += since(started);
+        let started = Instant::now();
         self.served.update(&forecast, &mut self.edt);
         if self.cfg.planner.exclusion.own_occupancy() != Occupancy::EgoAndAllo {
             self.own.update(&forecast, &mut self.edt);
@@ -234,6 +274,7 @@ impl Vehicle {
         if let Some(c) = self.current.as_mut() {
             c.maps_ready = true;
         }
+        self.times.maps += since(started);
         self.forecast = Some(forecast);
         Ok(obs.plan.then(|| Query {
             ego: self.id,
@@ -267,6 +308,7 @@ impl Vehicle {
         let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
             return Answer::UnknownDictionary;
         };
+        let started = Instant::now();
         let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
         self.responder.reply(
             dict,
@@ -277,6 +319,7 @@ impl Vehicle {
             &mut reply,
         );
         self.counters.answered += 1;
+        self.times.answer += since(started);
         let (cost, entropy) = reply.into_parts();
         Answer::Reply(ReplyMsg {
             peer: self.id,
@@ -313,6 +356,7 @@ impl Vehicle {
             .map(|r| message::encode(r).len() as u64)
             .sum::<u64>();
         let payload_bytes = message::encode(query).len() as u64 + reply_bytes;
+        let started = Instant::now();
         sample_reply(dict, &ego, &ego, &self.own, &mut self.own_reply);
         let mut contributions = Vec::with_capacity(replies.len() + 1);
         contributions.push(self.own_reply.clone());
@@ -333,6 +377,7 @@ impl Vehicle {
             &contributions,
         )?;
         self.counters.plans += 1;
+        self.times.fuse += since(started);
         Ok(PlanMsg {
             agent: self.id,
             at: query.at,

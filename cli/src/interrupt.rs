@@ -86,8 +86,3 @@ pub async fn wait() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
-
-/// For tests and for a parent that stops its own work: behave as if SIGTERM had arrived.
-pub fn request() {
-    let _ = RECEIVED.compare_exchange(0, 15, Ordering::AcqRel, Ordering::Acquire);
-}

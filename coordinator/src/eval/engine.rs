@@ -18,7 +18,7 @@
 //! n_com; a test checks that this engine gives the same.
 
 use mate_agent::quality::Confusion;
-use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
+use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig, VehicleTimes};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
@@ -168,8 +168,12 @@ impl<T> PerExclusion<T> {
 /// Wall time per stage, summed over an episode.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageSeconds {
-    /// History, forecaster and maps of every communicating vehicle.
+    /// Sensing, history, forecaster and maps of every communicating vehicle.
     pub forecast: f64,
+    /// The vehicles' own share of `forecast`: input, forecaster and maps (the rest is the
+    /// simulator's sensing).
+    #[serde(default)]
+    pub vehicles: VehicleTimes,
     /// Replies of every peer to every ego and the fusion of every (n_com, planner).
     pub exchange: f64,
     /// Collision checks and reference planners (oracles), once per instance.
@@ -183,6 +187,7 @@ pub struct StageSeconds {
 impl StageSeconds {
     pub fn add(&mut self, o: &StageSeconds) {
         self.forecast += o.forecast;
+        self.vehicles.add(&o.vehicles);
         self.exchange += o.exchange;
         self.scoring += o.scoring;
         self.perfect_maps += o.perfect_maps;
@@ -599,7 +604,7 @@ impl Engine {
         let seconds = &mut record.seconds;
         let mut responder = Responder::new();
         let mut edt = DistanceTransform::new();
-        for k in 0..episode.gt.frames() {
+        'frames: for k in 0..episode.gt.frames() {
             let started = Instant::now();
             let queries = episode.observe(k, &mut seconds.agent_frames)?;
             seconds.forecast += since(started);
@@ -655,9 +660,12 @@ impl Engine {
                 });
                 record.instances.push(row);
                 if flow.is_break() {
-                    return Ok(record);
+                    break 'frames;
                 }
             }
+        }
+        for v in &episode.vehicles {
+            record.seconds.vehicles.add(&v.times);
         }
         Ok(record)
     }

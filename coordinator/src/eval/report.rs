@@ -503,12 +503,18 @@ impl FamilyResult {
         let s = &self.seconds;
         let per = |x: f64, n: u64| format!("{:.2}", 1e3 * x / n.max(1) as f64);
         let mut t = Table::new(&["stage", "total s", "count", "ms each"]);
+        let v = &s.vehicles;
+        let sensing = s.forecast - v.input - v.forecast - v.maps;
         for (name, secs, n) in [
             (
-                "forecast + maps (per agent-frame)",
+                "sensing + forecast + maps (per agent-frame)",
                 s.forecast,
                 s.agent_frames,
             ),
+            ("… sensing: lidar, raster", sensing, s.agent_frames),
+            ("… history and input tensor", v.input, s.agent_frames),
+            ("… forecaster: tract + softmax", v.forecast, s.agent_frames),
+            ("… maps: B, SDF, cost, entropy", v.maps, s.agent_frames),
             (
                 "exchange + fusion, all planners (per instance)",
                 s.exchange,
