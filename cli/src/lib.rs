@@ -104,6 +104,16 @@ pub struct NetArgs {
     pub cfg: Vec<String>,
 }
 
+impl From<&NetSettings> for NetArgs {
+    fn from(s: &NetSettings) -> Self {
+        Self {
+            connect: s.connect.clone(),
+            listen: s.listen.clone(),
+            cfg: s.cfg.clone(),
+        }
+    }
+}
+
 impl NetArgs {
     pub fn settings(&self) -> NetSettings {
         NetSettings {

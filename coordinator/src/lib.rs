@@ -4,10 +4,12 @@
 //! what they measured into the paper-style table and `summary.json`.
 //!
 //! # Layout
+//! - [`run`]: `coordinator run`, the sweep distributed or in-process, into `summary.json`.
 //! - [`summary`]: per-n_com figures (`summary.json` schema) and the printed table.
-//! - [`launch`]: the distributed run: embedded router, child processes, cleanup, reports.
+//! - [`launch`]: one n_com distributed: child processes, start-up, stopping, cleanup, reports.
 //! - [`reference`]: the in-process reference run (same `Vehicle` and `Scorer` code, no
 //!   processes, no Zenoh); same seed and no missed deadline ⇒ identical rankings and figures.
+//! - [`eval`]: `coordinator eval` and `coordinator explain`.
 //! - [`bench`]: `coordinator bench-exchange`, query → fused ranking latency and bytes per reply
 //!   over real Zenoh sessions.
 
@@ -15,6 +17,7 @@ pub mod bench;
 pub mod eval;
 pub mod launch;
 pub mod reference;
+pub mod run;
 pub mod summary;
 
 pub use summary::{ConfigSummary, Summary};

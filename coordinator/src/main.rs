@@ -2,7 +2,6 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
 use mate_cli::interrupt;
 use mate_cli::{
@@ -10,13 +9,11 @@ use mate_cli::{
     parse_safe_distance,
 };
 use mate_coordinator::bench::{self, BenchConfig};
-use mate_coordinator::launch::{self, LaunchConfig};
-use mate_coordinator::summary::{self, ConfigSummary, PlannerSettings, Summary};
-use mate_coordinator::{eval, reference};
-use mate_net::{NetSettings, free_loopback_endpoint};
+use mate_coordinator::eval;
+use mate_coordinator::run::{self, RunOptions};
+use mate_coordinator::summary;
 use mate_scenario::Scenario;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Parser)]
@@ -273,78 +270,54 @@ async fn bench_cmd(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// `coordinator run`'s choices, resolved against the scenario file.
-struct RunPlan {
-    sc: Scenario,
-    seed: u64,
-    episodes: usize,
-    sweep: Vec<usize>,
-    out: PathBuf,
-    vcfg: VehicleConfig,
-}
-
-impl RunPlan {
-    fn new(a: &RunArgs) -> Result<Self> {
-        let sc = Scenario::load(&a.scenario.scenario)?;
-        let sweep = if a.n_com.is_empty() {
-            sc.communication.n_com.clone()
-        } else {
-            a.n_com.clone()
-        };
-        if sweep.is_empty() || sweep.contains(&0) {
-            bail!("--n-com: every value must be at least 1");
-        }
-        let eligible = sc.eligible_count();
-        if let Some(&n) = sweep.iter().find(|&&n| n > eligible) {
-            bail!(
-                "--n-com {n}: {} has {eligible} vehicles that may communicate, so at most {eligible}",
-                a.scenario.scenario.display()
-            );
-        }
-        let out = a
-            .out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name));
-        Ok(Self {
-            seed: a.episodes.seed.unwrap_or(sc.seed),
-            episodes: a.episodes.episodes.unwrap_or(1),
-            vcfg: VehicleConfig::from_scenario(&sc, a.planner.config()),
-            sc,
-            sweep,
-            out,
-        })
+/// `coordinator run`'s arguments, checked and resolved against the scenario file.
+fn run_options(a: RunArgs) -> Result<RunOptions> {
+    let sc = Scenario::load(&a.scenario.scenario)?;
+    let sweep = if a.n_com.is_empty() {
+        sc.communication.n_com.clone()
+    } else {
+        a.n_com.clone()
+    };
+    if sweep.is_empty() || sweep.contains(&0) {
+        bail!("--n-com: every value must be at least 1");
     }
+    let eligible = sc.eligible_count();
+    if let Some(&n) = sweep.iter().find(|&&n| n > eligible) {
+        bail!(
+            "--n-com {n}: {} has {eligible} vehicles that may communicate, so at most {eligible}",
+            a.scenario.scenario.display()
+        );
+    }
+    let bin_dir = match a.bin_dir {
+        Some(d) => d,
+        None => std::env::current_exe()?
+            .parent()
+            .map(Path::to_path_buf)
+            .context("locating the coordinator's directory")?,
+    };
+    Ok(RunOptions {
+        scenario_file: a.scenario.scenario,
+        seed: a.episodes.seed.unwrap_or(sc.seed),
+        episodes: a.episodes.episodes.unwrap_or(1),
+        sweep,
+        out: a
+            .out
+            .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name)),
+        model: a.model.model,
+        vehicle: VehicleConfig::from_scenario(&sc, a.planner.config()),
+        scenario: sc,
+        in_process: a.in_process,
+        net: a.net.settings(),
+        agent_args: a.planner.to_args(),
+        bin_dir,
+        frame_deadline_ms: a.frame_deadline_ms,
+        query_deadline_ms: a.query_deadline_ms,
+    })
 }
 
 async fn run_cmd(a: RunArgs) -> Result<()> {
-    let p = RunPlan::new(&a)?;
-    // Load the model once here, so that a missing or unusable file fails now, with the
-    // agent's own message, and not in every child while the sim-server waits for them.
-    let t = &p.sc.timing;
-    let model =
-        Forecaster::load(&a.model.model, p.vcfg.grid, t.t_past, t.t_future).context("--model")?;
-    std::fs::create_dir_all(&p.out).with_context(|| format!("creating {}", p.out.display()))?;
-    let configs = if a.in_process {
-        run_in_process(&p, Arc::new(model))?
-    } else {
-        drop(model);
-        run_distributed(&a, &p).await?
-    };
-    let summary = Summary {
-        scenario: p.sc.name.clone(),
-        seed: p.seed,
-        episodes: p.episodes,
-        mode: if a.in_process {
-            "in-process"
-        } else {
-            "distributed"
-        }
-        .into(),
-        planner: PlannerSettings::new(&a.model.model, &p.vcfg),
-        configs,
-        interrupted: interrupt::requested(),
-    };
-    write_json(&p.out.join("summary.json"), &summary)?;
+    let opts = run_options(a)?;
+    let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
     print!("{}", summary::table(&summary));
     if summary.interrupted {
         let last = summary.configs.last().map_or(0, |c| c.instances);
@@ -354,102 +327,8 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
             summary.configs.len()
         );
     }
-    eprintln!("wrote {}", p.out.join("summary.json").display());
+    eprintln!("wrote {}", opts.out.join("summary.json").display());
     Ok(())
-}
-
-fn run_in_process(p: &RunPlan, model: Arc<Forecaster>) -> Result<Vec<ConfigSummary>> {
-    let mut configs = Vec::new();
-    for &n in &p.sweep {
-        let started = Instant::now();
-        let run = reference::Run {
-            scenario: &p.sc,
-            episodes: p.episodes,
-            seed: p.seed,
-            n_com: n,
-        };
-        let stop = interrupt::requested;
-        let report = reference::run_until(&run, &p.vcfg, model.clone(), &stop, &mut |l| {
-            eprintln!("{l}")
-        })?;
-        write_json(&p.out.join(format!("serve-n{n}.json")), &report)?;
-        configs.push(ConfigSummary::from_reports(
-            &report,
-            &[],
-            started.elapsed().as_secs_f64(),
-        ));
-        if report.interrupted {
-            break;
-        }
-    }
-    Ok(configs)
-}
-
-async fn run_distributed(a: &RunArgs, p: &RunPlan) -> Result<Vec<ConfigSummary>> {
-    // The router lives as long as this binding.
-    let (net, _router) = if a.net.connect.is_empty() {
-        let endpoint = free_loopback_endpoint()?;
-        let cfg = NetSettings {
-            listen: vec![endpoint.clone()],
-            ..NetSettings::default()
-        }
-        .router_config()?;
-        let router = zenoh::open(cfg)
-            .await
-            .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
-        let net = NetArgs {
-            connect: vec![endpoint],
-            ..a.net.clone()
-        };
-        (net, Some(router))
-    } else {
-        (a.net.clone(), None)
-    };
-    eprintln!("router: {}", net.connect.join(", "));
-    let bin_dir = match &a.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe()?
-            .parent()
-            .map(Path::to_path_buf)
-            .context("locating the coordinator's directory")?,
-    };
-    let mut configs = Vec::new();
-    for &n in &p.sweep {
-        if interrupt::requested() {
-            break;
-        }
-        let cfg = LaunchConfig {
-            scenario: a.scenario.scenario.clone(),
-            run: format!("r{}n{n}", std::process::id()),
-            n_com: n,
-            episodes: p.episodes,
-            seed: p.seed,
-            net_args: net.to_args(),
-            model: a.model.model.clone(),
-            bin_dir: bin_dir.clone(),
-            out_dir: p.out.clone(),
-            frame_deadline_ms: a.frame_deadline_ms,
-            query_deadline_ms: a.query_deadline_ms,
-            agent_args: a.planner.to_args(),
-        };
-        let stop = interrupt::requested;
-        let outcome = launch::run(&cfg, &stop, &mut |l| eprintln!("{l}")).await?;
-        let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
-        if outcome.serve.interrupted {
-            // Agents stopped by the same signal are not lost.
-            configs.push(c);
-            break;
-        }
-        for (slot, how) in &outcome.dead {
-            eprintln!("n_com {n}: agent {slot} lost ({how})");
-            if !c.lost_agents.contains(slot) {
-                c.lost_agents.push(*slot);
-            }
-        }
-        c.lost_agents.sort_unstable();
-        configs.push(c);
-    }
-    Ok(configs)
 }
 
 /// `--oracle-safe-distance` and `--oracle-footprint-offset` over ORACLE_COST.
@@ -505,11 +384,6 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
-}
-
-fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(value)?)
-        .with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]

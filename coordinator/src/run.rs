@@ -1,0 +1,175 @@
+//! `coordinator run`: one scenario's n_com sweep, distributed (a router, the sim-server and one
+//! agent process per communicating vehicle, [`crate::launch`]) or in this process
+//! ([`crate::reference`]), summarised into `DIR/summary.json`.
+
+use crate::launch::{self, LaunchConfig};
+use crate::reference;
+use crate::summary::{ConfigSummary, PlannerSettings, Summary};
+use anyhow::{Context, Result};
+use mate_agent::Forecaster;
+use mate_agent::vehicle::VehicleConfig;
+use mate_net::{NetSettings, free_loopback_endpoint};
+use mate_scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// What to run, resolved against the scenario file.
+pub struct RunOptions {
+    pub scenario_file: PathBuf,
+    pub scenario: Scenario,
+    /// Episode e uses seed `seed + e`.
+    pub seed: u64,
+    pub episodes: usize,
+    /// n_com values, each at most the scenario's vehicles that may communicate.
+    pub sweep: Vec<usize>,
+    /// `summary.json` and one `serve-n<N>.json` per n_com.
+    pub out: PathBuf,
+    pub model: PathBuf,
+    pub vehicle: VehicleConfig,
+    pub in_process: bool,
+    /// Every child's Zenoh session; without `connect` a router is embedded on a free loopback
+    /// port.
+    pub net: NetSettings,
+    /// The planner's arguments, passed to every agent.
+    pub agent_args: Vec<String>,
+    /// Where the `sim-server` and `agent` executables are.
+    pub bin_dir: PathBuf,
+    pub frame_deadline_ms: u64,
+    pub query_deadline_ms: u64,
+}
+
+/// Runs the sweep and writes `summary.json`. `stop` is polled: once it holds, the n_com in
+/// flight ends early, keeping what it scored, and the summary says `interrupted`.
+pub async fn run(
+    opts: &RunOptions,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Summary> {
+    // Load the model once here, so that a missing or unusable file fails now, with the
+    // agent's own message, and not in every child while the sim-server waits for them.
+    let t = &opts.scenario.timing;
+    let model = Forecaster::load(&opts.model, opts.vehicle.grid, t.t_past, t.t_future)
+        .context("--model")?;
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let configs = if opts.in_process {
+        in_process(opts, Arc::new(model), stop, progress)?
+    } else {
+        drop(model);
+        distributed(opts, stop, progress).await?
+    };
+    let summary = Summary {
+        scenario: opts.scenario.name.clone(),
+        seed: opts.seed,
+        episodes: opts.episodes,
+        mode: if opts.in_process {
+            "in-process"
+        } else {
+            "distributed"
+        }
+        .into(),
+        planner: PlannerSettings::new(&opts.model, &opts.vehicle),
+        configs,
+        interrupted: stop(),
+    };
+    write_json(&out.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+fn in_process(
+    opts: &RunOptions,
+    model: Arc<Forecaster>,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<ConfigSummary>> {
+    let mut configs = Vec::new();
+    for &n in &opts.sweep {
+        let started = Instant::now();
+        let run = reference::Run {
+            scenario: &opts.scenario,
+            episodes: opts.episodes,
+            seed: opts.seed,
+            n_com: n,
+        };
+        let report = reference::run_until(&run, &opts.vehicle, model.clone(), stop, progress)?;
+        write_json(&opts.out.join(format!("serve-n{n}.json")), &report)?;
+        configs.push(ConfigSummary::from_reports(
+            &report,
+            &[],
+            started.elapsed().as_secs_f64(),
+        ));
+        if report.interrupted {
+            break;
+        }
+    }
+    Ok(configs)
+}
+
+async fn distributed(
+    opts: &RunOptions,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<ConfigSummary>> {
+    // The router lives as long as this binding.
+    let (net, _router) = if opts.net.connect.is_empty() {
+        let endpoint = free_loopback_endpoint()?;
+        let cfg = NetSettings {
+            listen: vec![endpoint.clone()],
+            ..NetSettings::default()
+        }
+        .router_config()?;
+        let router = zenoh::open(cfg)
+            .await
+            .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
+        let net = NetSettings {
+            connect: vec![endpoint],
+            ..opts.net.clone()
+        };
+        (net, Some(router))
+    } else {
+        (opts.net.clone(), None)
+    };
+    progress(&format!("router: {}", net.connect.join(", ")));
+    let mut configs = Vec::new();
+    for &n in &opts.sweep {
+        if stop() {
+            break;
+        }
+        let cfg = LaunchConfig {
+            scenario: opts.scenario_file.clone(),
+            run: format!("r{}n{n}", std::process::id()),
+            n_com: n,
+            episodes: opts.episodes,
+            seed: opts.seed,
+            net_args: mate_cli::NetArgs::from(&net).to_args(),
+            model: opts.model.clone(),
+            bin_dir: opts.bin_dir.clone(),
+            out_dir: opts.out.clone(),
+            frame_deadline_ms: opts.frame_deadline_ms,
+            query_deadline_ms: opts.query_deadline_ms,
+            agent_args: opts.agent_args.clone(),
+        };
+        let outcome = launch::run(&cfg, stop, progress).await?;
+        let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
+        if outcome.serve.interrupted {
+            // Agents stopped by the same signal are not lost.
+            configs.push(c);
+            break;
+        }
+        for (slot, how) in &outcome.dead {
+            progress(&format!("n_com {n}: agent {slot} lost ({how})"));
+            if !c.lost_agents.contains(slot) {
+                c.lost_agents.push(*slot);
+            }
+        }
+        c.lost_agents.sort_unstable();
+        configs.push(c);
+    }
+    Ok(configs)
+}
+
+fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
