@@ -5,7 +5,8 @@
 //! ego's caution, this shows it. The decisions are read off the very stages that score the
 //! instance in `coordinator eval` ([`decisions`]).
 
-use super::engine::{Engine, EngineError, Instance, Planner};
+use super::engine::{Engine, EngineError, Instance};
+use super::planner::Planner;
 use anyhow::{Context, Result, bail};
 use mate_planner::entropy::MAX_ENTROPY;
 use mate_planner::{Plan, PlannerConfig, Reply};

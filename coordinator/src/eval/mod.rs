@@ -1,17 +1,22 @@
-//! `coordinator eval`: every family's suite over its n_com sweep, every planner on the same
-//! instances ([`engine`]), resumable ([`store`]), tabulated ([`report`]) and drawn ([`plot`],
+//! `coordinator eval`: every family's suite over its n_com sweep, every planner ([`planner`])
+//! on the same instances ([`engine`]), one [`record`] per episode, resumable ([`store`]),
+//! tabulated ([`report`]) and drawn ([`plot`],
 //! one instance of each family chosen by [`picture`]). `coordinator explain` ([`explain`])
 //! reads one instance's decisions off the same engine.
 
 pub mod engine;
 pub mod explain;
 pub mod picture;
+pub mod planner;
 pub mod plot;
+pub mod record;
 pub mod report;
 pub mod store;
 
-pub use engine::{Engine, EpisodeRecord, Planner};
+pub use engine::Engine;
 pub use picture::Picture;
+pub use planner::Planner;
+pub use record::EpisodeRecord;
 
 use anyhow::{Context, Result};
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -2,7 +2,9 @@
 //! from what the engine's stages produced: the first instance at the largest n_com where the
 //! exchange avoided the collision the ego's own map chose, else the first with a reply.
 
-use super::engine::{Engine, EngineError, EpisodeRecord, Fused, Instance, Planner};
+use super::engine::{Engine, EngineError, Fused, Instance};
+use super::planner::Planner;
+use super::record::EpisodeRecord;
 use mate_wire::Class;
 use mate_wire::defaults::T_FUTURE;
 use serde::{Deserialize, Serialize};

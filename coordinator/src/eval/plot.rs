@@ -9,8 +9,8 @@
 //! Text is drawn with DejaVu Sans, embedded in the binary (`assets/`), so no system font
 //! configuration is needed.
 
-use super::engine::Planner;
 use super::picture::Picture;
+use super::planner::Planner;
 use super::report::{FamilyResult, Row};
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
@@ -672,7 +672,8 @@ fn colour_bar<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::{PerPlanner, RankCurve, StageSeconds};
+    use crate::eval::planner::PerPlanner;
+    use crate::eval::record::{RankCurve, StageSeconds};
     use crate::eval::report::Payload;
     use mate_agent::quality::Confusion;
     use mate_wire::BevGrid;

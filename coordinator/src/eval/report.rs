@@ -8,9 +8,8 @@
 //!   effect being measured. The instances where only one of the two collides, and the exact
 //!   McNemar p of their split, say whether the paired Δ is more than chance.
 
-use super::engine::{
-    EpisodeRecord, InstanceRow, PerPlanner, Planned, Planner, RankCurve, StageSeconds,
-};
+use super::planner::{PerPlanner, Planner};
+use super::record::{EpisodeRecord, InstanceRow, Planned, RankCurve, StageSeconds};
 use mate_agent::quality::{Confusion, QualityReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -618,7 +617,7 @@ impl Table {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::Outcome;
+    use crate::eval::record::Outcome;
 
     fn outcome(partner: Option<&str>) -> Outcome {
         Outcome {

@@ -5,7 +5,8 @@
 //! scenario file, sweep or planner settings, or a line layout of another build ([`FORMAT`]), is
 //! an error rather than a silent mix of two configurations.
 
-use super::engine::{EpisodeRecord, Planner};
+use super::planner::Planner;
+use super::record::EpisodeRecord;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -165,7 +166,7 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::{RankCurve, StageSeconds};
+    use crate::eval::record::{RankCurve, StageSeconds};
     use mate_agent::quality::Confusion;
 
     fn record(seed: u64) -> EpisodeRecord {
