@@ -177,6 +177,33 @@ pub fn export(
     let n = xw.finish().map_err(io(&x_path))?;
     yw.finish().map_err(io(&y_path))?;
 
+    let meta = meta(scenarios, opts, n, &samples, &per_scenario, interrupted);
+    let meta_path = out.join("meta.json");
+    let text = serde_json::to_string_pretty(&meta).unwrap_or_default();
+    std::fs::write(&meta_path, text).map_err(io(&meta_path))?;
+    Ok(ExportSummary {
+        samples: n,
+        per_scenario: per_scenario
+            .into_iter()
+            .map(|(name, count, _)| (name, count))
+            .collect(),
+        interrupted,
+    })
+}
+
+/// `meta.json`: the tensors' layout and every sample's provenance. `per_scenario` is (name,
+/// samples, episodes) of every scenario reached.
+fn meta(
+    scenarios: &[(String, Scenario)],
+    opts: &ExportOptions,
+    n: usize,
+    samples: &[SampleInfo],
+    per_scenario: &[(String, usize, usize)],
+    interrupted: bool,
+) -> serde_json::Value {
+    let first = &scenarios[0].1;
+    let grid = first.sensors.raster.grid();
+    let (s, t_past, t_future) = (grid.size, first.timing.t_past, first.timing.t_future);
     let mut meta = json!({
         "format": "mate-sim export 1",
         "x": {
@@ -205,7 +232,7 @@ pub fn export(
         "stride": opts.stride.max(1),
         "max_per_episode": opts.max_per_episode,
         "include_arrived": opts.include_arrived,
-        "scenarios": scenarios.iter().zip(&per_scenario).map(|((file, sc), (_, count, episodes))| json!({
+        "scenarios": scenarios.iter().zip(per_scenario).map(|((file, sc), (_, count, episodes))| json!({
             "name": sc.name,
             "file": file,
             "samples": count,
@@ -222,17 +249,7 @@ pub fn export(
     if interrupted {
         meta["interrupted"] = json!(true);
     }
-    let meta_path = out.join("meta.json");
-    let text = serde_json::to_string_pretty(&meta).unwrap_or_default();
-    std::fs::write(&meta_path, text).map_err(io(&meta_path))?;
-    Ok(ExportSummary {
-        samples: n,
-        per_scenario: per_scenario
-            .into_iter()
-            .map(|(name, count, _)| (name, count))
-            .collect(),
-        interrupted,
-    })
+    meta
 }
 
 /// One sample: the forecaster's input for vehicle `agent` at perception frame `frame`, and the
