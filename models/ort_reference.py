@@ -7,8 +7,11 @@ requirements-ort.txt).
            the same inputs through tract and compares. Inputs are a realistic sample
            (--inputs X.npy from `sim-server export`) or, without it, seeded random 0/1 grids.
   bench:   python models/ort_reference.py bench --model models/forecaster.onnx [--runs N] [--input F]
+           [--batch B]
            Prints one JSON line {"median_ms": ..., "median_ms_extended": ..., "runs": N} for one
-           thread: all graph optimisations (the default), and all but the NCHWc layout transform.
+           thread and one run of B samples: all graph optimisations (the default), and all but
+           the NCHWc layout transform. A model exported for another batch size is given a free
+           batch axis first (needs the onnx package).
 """
 
 import argparse
@@ -18,6 +21,21 @@ import time
 
 import numpy as np
 import onnxruntime as ort
+
+
+def with_batch(model, batch):
+    """The model's path, or its bytes with a free batch axis when it was exported for another
+    batch size (onnxruntime, unlike tract, keeps the file's input shape)."""
+    import onnx
+
+    m = onnx.load(model)
+    dims = [v.type.tensor_type.shape.dim[0] for v in list(m.graph.input) + list(m.graph.output)]
+    if all(d.dim_value in (0, batch) for d in dims):
+        return model
+    for d in dims:
+        d.dim_param = "batch"
+    del m.graph.value_info[:]
+    return m.SerializeToString()
 
 
 def session(model, level="ORT_ENABLE_ALL"):
@@ -60,15 +78,16 @@ def median_ms(s, x, runs):
 
 def bench(args):
     if args.input:
-        x = np.fromfile(args.input, dtype="<f4").reshape(1, 10, 96, 96)
+        x = np.fromfile(args.input, dtype="<f4").reshape(args.batch, 10, 96, 96)
     else:
         rng = np.random.default_rng(0)
-        x = (rng.random((1, 10, 96, 96)) < 0.05).astype(np.float32)
+        x = (rng.random((args.batch, 10, 96, 96)) < 0.05).astype(np.float32)
+    model = args.model if args.batch == 1 else with_batch(args.model, args.batch)
     # The default level (all) includes the NCHWc layout transform: direct convolution kernels
     # on channel-blocked tensors. "Extended" stops before it and runs im2col + GEMM, as tract does.
     print(json.dumps({
-        "median_ms": median_ms(session(args.model), x, args.runs),
-        "median_ms_extended": median_ms(session(args.model, "ORT_ENABLE_EXTENDED"), x, args.runs),
+        "median_ms": median_ms(session(model), x, args.runs),
+        "median_ms_extended": median_ms(session(model, "ORT_ENABLE_EXTENDED"), x, args.runs),
         "runs": args.runs,
         "onnxruntime": ort.__version__,
     }))
@@ -86,7 +105,8 @@ def main():
     b = sub.add_parser("bench")
     b.add_argument("--model", required=True)
     b.add_argument("--runs", type=int, default=200)
-    b.add_argument("--input", help="raw little-endian f32 [1,10,96,96]; default: seeded random")
+    b.add_argument("--input", help="raw little-endian f32 [B,10,96,96]; default: seeded random")
+    b.add_argument("--batch", type=int, default=1)
     args = p.parse_args()
     parity(args) if args.cmd == "parity" else bench(args)
 

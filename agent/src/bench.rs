@@ -1,5 +1,7 @@
 //! `agent bench-forecast`: the forecaster's single-thread latency in tract and, through
-//! `models/ort_reference.py`, in onnxruntime, on the same input in one run (medians).
+//! `models/ort_reference.py`, in onnxruntime, on the same input in one run (medians); and per
+//! sample at each batch size of `--batches`, the evaluation's question of whether batching the
+//! vehicles of a frame pays.
 
 use crate::forecaster::{Forecaster, ForecasterError, NodeTime, softmax_classes};
 use mate_scenario::Scenario;
@@ -29,6 +31,8 @@ pub struct BenchOptions {
     pub python: Option<PathBuf>,
     /// Also time every node of tract's plan (one more pass of `runs`).
     pub profile: bool,
+    /// Batch sizes to time per sample (empty: none).
+    pub batches: Vec<usize>,
     /// Polled between runs; once it holds the bench ends with [`BenchError::Interrupted`].
     pub stop: fn() -> bool,
 }
@@ -44,31 +48,44 @@ pub struct BenchReport {
     /// onnxruntime without its NCHWc layout transform (im2col + GEMM, like tract).
     pub ort_no_nchwc_ms: Option<f64>,
     pub nodes: Vec<NodeTime>,
+    pub batches: Vec<BatchTime>,
+}
+
+/// Median milliseconds per sample of one batch size (logits only, as for batch 1 above).
+pub struct BatchTime {
+    pub batch: usize,
+    pub tract_ms: f64,
+    pub ort_ms: Option<f64>,
 }
 
 /// The first training sample of `sc`'s own seed: a realistic input.
 pub fn sample_input(sc: &Scenario) -> Result<Vec<f32>, BenchError> {
+    Ok(sample_inputs(sc, 1)?.remove(0))
+}
+
+/// The first `n` training samples of `sc`'s own seed (fewer if the episode has fewer).
+pub fn sample_inputs(sc: &Scenario, n: usize) -> Result<Vec<Vec<f32>>, BenchError> {
     let gt = GroundTruth::generate(sc, sc.seed)?;
-    let mut input = Vec::new();
+    let mut inputs = Vec::new();
     visit_episode(
         &gt,
         &mut Sensors::new(&sc.sensors),
         &ExportOptions::default(),
         sc.seed,
         |s| {
-            if input.is_empty() {
-                input = s.input.to_vec();
+            if inputs.len() < n {
+                inputs.push(s.input.to_vec());
             }
             Ok::<(), BenchError>(())
         },
     )?;
-    if input.is_empty() {
+    if inputs.is_empty() {
         return Err(BenchError::NoSample {
             scenario: sc.name.clone(),
             seed: sc.seed,
         });
     }
-    Ok(input)
+    Ok(inputs)
 }
 
 pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError> {
@@ -101,7 +118,7 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
     }
     let (ort_ms, ort_no_nchwc_ms) = match &opts.python {
         Some(python) => {
-            let (a, b) = onnxruntime_ms(python, &opts.model, &input, runs)?;
+            let (a, b) = onnxruntime_ms(python, &opts.model, &input, 1, runs)?;
             (Some(a), b)
         }
         None => (None, None),
@@ -111,6 +128,7 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
     } else {
         Vec::new()
     };
+    let batches = batch_times(sc, opts, runs)?;
     Ok(BenchReport {
         model: opts.model.clone(),
         runs,
@@ -120,7 +138,55 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
         ort_ms,
         ort_no_nchwc_ms,
         nodes,
+        batches,
     })
+}
+
+/// Per-sample medians at each of `opts.batches`, on that many different samples; each batch
+/// gets `runs / batch` runs (at least 10), so every size sees about as many samples.
+fn batch_times(
+    sc: &Scenario,
+    opts: &BenchOptions,
+    runs: usize,
+) -> Result<Vec<BatchTime>, BenchError> {
+    let largest = opts.batches.iter().copied().max().unwrap_or(0);
+    if largest == 0 {
+        return Ok(Vec::new());
+    }
+    let samples = sample_inputs(sc, largest)?;
+    let grid = sc.sensors.raster.grid();
+    let mut out = Vec::new();
+    for &batch in &opts.batches {
+        let forecaster = Forecaster::load_batched(
+            &opts.model,
+            grid,
+            sc.timing.t_past,
+            sc.timing.t_future,
+            batch,
+        )?;
+        // Cycle through the samples when the episode has fewer than the batch.
+        let input: Vec<f32> = (0..batch)
+            .flat_map(|i| samples[i % samples.len()].iter().copied())
+            .collect();
+        let batch_runs = (runs / batch).max(10);
+        for _ in 0..3 {
+            forecaster.logits(&input)?;
+        }
+        let tract = median_ms(batch_runs, opts.stop, &mut || {
+            std::hint::black_box(forecaster.logits(&input)?);
+            Ok(())
+        })?;
+        let ort = match &opts.python {
+            Some(python) => Some(onnxruntime_ms(python, &opts.model, &input, batch, batch_runs)?.0),
+            None => None,
+        };
+        out.push(BatchTime {
+            batch,
+            tract_ms: tract / batch as f64,
+            ort_ms: ort.map(|ms| ms / batch as f64),
+        });
+    }
+    Ok(out)
 }
 
 fn median_ms(
@@ -141,11 +207,13 @@ fn median_ms(
     Ok(times[times.len() / 2])
 }
 
-/// onnxruntime's median on the very same input, passed as raw little-endian f32.
+/// onnxruntime's median per run on the very same input of `batch` samples, passed as raw
+/// little-endian f32.
 fn onnxruntime_ms(
     python: &Path,
     model: &Path,
     input: &[f32],
+    batch: usize,
     runs: usize,
 ) -> Result<(f64, Option<f64>), BenchError> {
     let ort = |m: String| BenchError::Ort(m);
@@ -160,6 +228,8 @@ fn onnxruntime_ms(
             "bench",
             "--runs",
             &runs.to_string(),
+            "--batch",
+            &batch.to_string(),
         ])
         .arg("--model")
         .arg(model)
@@ -200,8 +270,32 @@ pub fn table(r: &BenchReport) -> String {
         }
         out += &format!("tract / onnxruntime (logits) = {:.2}\n", r.logits_ms / ort);
     }
+    if !r.batches.is_empty() {
+        out += &batch_table(&r.batches);
+    }
     if !r.nodes.is_empty() {
         out += &profile_table(&r.nodes, r.runs);
+    }
+    out
+}
+
+fn batch_table(rows: &[BatchTime]) -> String {
+    let mut out = "\nlogits per sample by batch size, median ms\n".to_string();
+    out += &format!(
+        "{:>6}{:>10}{:>14}{:>18}{:>20}\n",
+        "batch", "tract", "onnxruntime", "tract / ort", "tract / tract at 1"
+    );
+    let first = rows.first().map(|r| r.tract_ms);
+    for r in rows {
+        let ort = r.ort_ms.map_or("-".into(), |v| format!("{v:.2}"));
+        let ratio = r
+            .ort_ms
+            .map_or("-".into(), |v| format!("{:.2}", r.tract_ms / v));
+        let speedup = first.map_or("-".into(), |f| format!("{:.2}", r.tract_ms / f));
+        out += &format!(
+            "{:>6}{:>10.2}{:>14}{:>18}{:>20}\n",
+            r.batch, r.tract_ms, ort, ratio, speedup
+        );
     }
     out
 }

@@ -1,8 +1,8 @@
 //! The occupancy forecaster Φ (paper eq. 1): an ONNX file run with tract.
 //!
-//! The model is loaded and optimised once for the fixed input shape [1, 2·T⁻, S, S]; each frame
-//! runs the plan and applies the softmax over each cell's three classes here, because the graph
-//! ends at the logits (an in-graph softmax over the class axis cost tract ~50 ms:
+//! The model is loaded and optimised once for the fixed input shape [B, 2·T⁻, S, S] (B = 1 in
+//! the runtime; the evaluation batches the vehicles of a frame); each frame runs the plan and
+//! applies the softmax over each cell's three classes here, because the graph ends at the logits (an in-graph softmax over the class axis cost tract ~50 ms:
 //! models/forecaster.py).
 
 use mate_planner::Forecast;
@@ -52,9 +52,22 @@ impl Forecaster {
         t_past: usize,
         t_future: usize,
     ) -> Result<Self, ForecasterError> {
+        Self::load_batched(path, grid, t_past, t_future, 1)
+    }
+
+    /// [`Forecaster::load`] for runs of `batch` samples at once ([`Forecaster::predict_batch`]).
+    /// tract replaces the file's batch size by this one, so the same file serves every batch.
+    pub fn load_batched(
+        path: &Path,
+        grid: BevGrid,
+        t_past: usize,
+        t_future: usize,
+        batch: usize,
+    ) -> Result<Self, ForecasterError> {
         let s = grid.size;
-        let input_shape = [1, input_channels(t_past), s, s];
-        let output_shape = [1, 3 * t_future, s, s];
+        let batch = batch.max(1);
+        let input_shape = [batch, input_channels(t_past), s, s];
+        let output_shape = [batch, 3 * t_future, s, s];
         let bytes = std::fs::read(path).map_err(|error| ForecasterError::Read {
             path: path.to_owned(),
             error,
@@ -96,12 +109,17 @@ impl Forecaster {
         &self.grid
     }
 
-    /// Values the input must hold: 2·T⁻·S·S.
+    /// Values the input must hold: B·2·T⁻·S·S.
     pub fn input_len(&self) -> usize {
         self.input_shape.iter().product()
     }
 
-    /// Runs the raw network: `input` [2·T⁻, S, S] → logits [3·T⁺, S, S].
+    /// B: how many samples one run takes.
+    pub fn batch(&self) -> usize {
+        self.input_shape[0]
+    }
+
+    /// Runs the raw network: `input` [B, 2·T⁻, S, S] → logits [B, 3·T⁺, S, S].
     pub fn logits(&self, input: &[f32]) -> Result<Vec<f32>, ForecasterError> {
         if input.len() != self.input_len() {
             return Err(ForecasterError::InputSize {
@@ -119,11 +137,25 @@ impl Forecaster {
     }
 
     /// One frame: `input` [2·T⁻, S, S] (from `mate_wire::history::History`) → the forecast P,
-    /// probabilities [T⁺][3][S][S].
+    /// probabilities [T⁺][3][S][S]. For a batch of one.
     pub fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
         let mut probs = self.logits(input)?;
         softmax_classes(&mut probs, self.grid.cells());
         Forecast::new(self.grid, probs).map_err(|e| ForecasterError::Run(e.to_string()))
+    }
+
+    /// B frames at once: `inputs` [B, 2·T⁻, S, S] → B forecasts, in order.
+    pub fn predict_batch(&self, inputs: &[f32]) -> Result<Vec<Forecast>, ForecasterError> {
+        let mut probs = self.logits(inputs)?;
+        softmax_classes(&mut probs, self.grid.cells());
+        let per_sample = 3 * self.t_future * self.grid.cells();
+        probs
+            .chunks_exact(per_sample)
+            .map(|p| {
+                Forecast::new(self.grid, p.to_vec())
+                    .map_err(|e| ForecasterError::Run(e.to_string()))
+            })
+            .collect()
     }
 
     pub fn t_future(&self) -> usize {

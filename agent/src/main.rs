@@ -94,6 +94,10 @@ struct BenchForecastArgs {
     /// Also print tract's time per node of the optimised plan (one more pass of `--runs` runs).
     #[arg(long)]
     profile: bool,
+    /// Also time the logits per sample at each of these batch sizes, e.g. `1,4,8,16`
+    /// (onnxruntime's side needs the `onnx` package, models/requirements-ort.txt).
+    #[arg(long, value_delimiter = ',', value_parser = mate_cli::parse_positive)]
+    batches: Vec<usize>,
 }
 
 fn main() {
@@ -123,6 +127,7 @@ fn run(cli: Cli) -> Result<()> {
                 runs: a.runs,
                 python: a.python,
                 profile: a.profile,
+                batches: a.batches,
                 stop: mate_cli::interrupt::requested,
             };
             let report = mate_agent::bench::run(&sc, &opts)?;

@@ -267,7 +267,8 @@ impl Vehicle {
         let started = Instant::now();
         self.served.update(&forecast, &mut self.edt);
         if self.cfg.planner.exclusion.own_occupancy() != Occupancy::EgoAndAllo {
-            self.own.update(&forecast, &mut self.edt);
+            self.own
+                .update_beside(&forecast, &mut self.edt, &self.served);
         } else {
             self.own = self.served.clone();
         }

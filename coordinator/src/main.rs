@@ -92,6 +92,15 @@ struct EvalArgs {
     /// The reference oracles' footprint offset, metres. Default 1.5 (ORACLE_COST).
     #[arg(long, value_parser = parse_non_negative)]
     oracle_footprint_offset: Option<f64>,
+    /// Where the exchange cache lives: DIR/<family>/cache holds every episode's replies and
+    /// collision truth, which no fusion rule, tolerance or link setting changes; a run with
+    /// other such settings (and another --out) replays them instead of forecasting again.
+    /// Default: --out. About 1 GB for the three shipped suites.
+    #[arg(long, value_name = "DIR", conflicts_with = "no_cache")]
+    cache: Option<PathBuf>,
+    /// Run without the exchange cache: neither read nor write it.
+    #[arg(long)]
+    no_cache: bool,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
@@ -363,6 +372,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         threads: a.threads,
         planner: a.planner.config(),
         oracle_cost: oracle_cost(&a)?,
+        cache: (!a.no_cache).then(|| a.cache.clone().unwrap_or_else(|| a.out.clone())),
     };
     let started = Instant::now();
     let results = eval::evaluate(&opts, &interrupt::requested, &mut |l| eprintln!("{l}"))?;

@@ -90,6 +90,19 @@ impl Maps {
         self.entropy.update(forecast);
     }
 
+    /// [`Maps::update`] for a second map of the same `forecast` (another occupancy rule):
+    /// U depends on the forecast alone, so it is copied from `built`, a map already updated
+    /// from it, instead of computed again (a fifth of a map's time).
+    pub fn update_beside(
+        &mut self,
+        forecast: &Forecast,
+        edt: &mut DistanceTransform,
+        built: &Maps,
+    ) {
+        self.cost.update(forecast, edt);
+        self.entropy.clone_from(&built.entropy);
+    }
+
     pub fn grid(&self) -> &BevGrid {
         self.cost.grid()
     }
@@ -476,6 +489,37 @@ mod tests {
         // And with nalgebra directly.
         let iso = a.iso().inverse() * ego.iso();
         assert!(close(&Pose2::from_iso(&iso), &r_ea));
+    }
+
+    #[test]
+    fn a_map_built_beside_another_equals_one_built_alone() {
+        let grid = BevGrid::default();
+        let cells = grid.cells();
+        // A confident car ahead and a vague one behind: U is not zero everywhere.
+        let mut probs = vec![0.0f32; T_FUTURE * 3 * cells];
+        for t in 0..T_FUTURE {
+            for i in 0..cells {
+                let base = t * 3 * cells;
+                let (ego, allo) = match i % 97 {
+                    0..=3 => (0.05, 0.9),
+                    4..=9 => (0.6, 0.2),
+                    _ => (0.01, 0.02),
+                };
+                probs[base + i] = 1.0 - ego - allo;
+                probs[base + cells + i] = ego;
+                probs[base + 2 * cells + i] = allo;
+            }
+        }
+        let forecast = Forecast::new(grid, probs).unwrap();
+        let mut edt = DistanceTransform::new();
+        let params = CostParams::default();
+        let served = Maps::build(&forecast, params, Occupancy::EgoAndAllo, &mut edt).unwrap();
+        let alone = Maps::build(&forecast, params, Occupancy::AlloOnly, &mut edt).unwrap();
+        let mut beside = Maps::new(grid, params, Occupancy::AlloOnly).unwrap();
+        beside.update_beside(&forecast, &mut edt, &served);
+        assert_eq!(beside.entropy, alone.entropy);
+        assert_eq!(beside.cost.cost_planes(), alone.cost.cost_planes());
+        assert_ne!(served.cost.cost_planes(), alone.cost.cost_planes());
     }
 
     /// Maps whose frame-t cost and entropy at cell i are known closed forms.

@@ -143,6 +143,47 @@ pub fn run_with_timeout(program: &Path, args: &[&str], timeout: Duration) -> Out
     wait_with_timeout(start(program, args), timeout)
 }
 
+/// Every table and plot of `coordinator eval` in `dir` (one family's) but the wall-clock ones.
+pub fn eval_outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            !name.starts_with("timing")
+                && (name.ends_with(".md") || name.ends_with(".csv") || name.ends_with(".png"))
+        })
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+/// The episodes of `coordinator eval`'s store `path` (`<family>/episodes.jsonl`) by seed, each
+/// without its wall-clock seconds, and the header line.
+pub fn eval_store(path: &Path) -> (String, Vec<serde_json::Value>) {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default().to_string();
+    let mut episodes: Vec<serde_json::Value> = lines
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()));
+            v.as_object_mut().map(|o| o.remove("seconds"));
+            v
+        })
+        .collect();
+    episodes.sort_by_key(|e| e["seed"].as_u64());
+    (header, episodes)
+}
+
 /// `DIR/summary.json`.
 pub fn read_json(path: &Path) -> serde_json::Value {
     let text =

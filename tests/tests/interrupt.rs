@@ -125,28 +125,6 @@ fn an_interrupted_export_closes_consistent_files() {
     }
 }
 
-/// Every table and plot of `coordinator eval` in `dir` but the wall-clock ones.
-fn eval_outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            let name = p.file_name().unwrap().to_string_lossy();
-            !name.starts_with("timing")
-                && (name.ends_with(".md") || name.ends_with(".csv") || name.ends_with(".png"))
-        })
-        .map(|p| {
-            (
-                p.file_name().unwrap().to_string_lossy().into_owned(),
-                std::fs::read(&p).unwrap(),
-            )
-        })
-        .collect();
-    files.sort();
-    files
-}
-
 #[test]
 fn an_interrupted_eval_keeps_its_episodes_and_resumes_to_the_same_tables() {
     let Some(model) = model() else { return };
@@ -173,7 +151,7 @@ fn an_interrupted_eval_keeps_its_episodes_and_resumes_to_the_same_tables() {
     let refs: Vec<&str> = whole_args.iter().map(String::as_str).collect();
     let o = mate_e2e::run_with_timeout(&coordinator, &refs, PROGRESS_GUARD);
     assert!(o.status.success());
-    let expected = eval_outputs(&whole.join("blind_corner"));
+    let expected = mate_e2e::eval_outputs(&whole.join("blind_corner"));
     assert!(expected.len() > 10, "{expected:?}");
     for (signal, status) in [("-INT", 130), ("-TERM", 143)] {
         let out = scratch(&format!("eval{signal}"));
@@ -190,7 +168,7 @@ fn an_interrupted_eval_keeps_its_episodes_and_resumes_to_the_same_tables() {
         let o = mate_e2e::run_with_timeout(&coordinator, &refs, PROGRESS_GUARD);
         assert!(o.status.success(), "the rerun resumes");
         assert_eq!(
-            eval_outputs(&out.join("blind_corner")),
+            mate_e2e::eval_outputs(&out.join("blind_corner")),
             expected,
             "{signal}"
         );

@@ -17,6 +17,7 @@
 //! ([`crate::reference`]) and the distributed run produce the `mate` planner's rankings for one
 //! n_com; a test checks that this engine gives the same.
 
+use super::cache::{EntryReader, Item};
 use super::planner::{PerExclusion, PerPlanner, Planner};
 use super::record::{EpisodeRecord, InstanceRow, RankCurve, StageSeconds};
 use mate_agent::quality::Confusion;
@@ -95,17 +96,17 @@ pub struct Contributor<'a> {
 /// radio range, each in both self-exclusion modes and from the perfect forecast.
 pub struct Exchange {
     /// The querying ego's slot.
-    slot: usize,
-    own: PerExclusion<Reply>,
-    own_perfect: Reply,
+    pub(super) slot: usize,
+    pub(super) own: PerExclusion<Reply>,
+    pub(super) own_perfect: Reply,
     /// By ascending slot: the fusion order, and the peers of a smaller n_com come first.
-    peers: Vec<PeerReplies>,
+    pub(super) peers: Vec<PeerReplies>,
 }
 
-struct PeerReplies {
-    slot: usize,
-    forecast: PerExclusion<Reply>,
-    perfect: Reply,
+pub(super) struct PeerReplies {
+    pub(super) slot: usize,
+    pub(super) forecast: PerExclusion<Reply>,
+    pub(super) perfect: Reply,
 }
 
 /// One reply in fusion order, and the slot of the vehicle that gave it.
@@ -331,14 +332,16 @@ impl Engine {
                     &contributors,
                     &mut responder,
                 );
-                let fused = self.fuse_sweep(&exchange, slot, &episode.sizes)?;
-                let row = InstanceRow::score(k, slot, vehicle, &truth, &fused, &episode.gt);
-                if let Some(Some(largest)) = fused.last()
-                    && let Some(mate) = &largest.plans[Planner::Mate]
-                {
-                    record.rank_curve.add(&mate.scores, &mate.ranking, &truth);
-                }
-                seconds.exchange += since(started);
+                seconds.replies += since(started);
+                let started = Instant::now();
+                let (fused, row) = self.fuse_and_score(
+                    (k, slot, vehicle),
+                    &exchange,
+                    &truth,
+                    (&episode.sizes, &episode.gt),
+                    &mut record.rank_curve,
+                )?;
+                seconds.fusion += since(started);
                 let flow = observer(&Instance {
                     episode: &episode,
                     frame: k,
@@ -422,7 +425,7 @@ impl Engine {
             let truth = Forecast::from_labels(self.vehicle_cfg.grid, &labels)?;
             let perfect = &mut episode.perfect[slot];
             perfect.served.update(&truth, edt);
-            perfect.own.update(&truth, edt);
+            perfect.own.update_beside(&truth, edt, &perfect.served);
             perfect.at = Some(at);
         }
         Ok(())
@@ -481,6 +484,80 @@ impl Engine {
             own_perfect,
             peers,
         }
+    }
+
+    /// Replays episode `seed` from its exchange cache entry: stages 4 and 5 only, on the
+    /// exchanges and truths a run of [`Engine::run`] wrote. Gives that run's record but for
+    /// the seconds. Stops between instances once `stop` holds (the record is then partial).
+    pub fn replay(
+        &self,
+        seed: u64,
+        entry: &mut EntryReader,
+        stop: &dyn Fn() -> bool,
+    ) -> anyhow::Result<EpisodeRecord> {
+        let gt = GroundTruth::generate(&self.scenario, seed)?;
+        let sizes: Vec<usize> = self
+            .sweep
+            .iter()
+            .map(|&n| gt.communicating(n).len())
+            .collect();
+        let mut record = EpisodeRecord {
+            seed,
+            instances: Vec::new(),
+            confusion: Confusion::new(gt.t_future),
+            rank_curve: RankCurve::default(),
+            seconds: StageSeconds::default(),
+        };
+        loop {
+            let started = Instant::now();
+            let item = entry.next_item()?;
+            record.seconds.cache += since(started);
+            let cached = match item {
+                Item::Instance(i) => i,
+                Item::End(confusion) => {
+                    record.confusion = confusion;
+                    return Ok(record);
+                }
+            };
+            let started = Instant::now();
+            let (_, row) = self.fuse_and_score(
+                (cached.frame, cached.slot, cached.vehicle),
+                &cached.exchange,
+                &cached.truth,
+                (&sizes, &gt),
+                &mut record.rank_curve,
+            )?;
+            record.seconds.fusion += since(started);
+            record.seconds.instances += 1;
+            record.seconds.cached_instances += 1;
+            record.instances.push(row);
+            if stop() {
+                return Ok(record);
+            }
+        }
+    }
+
+    /// Stages 4 and 5 of one instance (`at`: frame, slot and agent id of the ego): every
+    /// (n_com, planner) fused and scored; `mate` at the largest n_com joins `curve`. `world`:
+    /// the [`Episode`]'s sizes and ground truth.
+    fn fuse_and_score(
+        &self,
+        at: (usize, usize, usize),
+        exchange: &Exchange,
+        truth: &InstanceTruth,
+        world: (&[usize], &GroundTruth),
+        curve: &mut RankCurve,
+    ) -> Result<(Vec<Option<Fused>>, InstanceRow), mate_planner::Error> {
+        let (frame, slot, vehicle) = at;
+        let (sizes, gt) = world;
+        let fused = self.fuse_sweep(exchange, slot, sizes)?;
+        let row = InstanceRow::score(frame, slot, vehicle, truth, &fused, gt);
+        if let Some(Some(largest)) = fused.last()
+            && let Some(mate) = &largest.plans[Planner::Mate]
+        {
+            curve.add(&mate.scores, &mate.ranking, truth);
+        }
+        Ok((fused, row))
     }
 
     /// Stage 4 for every n_com of the sweep (None where the ego at `slot` does not
@@ -636,6 +713,47 @@ groups:
             }
         }
         assert!(rec.seconds.instances as usize == rec.instances.len());
+    }
+
+    #[test]
+    fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
+        let (sc, engine) = four_cars(vec![1, 3]);
+        let dir = std::env::temp_dir().join(format!("mate-cache-replay-{}", std::process::id()));
+        let key = crate::eval::cache::Key::new(
+            &sc,
+            "model",
+            3,
+            &engine.config().planner,
+            engine.oracle_cost(),
+        )
+        .unwrap();
+        let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+        let seed = 7;
+        let mut writer = cache.writer(seed).unwrap();
+        let run = engine
+            .run(seed, &mut |i| {
+                writer.add(i).unwrap();
+                ControlFlow::Continue(())
+            })
+            .unwrap();
+        assert!(!cache.has(seed), "visible only once finished");
+        writer.finish(&run.confusion).unwrap();
+        let mut entry = cache.reader(seed).unwrap().expect("the entry");
+        let replayed = engine.replay(seed, &mut entry, &|| false).unwrap();
+        assert!(
+            run.instances
+                .iter()
+                .any(|i| i.at(1).is_some_and(|p| p.replies > 0))
+        );
+        assert_eq!(replayed.instances, run.instances);
+        assert_eq!(replayed.confusion, run.confusion);
+        assert_eq!(replayed.rank_curve, run.rank_curve);
+        let s = replayed.seconds;
+        assert_eq!(
+            (s.instances, s.cached_instances, s.agent_frames),
+            (run.seconds.instances, run.seconds.instances, 0)
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! one instance of each family chosen by [`picture`]). `coordinator explain` ([`explain`])
 //! reads one instance's decisions off the same engine.
 
+pub mod cache;
 pub mod engine;
 pub mod explain;
 pub mod picture;
@@ -23,17 +24,27 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
+/// What one suite run did: every record of the suite in seed order, the [`Picture`] of the
+/// first seed, and what the run itself spent.
+pub struct SuiteRun {
+    pub records: Vec<EpisodeRecord>,
+    pub picture: Option<Picture>,
+    pub seconds: report::SuiteSeconds,
+}
+
 /// Runs the episodes of `seeds` that `store` does not hold yet on `threads` threads, appending
-/// each as it finishes, and returns every record of the suite in seed order, with the
-/// [`Picture`] of the first seed (recomputed if that episode was already stored).
+/// each as it finishes. An episode `cache` holds is replayed from it; one it does not is run
+/// and written to it. The first seed is always run in full, for its picture (recomputed if
+/// that episode was already stored).
 pub fn run_suite(
     engine: &Engine,
     seeds: &[u64],
     store: &mut store::Store,
+    cache: Option<&cache::Cache>,
     threads: usize,
     stop: &Stop,
     progress: &mut dyn FnMut(&str),
-) -> Result<(Vec<EpisodeRecord>, Option<Picture>)> {
+) -> Result<SuiteRun> {
     let first = seeds.first().copied();
     let todo: Vec<u64> = seeds.iter().copied().filter(|s| !store.has(*s)).collect();
     let name = engine.scenario.name.clone();
@@ -46,7 +57,20 @@ pub fn run_suite(
             todo.len()
         ));
     }
+    if let Some(c) = cache {
+        let held = todo
+            .iter()
+            .filter(|&&s| Some(s) != first && c.has(s))
+            .count();
+        if held > 0 {
+            progress(&format!(
+                "{name}: replaying {held} of them from the exchange cache in {}",
+                c.dir().display()
+            ));
+        }
+    }
     let started = Instant::now();
+    let mut seconds = report::SuiteSeconds::default();
     let next = AtomicUsize::new(0);
     let mut shown = None;
     let (tx, rx) = mpsc::channel();
@@ -60,15 +84,10 @@ pub fn run_suite(
                     let Some(&seed) = todo.get(i) else { break };
                     let result = if Some(seed) == first {
                         picture::episode_with_picture(engine, seed, stop)
+                            .map(|(r, p)| (r, p, false))
+                            .map_err(anyhow::Error::from)
                     } else {
-                        let mut until_stopped = |_: &engine::Instance<'_>| {
-                            if stop() {
-                                std::ops::ControlFlow::Break(())
-                            } else {
-                                std::ops::ControlFlow::Continue(())
-                            }
-                        };
-                        engine.run(seed, &mut until_stopped).map(|r| (r, None))
+                        cached_episode(engine, seed, cache, stop).map(|(r, c)| (r, None, c))
                     };
                     // An episode cut short by a stop is not a record.
                     if stop() {
@@ -84,22 +103,32 @@ pub fn run_suite(
         drop(tx);
         let mut done = 0;
         for (seed, result) in rx {
-            let (record, pic) = result.with_context(|| format!("{name}: episode seed {seed}"))?;
+            let (record, pic, replayed) =
+                result.with_context(|| format!("{name}: episode seed {seed}"))?;
             if pic.is_some() {
                 shown = pic;
             }
+            let t = Instant::now();
             store.append(&record)?;
+            seconds.store += t.elapsed().as_secs_f64();
+            if replayed {
+                seconds.replayed += 1;
+            } else {
+                seconds.computed += 1;
+            }
             done += 1;
             let elapsed = started.elapsed().as_secs_f64();
             let eta = elapsed / done as f64 * (todo.len() - done) as f64;
             progress(&format!(
-                "{name}: episode {done}/{} (seed {seed}, {} instances) {elapsed:.0} s, ~{eta:.0} s left",
+                "{name}: episode {done}/{} (seed {seed}, {} instances{}) {elapsed:.0} s, ~{eta:.0} s left",
                 todo.len(),
-                record.instances.len()
+                record.instances.len(),
+                if replayed { ", from the cache" } else { "" }
             ));
         }
         Ok(())
     })?;
+    seconds.wall = started.elapsed().as_secs_f64();
     if stop() {
         return Err(Interrupted {
             family: name,
@@ -113,7 +142,58 @@ pub fn run_suite(
         shown = picture::picture(engine, seed)
             .with_context(|| format!("{name}: picture of episode seed {seed}"))?;
     }
-    Ok((store.records(seeds)?, shown))
+    Ok(SuiteRun {
+        records: store.records(seeds)?,
+        picture: shown,
+        seconds,
+    })
+}
+
+/// Episode `seed`, replayed from `cache` when it holds it (true), else run and written to it.
+/// An entry that cannot be read is deleted and the episode run instead.
+fn cached_episode(
+    engine: &Engine,
+    seed: u64,
+    cache: Option<&cache::Cache>,
+    stop: &Stop,
+) -> Result<(EpisodeRecord, bool)> {
+    if let Some(mut entry) = cache.map(|c| c.reader(seed)).transpose()?.flatten() {
+        match engine.replay(seed, &mut entry, stop) {
+            Ok(record) => return Ok((record, true)),
+            Err(e) => {
+                tracing::warn!("{e:#}; running the episode instead");
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+    let mut writer = cache.map(|c| c.writer(seed)).transpose()?;
+    let (mut written, mut write_error) = (0.0, None);
+    let mut observe = |i: &engine::Instance<'_>| {
+        if let Some(w) = writer.as_mut() {
+            let t = Instant::now();
+            if let Err(e) = w.add(i) {
+                write_error = Some(e);
+                return std::ops::ControlFlow::Break(());
+            }
+            written += t.elapsed().as_secs_f64();
+        }
+        if stop() {
+            std::ops::ControlFlow::Break(())
+        } else {
+            std::ops::ControlFlow::Continue(())
+        }
+    };
+    let mut record = engine.run(seed, &mut observe)?;
+    if let Some(e) = write_error {
+        return Err(e.context("writing the exchange cache (--no-cache runs without it)"));
+    }
+    if let Some(w) = writer.filter(|_| !stop()) {
+        let t = Instant::now();
+        w.finish(&record.confusion)?;
+        written += t.elapsed().as_secs_f64();
+    }
+    record.seconds.cache += written;
+    Ok((record, false))
 }
 
 /// Polled by the evaluation's threads; once it holds, no episode is started or stored.
@@ -148,6 +228,8 @@ pub struct EvalOptions {
     pub planner: mate_planner::PlannerConfig,
     /// The reference oracles' cost ([`mate_sim::scoring::ORACLE_COST`] unless asked).
     pub oracle_cost: mate_planner::CostParams,
+    /// Where the exchange cache lives (`DIR/<family>/cache`); None runs without one.
+    pub cache: Option<std::path::PathBuf>,
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
@@ -204,14 +286,62 @@ pub fn evaluate(
             exclusion: engine.config().planner.exclusion,
             oracle_cost: engine.oracle_cost(),
         };
+        let opened = Instant::now();
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
-        let (records, picture) =
-            run_suite(&engine, &seeds, &mut store, opts.threads, stop, progress)?;
-        let result = report::aggregate(&sc.name, &engine.sweep, &records);
-        write_family(&dir, &result, picture.as_ref())?;
+        let opened = opened.elapsed().as_secs_f64();
+        let cache = match &opts.cache {
+            Some(root) => Some(open_cache(root, &sc, &engine, &model_hash, progress)?),
+            None => None,
+        };
+        let run = run_suite(
+            &engine,
+            &seeds,
+            &mut store,
+            cache.as_ref(),
+            opts.threads,
+            stop,
+            progress,
+        )?;
+        let mut result = report::aggregate(&sc.name, &engine.sweep, &run.records);
+        result.suite = run.seconds;
+        result.suite.store += opened;
+        let written = Instant::now();
+        write_family(&dir, &result, run.picture.as_ref())?;
+        progress(&format!(
+            "{}: tables and plots written in {:.1} s",
+            sc.name,
+            written.elapsed().as_secs_f64()
+        ));
         results.push(result);
     }
     Ok(results)
+}
+
+/// `root/<family>/cache`, opened for this family's inputs (emptied if they changed).
+fn open_cache(
+    root: &std::path::Path,
+    sc: &mate_scenario::Scenario,
+    engine: &Engine,
+    model_hash: &str,
+    progress: &mut dyn FnMut(&str),
+) -> Result<cache::Cache> {
+    let largest = engine.sweep.last().copied().unwrap_or(0);
+    let key = cache::Key::new(
+        sc,
+        model_hash,
+        largest,
+        &engine.config().planner,
+        engine.oracle_cost(),
+    )?;
+    let (cache, opened) = cache::Cache::open(&root.join(&sc.name).join("cache"), &key)?;
+    if let cache::Opened::Emptied(n) = opened {
+        progress(&format!(
+            "{}: the exchange cache in {} was of other inputs; {n} entries deleted",
+            sc.name,
+            cache.dir().display()
+        ));
+    }
+    Ok(cache)
 }
 
 fn write_family(

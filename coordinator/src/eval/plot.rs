@@ -718,6 +718,7 @@ mod tests {
             forecast_samples: 0,
             rank_curve,
             seconds: StageSeconds::default(),
+            suite: Default::default(),
             payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
         }
     }

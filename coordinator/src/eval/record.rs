@@ -19,25 +19,36 @@ pub struct StageSeconds {
     /// simulator's sensing).
     #[serde(default)]
     pub vehicles: VehicleTimes,
-    /// Replies of every peer to every ego and the fusion of every (n_com, planner).
-    pub exchange: f64,
+    /// Every ego's own map sampled and every peer's replies to it (both self-exclusion modes
+    /// and the perfect forecast's).
+    pub replies: f64,
+    /// The fusion of every (n_com, planner) and the scoring of its ranking.
+    pub fusion: f64,
     /// Collision checks and reference planners (oracles), once per instance.
     pub scoring: f64,
     /// The perfect-forecast planner's ground-truth maps (diagnostic, not part of MATE).
     pub perfect_maps: f64,
+    /// Writing an episode to the exchange cache, or reading it back ([`super::cache`]).
+    pub cache: f64,
     pub agent_frames: u64,
     pub instances: u64,
+    /// Of `instances`, those replayed from the exchange cache (no forecast, replies or
+    /// collision checks of their own).
+    pub cached_instances: u64,
 }
 
 impl StageSeconds {
     pub fn add(&mut self, o: &StageSeconds) {
         self.forecast += o.forecast;
         self.vehicles.add(&o.vehicles);
-        self.exchange += o.exchange;
+        self.replies += o.replies;
+        self.fusion += o.fusion;
         self.scoring += o.scoring;
         self.perfect_maps += o.perfect_maps;
+        self.cache += o.cache;
         self.agent_frames += o.agent_frames;
         self.instances += o.instances;
+        self.cached_instances += o.cached_instances;
     }
 }
 

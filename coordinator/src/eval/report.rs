@@ -209,7 +209,21 @@ pub struct FamilyResult {
     pub forecast_samples: u64,
     pub rank_curve: RankCurve,
     pub seconds: StageSeconds,
+    /// What the suite's main thread spent (see [`SuiteSeconds`]).
+    pub suite: SuiteSeconds,
     pub payload: Payload,
+}
+
+/// The suite's own costs beside its episodes', in the run that wrote the tables.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct SuiteSeconds {
+    /// Appending episodes to `episodes.jsonl` (and reading it at the start).
+    pub store: f64,
+    /// From the start of the suite to its last stored episode.
+    pub wall: f64,
+    /// Episodes computed, and replayed from the exchange cache, in that run.
+    pub computed: usize,
+    pub replayed: usize,
 }
 
 /// The tables' figures of `records`, one row per n_com of `sweep`.
@@ -261,6 +275,7 @@ pub fn aggregate(family: &str, sweep: &[usize], records: &[EpisodeRecord]) -> Fa
         forecast_samples,
         rank_curve,
         seconds,
+        suite: SuiteSeconds::default(),
         payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
     }
 }
@@ -495,15 +510,19 @@ impl FamilyResult {
         t
     }
 
-    /// Where the evaluation's time went (summed over both worker threads): per agent-frame
-    /// forecast (history, tract, softmax, maps), per instance exchange (every peer's replies in
-    /// both exclusion modes, every fusion of every n_com and planner) and scoring.
+    /// Where the evaluation's time went (summed over the worker threads): per agent-frame
+    /// the forecast (sensing, history, tract, softmax, maps); per instance the perfect-forecast
+    /// maps, the collision truth, the replies (every peer in both exclusion modes and from its
+    /// perfect forecast), the fusion of every n_com and planner, and the exchange cache; then
+    /// what the suite's main thread spent storing episodes. Instances replayed from the cache
+    /// count only in the fusion and cache rows.
     pub fn timing_table(&self) -> Table {
         let s = &self.seconds;
         let per = |x: f64, n: u64| format!("{:.2}", 1e3 * x / n.max(1) as f64);
         let mut t = Table::new(&["stage", "total s", "count", "ms each"]);
         let v = &s.vehicles;
         let sensing = s.forecast - v.input - v.forecast - v.maps;
+        let computed = s.instances - s.cached_instances;
         for (name, secs, n) in [
             (
                 "sensing + forecast + maps (per agent-frame)",
@@ -515,19 +534,34 @@ impl FamilyResult {
             ("… forecaster: tract + softmax", v.forecast, s.agent_frames),
             ("… maps: B, SDF, cost, entropy", v.maps, s.agent_frames),
             (
-                "exchange + fusion, all planners (per instance)",
-                s.exchange,
-                s.instances,
-            ),
-            (
-                "collision scoring + oracles (per instance)",
-                s.scoring,
-                s.instances,
-            ),
-            (
-                "perfect-forecast maps (per instance)",
+                "perfect-forecast maps (per computed instance)",
                 s.perfect_maps,
+                computed,
+            ),
+            (
+                "collision scoring + oracles (per computed instance)",
+                s.scoring,
+                computed,
+            ),
+            (
+                "replies: own map and every peer's (per computed instance)",
+                s.replies,
+                computed,
+            ),
+            (
+                "fusion + ranking, every n_com and planner (per instance)",
+                s.fusion,
                 s.instances,
+            ),
+            (
+                "exchange cache: write or read (per instance)",
+                s.cache,
+                s.instances,
+            ),
+            (
+                "store: episodes.jsonl (per episode)",
+                self.suite.store,
+                self.episodes as u64,
             ),
         ] {
             t.push(vec![

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 /// The layout of an [`EpisodeRecord`] line; changed with it, so that a store another layout
 /// wrote is refused instead of misread. Stores without one are of layout 1.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 /// What a set of episodes depends on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
