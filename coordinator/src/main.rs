@@ -95,7 +95,7 @@ struct EvalArgs {
     /// Where the exchange cache lives: DIR/<family>/cache holds every episode's replies and
     /// collision truth, which no fusion rule, tolerance or link setting changes; a run with
     /// other such settings (and another --out) replays them instead of forecasting again.
-    /// Default: --out. About 1 GB for the three shipped suites.
+    /// Default: --out. 1.4 GB for the three shipped suites.
     #[arg(long, value_name = "DIR", conflicts_with = "no_cache")]
     cache: Option<PathBuf>,
     /// Run without the exchange cache: neither read nor write it.
