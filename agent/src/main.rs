@@ -140,7 +140,7 @@ fn run(cli: Cli) -> Result<()> {
 #[cfg(feature = "sim")]
 fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
     use mate_agent::eval;
-    let sc = Scenario::load(&a.scenario.scenario)?;
+    let sc = a.scenario.load()?;
     let (episodes, seed) = (
         a.episodes.episodes.unwrap_or(20),
         a.episodes.seed.unwrap_or(0),
@@ -166,7 +166,7 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
 
 fn run_agent(a: RunArgs) -> Result<()> {
     mate_cli::init_logging();
-    let sc = Scenario::load(&a.scenario.scenario)?;
+    let sc = a.scenario.load()?;
     let cfg = VehicleConfig::from_scenario(&sc, a.planner.config());
     let forecaster = Forecaster::load(
         &a.model.model,
@@ -179,10 +179,16 @@ fn run_agent(a: RunArgs) -> Result<()> {
     forecaster.predict(&vec![0.0; forecaster.input_len()])?;
     let set = Arc::new(DictionarySet::new(DictionarySetParams::default())?);
     let d = set.for_speed(0.0);
+    // Under link conditions the ego plans with what arrived by the scenario's deadline, as a
+    // vehicle that must plan on time; the flag stays the limit of an ideal link.
+    let mut query_deadline = Duration::from_millis(a.query_deadline_ms);
+    if !cfg.link.is_ideal() {
+        query_deadline = query_deadline.min(Duration::from_secs_f64(cfg.link.deadline_ms / 1e3));
+    }
     let node_cfg = NodeConfig {
         run: a.run,
         net: a.net.settings(),
-        query_deadline: Duration::from_millis(a.query_deadline_ms),
+        query_deadline,
         cells: cfg.grid.cells(),
         reply_values: d.candidates() * d.waypoints_per_candidate(),
     };

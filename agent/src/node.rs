@@ -292,16 +292,34 @@ impl Node {
     }
 
     /// Answers `zq` now, or holds it when its frame's maps are still to come. Dropping a
-    /// query without a reply finalises it for the querier.
+    /// query without a reply finalises it for the querier. A reply the link conditions delay
+    /// is sent that much later, from a task of its own (the vehicle goes on meanwhile); a lost
+    /// one is never sent, so the wire carries what a real radio would.
     async fn answer(&mut self, q: Query, zq: zenoh::query::Query) {
-        match self.vehicle.answer(&q) {
-            Answer::Reply(reply) => {
-                if let Err(e) = zq.reply(&self.my_eval, message::encode(&reply)).await {
-                    warn!(agent = self.id(), "reply not sent: {e}");
-                }
+        let (reply, after_ms) = match self.vehicle.answer(&q) {
+            Answer::Reply { reply, after_ms } | Answer::Late { reply, after_ms } => {
+                (reply, after_ms)
             }
-            Answer::NotYet => self.pending.push((q, zq)),
-            Answer::Own | Answer::Stale | Answer::OutOfRange | Answer::UnknownDictionary => {}
+            Answer::NotYet => return self.pending.push((q, zq)),
+            Answer::Lost
+            | Answer::Own
+            | Answer::Stale
+            | Answer::OutOfRange
+            | Answer::UnknownDictionary => return,
+        };
+        let (key, bytes, id) = (self.my_eval.clone(), message::encode(&reply), self.id());
+        let send = async move {
+            if let Err(e) = zq.reply(&key, bytes).await {
+                warn!(agent = id, "reply not sent: {e}");
+            }
+        };
+        if after_ms > 0.0 {
+            tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_secs_f64(after_ms / 1e3)).await;
+                send.await;
+            });
+        } else {
+            send.await;
         }
     }
 

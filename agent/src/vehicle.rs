@@ -11,6 +11,7 @@ use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, Reply, Responder};
+use mate_scenario::{Fate, LinkConditions, LinkKey};
 use mate_wire::history::{History, input_channels};
 use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
@@ -52,14 +53,27 @@ pub struct VehicleConfig {
     /// Peers further than this from the querying ego (metres, world poses of the same frame)
     /// neither answer nor are heard.
     pub radio_range: f64,
+    /// What the links between vehicles lose and delay (the scenario's `conditions.link`).
+    pub link: LinkConditions,
     pub planner: PlannerConfig,
 }
 
 /// What a vehicle does with a peer's query.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Answer {
-    /// Send this reply now.
-    Reply(ReplyMsg),
+    /// Send this reply `after_ms` from now (0 on an ideal link): the link's round trip.
+    Reply {
+        reply: ReplyMsg,
+        after_ms: f64,
+    },
+    /// A reply whose round trip overruns the query deadline: a real radio still sends it,
+    /// `after_ms` from now, but the ego has planned without it.
+    Late {
+        reply: ReplyMsg,
+        after_ms: f64,
+    },
+    /// The link lost the query or the reply: nothing is sent.
+    Lost,
     /// The query's frame is ahead of ours, or our maps are not built yet: ask again later.
     NotYet,
     /// Our own query (an ego's queryable also matches `agent/*/eval`).
@@ -80,6 +94,11 @@ pub struct VehicleCounters {
     pub ignored_out_of_range: u64,
     pub ignored_stale: u64,
     pub replies_rejected: u64,
+    /// Replies the link conditions lost, or delayed past the query deadline.
+    #[serde(default)]
+    pub link_lost: u64,
+    #[serde(default)]
+    pub link_late: u64,
 }
 
 /// Wall time of each stage of a vehicle's own pipeline, seconds, summed over its frames: where
@@ -115,6 +134,8 @@ fn since(started: Instant) -> f64 {
 
 struct Current {
     at: FrameId,
+    /// The episode's seed (link draws).
+    seed: u64,
     pose: Pose2,
     maps_ready: bool,
 }
@@ -251,6 +272,7 @@ impl Vehicle {
         });
         self.current = Some(Current {
             at: obs.at,
+            seed: obs.seed,
             pose,
             maps_ready: false,
         });
@@ -309,6 +331,22 @@ impl Vehicle {
         let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
             return Answer::UnknownDictionary;
         };
+        let key = LinkKey {
+            seed: cur.seed,
+            frame: cur.at.frame,
+            ego: q.ego,
+            peer: self.id,
+        };
+        let (after_ms, late) = match self.cfg.link_fate(key, &q.pose.pose(), &cur.pose) {
+            Fate::Lost => {
+                self.counters.link_lost += 1;
+                return Answer::Lost;
+            }
+            Fate::Delayed {
+                round_trip_ms,
+                late,
+            } => (round_trip_ms, late),
+        };
         let started = Instant::now();
         let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
         self.responder.reply(
@@ -322,13 +360,19 @@ impl Vehicle {
         self.counters.answered += 1;
         self.times.answer += since(started);
         let (cost, entropy) = reply.into_parts();
-        Answer::Reply(ReplyMsg {
+        let reply = ReplyMsg {
             peer: self.id,
             at: cur.at,
             pose: cur.pose.into(),
             cost,
             entropy,
-        })
+        };
+        if late {
+            self.counters.link_late += 1;
+            Answer::Late { reply, after_ms }
+        } else {
+            Answer::Reply { reply, after_ms }
+        }
     }
 
     /// Fuses the ego's own map with the replies to `query` that are for its frame, from another
@@ -401,8 +445,17 @@ impl VehicleConfig {
             t_past: sc.timing.t_past,
             frame_dt: sc.timing.frame_dt,
             radio_range: sc.communication.radio_range,
+            link: sc.conditions.link.clone(),
             planner,
         }
+    }
+
+    /// The fate of the reply of the vehicle in slot `peer` (at `peer_pose`) to the query of
+    /// the ego in slot `ego` (at `ego_pose`) at `frame` of the episode of `seed`. Every path
+    /// that answers (this vehicle, the evaluation) asks this, so all draw the same.
+    pub fn link_fate(&self, key: LinkKey, ego_pose: &Pose2, peer_pose: &Pose2) -> Fate {
+        self.link
+            .fate(key, ego_pose.distance(peer_pose), self.radio_range)
     }
 
     /// The exchange's radio rule: two vehicles hear each other when their world poses of the
@@ -449,6 +502,7 @@ mod tests {
             t_past: 5,
             frame_dt: 0.5,
             radio_range: 60.0,
+            link: Default::default(),
             planner: PlannerConfig {
                 tolerance: 0.0,
                 ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
@@ -462,6 +516,7 @@ mod tests {
     fn obs(frame: u32, x: f64, plan: bool) -> Observation {
         Observation {
             at: FrameId { episode: 0, frame },
+            seed: 0,
             vehicle: 0,
             length: 4.5,
             width: 1.8,
@@ -491,7 +546,10 @@ mod tests {
         let replies: Vec<ReplyMsg> = v[1..]
             .iter_mut()
             .map(|peer| match peer.answer(&q) {
-                Answer::Reply(r) => r,
+                Answer::Reply { reply, after_ms } => {
+                    assert_eq!(after_ms, 0.0, "an ideal link delays nothing");
+                    reply
+                }
                 other => panic!("expected a reply, got {other:?}"),
             })
             .collect();

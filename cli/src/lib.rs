@@ -12,22 +12,57 @@ pub mod interrupt;
 
 use mate_net::NetSettings;
 use mate_planner::{FusionRule, PlannerConfig, SelfExclusion};
+use mate_scenario::{Override, Scenario, ScenarioError};
 use std::path::PathBuf;
 
-/// One scenario file, the first positional argument.
+/// One scenario file, the first positional argument, and `--set` overrides of its fields.
 #[derive(Clone, Debug, clap::Args)]
 pub struct ScenarioArg {
     /// Scenario file (YAML), e.g. scenarios/crisscross.yaml.
     #[arg(value_name = "SCENARIO")]
     pub scenario: PathBuf,
+    /// Replace one field of the scenario for this run, e.g. `--set conditions.link.loss=0.3`
+    /// (repeatable). KEY is the field's path in the file, list items by index; VALUE is YAML.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<Override>,
 }
 
-/// Several scenario files, or directories of them.
+impl ScenarioArg {
+    /// The file, loaded and validated, with the overrides applied.
+    pub fn load(&self) -> Result<Scenario, ScenarioError> {
+        load_with(&self.scenario, &self.sets)
+    }
+
+    /// `SCENARIO --set …` for a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        std::iter::once(self.scenario.display().to_string())
+            .chain(set_args(&self.sets))
+            .collect()
+    }
+}
+
+/// `--set KEY=VALUE` for each override.
+pub fn set_args(sets: &[Override]) -> Vec<String> {
+    sets.iter()
+        .flat_map(|o| ["--set".to_string(), o.to_string()])
+        .collect()
+}
+
+/// `path` loaded with `sets` applied.
+pub fn load_with(path: &std::path::Path, sets: &[Override]) -> Result<Scenario, ScenarioError> {
+    Scenario::load(path)?.with_overrides(&path.display().to_string(), sets)
+}
+
+/// Several scenario files, or directories of them, and `--set` overrides for each.
 #[derive(Clone, Debug, clap::Args)]
 pub struct ScenariosArg {
     /// Scenario files (YAML), or directories whose *.yaml files are taken in name order.
     #[arg(value_name = "SCENARIO", required = true, num_args = 1..)]
     pub scenarios: Vec<PathBuf>,
+    /// Replace one field of every scenario for this run, e.g. `--set conditions.link.loss=0.3`
+    /// (repeatable). KEY is the field's path in the file, list items by index; VALUE is YAML.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<Override>,
 }
 
 impl ScenariosArg {
@@ -345,6 +380,34 @@ mod tests {
             let e = Cli::try_parse_from(["x", arg.as_str()]).err().unwrap();
             assert!(e.to_string().contains(name), "{arg}: {e}");
         }
+    }
+
+    #[derive(Parser)]
+    struct WithScenario {
+        #[command(flatten)]
+        scenario: ScenarioArg,
+    }
+
+    #[test]
+    fn a_scenario_and_its_sets_round_trip_to_child_arguments() {
+        let cli = WithScenario::try_parse_from([
+            "x",
+            "s.yaml",
+            "--set",
+            "conditions.link.loss=0.3",
+            "--set",
+            "groups.0.count = 2",
+        ])
+        .unwrap();
+        let args = std::iter::once("x".to_string()).chain(cli.scenario.to_args());
+        let again = WithScenario::try_parse_from(args).unwrap();
+        assert_eq!(again.scenario.scenario, PathBuf::from("s.yaml"));
+        assert_eq!(again.scenario.sets, cli.scenario.sets);
+        assert_eq!(again.scenario.sets[1].to_string(), "groups.0.count=2");
+        let e = WithScenario::try_parse_from(["x", "s.yaml", "--set", "no-equals"])
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("--set"), "{e}");
     }
 
     #[test]

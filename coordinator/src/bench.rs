@@ -142,6 +142,7 @@ fn fleet() -> Result<Fleet, BenchError> {
         t_past,
         frame_dt: mate_wire::defaults::FRAME_DT,
         radio_range: mate_wire::defaults::RADIO_RANGE,
+        link: Default::default(),
         planner: PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
@@ -166,6 +167,7 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
     let r = if i == 0 { 0.0 } else { 25.0 };
     Observation {
         at,
+        seed: 0,
         vehicle: i as u32,
         length: 4.5,
         width: 1.8,
@@ -273,7 +275,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
                 };
                 let payload = match mode {
                     Mode::Sampled => match v.answer(&q) {
-                        Answer::Reply(r) => Some(message::encode(&r)),
+                        Answer::Reply { reply, .. } => Some(message::encode(&reply)),
                         _ => None,
                     },
                     Mode::Dense => dense_answer(&v, &q).map(|d| message::encode(&d)),
@@ -571,7 +573,7 @@ mod tests {
         let sampled: Vec<ReplyMsg> = peers
             .iter_mut()
             .map(|p| match p.answer(&query) {
-                Answer::Reply(r) => r,
+                Answer::Reply { reply, .. } => reply,
                 other => panic!("peer {}: {other:?}", p.id()),
             })
             .collect();

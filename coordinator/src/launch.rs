@@ -35,6 +35,8 @@ pub enum LaunchError {
 #[derive(Clone, Debug)]
 pub struct LaunchConfig {
     pub scenario: PathBuf,
+    /// `--set` overrides of the scenario, passed to every child.
+    pub sets: Vec<mate_scenario::Override>,
     pub run: String,
     pub n_com: usize,
     pub episodes: usize,
@@ -203,7 +205,7 @@ fn sim_args(cfg: &LaunchConfig, serve_out: &Path) -> Vec<String> {
         "--out".into(),
         serve_out.display().to_string(),
     ];
-    [args, cfg.net_args.clone()].concat()
+    [args, mate_cli::set_args(&cfg.sets), cfg.net_args.clone()].concat()
 }
 
 fn agent_args(cfg: &LaunchConfig, slot: usize) -> Vec<String> {
@@ -219,7 +221,13 @@ fn agent_args(cfg: &LaunchConfig, slot: usize) -> Vec<String> {
         "--query-deadline-ms".into(),
         cfg.query_deadline_ms.to_string(),
     ];
-    [args, cfg.net_args.clone(), cfg.agent_args.clone()].concat()
+    [
+        args,
+        mate_cli::set_args(&cfg.sets),
+        cfg.net_args.clone(),
+        cfg.agent_args.clone(),
+    ]
+    .concat()
 }
 
 /// Set once the sim-server says frame 0 begins ([`STARTED`] on its stdout).

@@ -12,7 +12,6 @@ use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::eval;
 use mate_coordinator::run::{self, RunOptions};
 use mate_coordinator::summary;
-use mate_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -229,6 +228,7 @@ async fn explain_cmd(a: ExplainArgs) -> Result<()> {
     let text = tokio::task::spawn_blocking(move || {
         eval::explain::explain(
             &a.scenario.scenario,
+            &a.scenario.sets,
             &a.model.model,
             a.planner.config(),
             a.seed,
@@ -281,7 +281,7 @@ async fn bench_cmd(a: BenchArgs) -> Result<()> {
 
 /// `coordinator run`'s arguments, checked and resolved against the scenario file.
 fn run_options(a: RunArgs) -> Result<RunOptions> {
-    let sc = Scenario::load(&a.scenario.scenario)?;
+    let sc = a.scenario.load()?;
     let sweep = if a.n_com.is_empty() {
         sc.communication.n_com.clone()
     } else {
@@ -306,6 +306,7 @@ fn run_options(a: RunArgs) -> Result<RunOptions> {
     };
     Ok(RunOptions {
         scenario_file: a.scenario.scenario,
+        sets: a.scenario.sets,
         seed: a.episodes.seed.unwrap_or(sc.seed),
         episodes: a.episodes.episodes.unwrap_or(1),
         sweep,
@@ -373,6 +374,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         planner: a.planner.config(),
         oracle_cost: oracle_cost(&a)?,
         cache: (!a.no_cache).then(|| a.cache.clone().unwrap_or_else(|| a.out.clone())),
+        sets: a.scenarios.sets.clone(),
     };
     let started = Instant::now();
     let results = eval::evaluate(&opts, &interrupt::requested, &mut |l| eprintln!("{l}"))?;

@@ -111,7 +111,8 @@ pub fn run_until(
                     .enumerate()
                     .filter(|&(j, _)| j != slot && j < comm.len())
                     .filter_map(|(_, v)| match v.answer(&q) {
-                        Answer::Reply(r) => Some(r),
+                        // Late and lost replies never reach the ego's plan.
+                        Answer::Reply { reply, .. } => Some(reply),
                         _ => None,
                     })
                     .collect();

@@ -17,6 +17,8 @@ use std::time::Instant;
 /// What to run, resolved against the scenario file.
 pub struct RunOptions {
     pub scenario_file: PathBuf,
+    /// `--set` overrides, already applied to `scenario`; the children apply them too.
+    pub sets: Vec<mate_scenario::Override>,
     pub scenario: Scenario,
     /// Episode e uses seed `seed + e`.
     pub seed: u64,
@@ -61,6 +63,7 @@ pub async fn run(
     };
     let summary = Summary {
         scenario: opts.scenario.name.clone(),
+        sets: opts.sets.iter().map(ToString::to_string).collect(),
         seed: opts.seed,
         episodes: opts.episodes,
         mode: if opts.in_process {
@@ -138,6 +141,7 @@ async fn distributed(
         }
         let cfg = LaunchConfig {
             scenario: opts.scenario_file.clone(),
+            sets: opts.sets.clone(),
             run: format!("r{}n{n}", std::process::id()),
             n_com: n,
             episodes: opts.episodes,

@@ -10,6 +10,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub scenario: String,
+    /// The `--set` overrides of the scenario file the run used.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sets: Vec<String>,
     pub seed: u64,
     pub episodes: usize,
     /// "distributed" or "in-process".
@@ -159,6 +162,9 @@ pub fn table(s: &Summary) -> String {
         p.cost.footprint_offset,
         p.exclusion.name()
     ));
+    if !s.sets.is_empty() {
+        out.push_str(&format!("with --set {}\n\n", s.sets.join(" ")));
+    }
     out.push_str("| n_com | instances | top-1 | Δ top-1 vs first | top-10 | random | oracle | visible oracle | floor | replies | payload B/reply | wire tx B | wire rx B | lost | p50 ms | p99 ms |\n");
     out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let base = s.configs.first().map(|c| c.top1_collision_rate);

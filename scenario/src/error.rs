@@ -13,6 +13,12 @@ pub enum ScenarioError {
         column: Option<usize>,
         message: String,
     },
+    #[error("{file}: --set {set}: {message}")]
+    Override {
+        file: String,
+        set: String,
+        message: String,
+    },
     #[error("{file}: field `{field}`: expected {expected}")]
     Invalid {
         file: String,

@@ -14,6 +14,9 @@
 //! - `suite`: [`Suite`], the held-out evaluation seeds, and [`FIRST_TRAINING_SEED`].
 //! - `timing`: [`Timing`]; `sensors`: [`SensorConfig`]; `communication`: [`Communication`];
 //!   `generation`: [`GenerationConfig`].
+//! - `conditions`: [`Conditions`], the world beyond the ideal one (links so far), and the link
+//!   model every run shares ([`LinkConditions::fate`]).
+//! - `overrides`: [`Scenario::with_overrides`], the command line's `--set KEY=VALUE`.
 //! - `map`: [`MapConfig`] and the [`Building`]s it makes.
 //! - `group`: [`Group`], [`AgentKind`], [`Pace`].
 //! - `region`: [`Region`], its one-key-map syntax and its sampling.
@@ -21,10 +24,12 @@
 //! - `error`: [`ScenarioError`], what every failure becomes.
 
 mod communication;
+mod conditions;
 mod error;
 mod generation;
 mod group;
 mod map;
+mod overrides;
 mod region;
 mod sensors;
 mod suite;
@@ -32,10 +37,12 @@ mod timing;
 mod validation;
 
 pub use communication::Communication;
+pub use conditions::{Conditions, Fate, LinkConditions, LinkKey};
 pub use error::ScenarioError;
 pub use generation::GenerationConfig;
 pub use group::{AgentKind, Group, Pace};
 pub use map::{Building, BuildingSpec, Extent, Junction, MapConfig};
+pub use overrides::Override;
 pub use region::Region;
 pub use sensors::{LidarConfig, RasterConfig, SensorConfig};
 pub use suite::{FIRST_TRAINING_SEED, Suite};
@@ -69,6 +76,9 @@ pub struct Scenario {
     /// The fixed held-out evaluation suite (`coordinator eval`).
     #[serde(default)]
     pub suite: Suite,
+    /// Lossy and late links; absent, the ideal world.
+    #[serde(default)]
+    pub conditions: Conditions,
     pub groups: Vec<Group>,
 }
 
@@ -121,7 +131,8 @@ mod tests {
     use mate_wire::BevGrid;
     use mate_wire::defaults as wire;
 
-    const MINIMAL: &str = "
+    /// The smallest valid scenario, shared by the crate's tests.
+    pub(crate) const MINIMAL: &str = "
 groups:
   - name: cars
     kind: car

@@ -3,8 +3,8 @@
 //! it names the field and what it expects.
 
 use crate::{
-    Communication, FIRST_TRAINING_SEED, GenerationConfig, Group, MapConfig, Pace, Region, Scenario,
-    ScenarioError, SensorConfig, Suite, Timing,
+    Communication, Conditions, FIRST_TRAINING_SEED, GenerationConfig, Group, MapConfig, Pace,
+    Region, Scenario, ScenarioError, SensorConfig, Suite, Timing,
 };
 
 impl Scenario {
@@ -17,6 +17,7 @@ impl Scenario {
         check.communication(&self.communication, self.eligible_count())?;
         check.map(&self.map)?;
         check.generation(&self.generation)?;
+        check.conditions(&self.conditions)?;
         check.groups(&self.groups)
     }
 }
@@ -57,6 +58,31 @@ impl Check<'_> {
                 ),
             ))
         }
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Checked {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(self.bad(field, format!("a number ≥ 0, got {v}")))
+        }
+    }
+
+    fn probability(&self, field: &str, v: f64) -> Checked {
+        if (0.0..=1.0).contains(&v) {
+            Ok(())
+        } else {
+            Err(self.bad(field, format!("a probability in [0, 1], got {v}")))
+        }
+    }
+
+    fn conditions(&self, c: &Conditions) -> Checked {
+        let l = &c.link;
+        self.non_negative("conditions.link.latency_ms", l.latency_ms)?;
+        self.non_negative("conditions.link.jitter_ms", l.jitter_ms)?;
+        self.probability("conditions.link.loss", l.loss)?;
+        self.probability("conditions.link.loss_at_range", l.loss_at_range)?;
+        self.positive("conditions.link.deadline_ms", l.deadline_ms)
     }
 
     fn suite(&self, s: &Suite) -> Checked {

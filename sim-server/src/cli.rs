@@ -155,7 +155,7 @@ pub fn run(cli: Cli) -> Result<()> {
 fn serve_cmd(a: ServeArgs) -> Result<()> {
     use mate_sim::serve::{self, ServeConfig, ServeEvent};
     mate_cli::init_logging();
-    let scenario = Scenario::load(&a.scenario.scenario)?;
+    let scenario = a.scenario.load()?;
     let eligible = scenario.eligible_count();
     if a.n_com > eligible {
         bail!(
@@ -201,7 +201,7 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
 
 fn generate(a: GenerateArgs) -> Result<()> {
     let path = &a.scenario.scenario;
-    let sc = Scenario::load(path)?;
+    let sc = a.scenario.load()?;
     let seed = a.seed.unwrap_or(sc.seed);
     let gt = GroundTruth::generate(&sc, seed).with_context(|| path.display().to_string())?;
     gt.save(&a.out)?;
@@ -226,7 +226,12 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
         .files()
         .context("reading the scenario directories")?
         .iter()
-        .map(|p| Ok((p.display().to_string(), Scenario::load(p)?)))
+        .map(|p| {
+            Ok((
+                p.display().to_string(),
+                mate_cli::load_with(p, &a.scenarios.sets)?,
+            ))
+        })
         .collect::<Result<Vec<_>>>()?;
     let opts = ExportOptions {
         episodes,
@@ -293,7 +298,7 @@ fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
         .files()
         .context("reading the scenario directories")?
     {
-        let sc = Scenario::load(path)?;
+        let sc = mate_cli::load_with(path, &a.scenarios.sets)?;
         let n_com = a
             .n_com
             .unwrap_or_else(|| sc.communication.n_com.iter().copied().max().unwrap_or(1));

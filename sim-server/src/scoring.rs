@@ -56,6 +56,7 @@ pub fn observation_message(
     let a = &gt.agents[slot_vehicle];
     message::Observation {
         at,
+        seed: gt.seed,
         vehicle: slot_vehicle as u32,
         length: a.length as f32,
         width: a.width as f32,

@@ -115,6 +115,64 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
 }
 
 #[test]
+fn a_lossy_late_link_gives_the_in_process_figures_and_fewer_bytes() {
+    let Some(model) = model() else { return };
+    let link = [
+        "--set",
+        "conditions.link.loss=0.3",
+        "--set",
+        "conditions.link.latency_ms=50",
+    ];
+    let (lossy_dir, ref_dir, ideal_dir) = (
+        scratch("lossy-distributed"),
+        scratch("lossy-in-process"),
+        scratch("ideal-distributed"),
+    );
+    let lossy = coordinator(&lossy_dir, &model, &link);
+    let reference = coordinator(&ref_dir, &model, &[&link[..], &["--in-process"]].concat());
+    let ideal = coordinator(&ideal_dir, &model, &[]);
+    assert_eq!(
+        lossy["sets"],
+        serde_json::json!(["conditions.link.loss=0.3", "conditions.link.latency_ms=50"])
+    );
+    let configs = |v: &Value| v["configs"].as_array().unwrap().clone();
+    for ((d, r), i) in configs(&lossy)
+        .iter()
+        .zip(&configs(&reference))
+        .zip(&configs(&ideal))
+    {
+        assert_eq!(d["missed_deadlines"], 0, "{d}");
+        assert_eq!(
+            d["timed_out_queries"], 0,
+            "a 100 ms round trip meets 200 ms: {d}"
+        );
+        for k in [
+            "instances",
+            "top1_collision_rate",
+            "replies",
+            "payload_bytes",
+        ] {
+            assert_eq!(d[k], r[k], "{k} differs: distributed {d}\nin-process {r}");
+        }
+        let n = d["n_com"].as_u64().unwrap();
+        let a = read_json(&lossy_dir.join(format!("serve-n{n}.json")));
+        let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
+        assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
+        if n > 1 {
+            assert!(f(d, "replies") < f(i, "replies"), "lossy {d}\nideal {i}");
+            assert!(f(d, "replies") > 0.0, "{d}");
+            assert!(
+                f(d, "wire_tx_bytes") < f(i, "wire_tx_bytes"),
+                "a lost reply is never sent: lossy {d}\nideal {i}"
+            );
+        }
+    }
+    for dir in [lossy_dir, ref_dir, ideal_dir] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+#[test]
 fn a_killed_agent_is_reported_and_the_run_completes() {
     let Some(model) = model() else { return };
     let out = scratch("kill");

@@ -50,6 +50,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         t_past: 5,
         frame_dt: 0.5,
         radio_range: 60.0,
+        link: Default::default(),
         planner: PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
@@ -81,6 +82,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
 
     let obs = |frame: u32, hits: usize| Observation {
         at: FrameId { episode: 0, frame },
+        seed: 0,
         vehicle: 7,
         length: 4.5,
         width: 1.8,

@@ -44,6 +44,9 @@ impl WirePose {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
     pub at: FrameId,
+    /// The episode's seed: with the frame and the two slots it keys every draw of the link
+    /// conditions (`mate_scenario::LinkConditions::fate`), so every run draws the same.
+    pub seed: u64,
     /// The vehicle in this slot this episode (for logs; the agent only needs its own geometry).
     pub vehicle: u32,
     /// The vehicle's footprint, metres (for its own History channel).

@@ -21,6 +21,7 @@ use mate_agent::quality::Confusion;
 use mate_planner::{CostParams, Reply, SelfExclusion};
 use mate_scenario::Scenario;
 use mate_sim::scoring::InstanceTruth;
+use mate_wire::Pose2;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
@@ -28,7 +29,7 @@ use std::path::{Path, PathBuf};
 
 /// The layout of an entry; bumped with it (and with any change to what the key's inputs
 /// produce), so that entries of another layout are dropped instead of misread.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 /// zstd's fastest levels compress these entries about as well as its default, at a fraction of
 /// the time.
@@ -39,8 +40,9 @@ const LEVEL: i32 = 1;
 pub struct Key {
     pub format: u32,
     pub family: String,
-    /// FNV-1a of the scenario as loaded, without its suite: the world, the sensing, the timing,
-    /// the radio and the communication order.
+    /// FNV-1a of the scenario as loaded, without its suite and its link conditions: the
+    /// world, the sensing, the timing, the radio and the communication order. The link acts
+    /// after the exchange ([`super::Engine::replay`] applies it), so it is not an input.
     pub scenario_hash: String,
     /// FNV-1a of the ONNX model's bytes.
     pub model_hash: String,
@@ -63,6 +65,7 @@ impl Key {
     ) -> Result<Self> {
         let mut world = sc.clone();
         world.suite = Default::default();
+        world.conditions.link = Default::default();
         let json = serde_json::to_vec(&world)?;
         Ok(Self {
             format: FORMAT,
@@ -341,17 +344,20 @@ fn get_truth(r: &mut impl Read) -> Result<InstanceTruth> {
 /// zstd see the runs of equal exponents; the second self-exclusion mode is written as its XOR
 /// with the first, which it equals but where a peer's own footprint was cleared.
 fn put_exchange(b: &mut Vec<u8>, x: &Exchange) {
+    put_pose(b, &x.ego_pose);
     put_u32(b, x.peers.len() as u32);
     put_modes(b, &x.own);
     put_reply(b, &x.own_perfect, None);
     for p in &x.peers {
         put_u32(b, p.slot as u32);
+        put_pose(b, &p.pose);
         put_modes(b, &p.forecast);
         put_reply(b, &p.perfect, None);
     }
 }
 
 fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
+    let ego_pose = get_pose(r)?;
     let peers = get_u32(r)? as usize;
     let own = get_modes(r)?;
     let own_perfect = get_reply(r, None)?;
@@ -359,17 +365,36 @@ fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
         .map(|_| {
             Ok(PeerReplies {
                 slot: get_u32(r)? as usize,
+                pose: get_pose(r)?,
                 forecast: get_modes(r)?,
                 perfect: get_reply(r, None)?,
+                arrived: true,
             })
         })
         .collect::<Result<_>>()?;
     Ok(Exchange {
         slot,
+        ego_pose,
         own,
         own_perfect,
         peers,
     })
+}
+
+fn put_pose(b: &mut Vec<u8>, p: &Pose2) {
+    for v in [p.x, p.y, p.theta] {
+        b.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+fn get_pose(r: &mut impl Read) -> Result<Pose2> {
+    let mut v = [0f64; 3];
+    for x in &mut v {
+        let mut bytes = [0u8; 8];
+        r.read_exact(&mut bytes)?;
+        *x = f64::from_le_bytes(bytes);
+    }
+    Ok(Pose2::new(v[0], v[1], v[2]))
 }
 
 fn put_modes(b: &mut Vec<u8>, m: &PerExclusion<Reply>) {
@@ -490,6 +515,11 @@ groups:
         )
         .unwrap();
         assert_eq!(same, key(&fewer_beams, &model_b));
+        // Nor the link: it acts on the replies after the exchange.
+        let lossy = fewer_beams
+            .with_overrides("four.yaml", &["conditions.link.loss=0.3".parse().unwrap()])
+            .unwrap();
+        assert_eq!(key(&lossy, &model_b), key(&fewer_beams, &model_b));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -29,7 +29,7 @@ use mate_planner::{
     CostParams, Dictionary, DictionaryId, DictionarySet, Forecast, Maps, Occupancy, Plan,
     PlannerConfig, Reply, Responder, SelfExclusion,
 };
-use mate_scenario::Scenario;
+use mate_scenario::{LinkKey, Scenario};
 use mate_sim::scoring::{InstanceTruth, Scorer, observation_message};
 use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
@@ -97,6 +97,8 @@ pub struct Contributor<'a> {
 pub struct Exchange {
     /// The querying ego's slot.
     pub(super) slot: usize,
+    /// Where the ego was, as its query says (the link's distance).
+    pub(super) ego_pose: Pose2,
     pub(super) own: PerExclusion<Reply>,
     pub(super) own_perfect: Reply,
     /// By ascending slot: the fusion order, and the peers of a smaller n_com come first.
@@ -105,8 +107,13 @@ pub struct Exchange {
 
 pub(super) struct PeerReplies {
     pub(super) slot: usize,
+    /// Where the peer was when it answered.
+    pub(super) pose: Pose2,
     pub(super) forecast: PerExclusion<Reply>,
     pub(super) perfect: Reply,
+    /// The link delivered its reply by the deadline ([`Engine::apply_link`]); a reply that did
+    /// not is no contribution, to any planner.
+    pub(super) arrived: bool,
 }
 
 /// One reply in fusion order, and the slot of the vehicle that gave it.
@@ -128,14 +135,20 @@ impl Exchange {
         self.peers.partition_point(|p| p.slot < size)
     }
 
+    /// Of the first `heard` peers, those whose reply arrived.
+    pub fn arrived(&self, heard: usize) -> usize {
+        self.peers.iter().take(heard).filter(|p| p.arrived).count()
+    }
+
     /// What `planner` fuses when the ego hears the first `heard` peers: its own map first, then
-    /// the peers by slot. Empty for keep speed, which fuses nothing.
+    /// the replies of those peers that arrived, by slot. Empty for keep speed, which fuses
+    /// nothing.
     pub fn contributions(&self, planner: Planner, heard: usize) -> Vec<Contribution<'_>> {
         let own = |reply| Contribution {
             slot: self.slot,
             reply,
         };
-        let peers = self.peers.iter().take(heard);
+        let peers = self.peers.iter().take(heard).filter(|p| p.arrived);
         let mode = planner.exclusion();
         let mut out = Vec::with_capacity(heard + 1);
         match planner {
@@ -163,8 +176,10 @@ impl Exchange {
 /// One instance at one n_com: how many peers the ego heard and every planner's fused plan.
 pub struct Fused {
     pub n_com: usize,
-    /// The first `heard` peers of the [`Exchange`].
+    /// The first `heard` peers of the [`Exchange`] are in the run...
     pub heard: usize,
+    /// ...and this many of their replies arrived.
+    pub replies: usize,
     /// None for keep speed, which fuses nothing.
     pub plans: PerPlanner<Option<Plan>>,
 }
@@ -324,7 +339,7 @@ impl Engine {
 
                 let started = Instant::now();
                 let dict = self.set.get(id)?;
-                let exchange = self.exchange(
+                let mut exchange = self.exchange(
                     dict,
                     slot,
                     &query.pose.pose(),
@@ -332,6 +347,7 @@ impl Engine {
                     &contributors,
                     &mut responder,
                 );
+                self.apply_link(&mut exchange, episode.seed, k);
                 seconds.replies += since(started);
                 let started = Instant::now();
                 let (fused, row) = self.fuse_and_score(
@@ -471,6 +487,8 @@ impl Engine {
             let peer = &c.maps.pose;
             peers.push(PeerReplies {
                 slot: j,
+                pose: *peer,
+                arrived: true,
                 forecast: PerExclusion {
                     footprint: answer(peer, c.maps.served, &cfg.planner.exclusion),
                     off: answer(peer, c.maps.served, &SelfExclusion::Off),
@@ -480,6 +498,7 @@ impl Engine {
         }
         Exchange {
             slot,
+            ego_pose: *ego,
             own: own_replies,
             own_perfect,
             peers,
@@ -512,7 +531,7 @@ impl Engine {
             let started = Instant::now();
             let item = entry.next_item()?;
             record.seconds.cache += since(started);
-            let cached = match item {
+            let mut cached = match item {
                 Item::Instance(i) => i,
                 Item::End(confusion) => {
                     record.confusion = confusion;
@@ -520,6 +539,7 @@ impl Engine {
                 }
             };
             let started = Instant::now();
+            self.apply_link(&mut cached.exchange, seed, cached.frame);
             let (_, row) = self.fuse_and_score(
                 (cached.frame, cached.slot, cached.vehicle),
                 &cached.exchange,
@@ -534,6 +554,23 @@ impl Engine {
             if stop() {
                 return Ok(record);
             }
+        }
+    }
+
+    /// Which of the exchange's replies the link delivers by the deadline: the same draw as
+    /// the runtime's ([`VehicleConfig::link_fate`]), keyed by the episode's seed, the frame and
+    /// the two slots. Applied after the exchange (and after a cache replay), since the link does
+    /// not change what a peer answers, only whether it arrives.
+    fn apply_link(&self, exchange: &mut Exchange, seed: u64, frame: usize) {
+        let cfg = &self.vehicle_cfg;
+        for p in &mut exchange.peers {
+            let key = LinkKey {
+                seed,
+                frame: frame as u32,
+                ego: exchange.slot as u32,
+                peer: p.slot as u32,
+            };
+            p.arrived = cfg.link_fate(key, &exchange.ego_pose, &p.pose).arrives();
         }
     }
 
@@ -603,6 +640,7 @@ impl Engine {
         Ok(Fused {
             n_com,
             heard,
+            replies: exchange.arrived(heard),
             plans,
         })
     }
@@ -713,6 +751,67 @@ groups:
             }
         }
         assert!(rec.seconds.instances as usize == rec.instances.len());
+    }
+
+    #[test]
+    fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
+        let (sc, _) = four_cars(vec![1, 3]);
+        let lossy = [
+            "conditions.link.loss=0.25",
+            "conditions.link.latency_ms=60",
+            "conditions.link.jitter_ms=100",
+        ]
+        .map(|s| s.parse().unwrap());
+        let sc = sc.with_overrides("four.yaml", &lossy).unwrap();
+        let engine = Engine::new(
+            sc.clone(),
+            vec![1, 3],
+            model(),
+            PlannerConfig::default(),
+            ORACLE_COST,
+        )
+        .unwrap();
+        let seed = 7;
+        let rec = engine.episode(seed).unwrap();
+        let reference =
+            crate::reference::run(&sc, 1, seed, 3, &engine.vehicle_cfg, model(), &mut |_| {})
+                .unwrap();
+        let ours: Vec<_> = rec
+            .instances
+            .iter()
+            .filter_map(|i| {
+                let at = i.at(1)?;
+                Some((
+                    i.frame,
+                    i.vehicle,
+                    at.outcomes[Planner::Mate].top1,
+                    at.replies,
+                ))
+            })
+            .collect();
+        let theirs: Vec<_> = reference
+            .instances
+            .iter()
+            .map(|i| (i.frame, i.vehicle, i.score.top1, i.replies))
+            .collect();
+        assert_eq!(ours, theirs);
+        // Some replies were lost or late, and none was invented.
+        let (_, ideal) = four_cars(vec![1, 3]);
+        let ideal = ideal.episode(seed).unwrap();
+        let replies = |r: &EpisodeRecord| -> u32 {
+            r.instances
+                .iter()
+                .filter_map(|i| i.at(1))
+                .map(|p| p.replies)
+                .sum()
+        };
+        assert!(
+            replies(&rec) < replies(&ideal),
+            "{} of {}",
+            replies(&rec),
+            replies(&ideal)
+        );
+        assert!(replies(&rec) > 0);
     }
 
     #[test]

@@ -10,7 +10,6 @@ use super::planner::Planner;
 use anyhow::{Context, Result, bail};
 use mate_planner::entropy::MAX_ENTROPY;
 use mate_planner::{Plan, PlannerConfig, Reply};
-use mate_scenario::Scenario;
 use std::fmt::Write;
 use std::ops::ControlFlow;
 use std::path::Path;
@@ -20,13 +19,14 @@ use std::sync::Arc;
 /// (default: the largest of the file's sweep).
 pub fn explain(
     scenario: &Path,
+    sets: &[mate_scenario::Override],
     model: &Path,
     planner: PlannerConfig,
     seed: u64,
     key: InstanceKey,
     n_com: Option<usize>,
 ) -> Result<String> {
-    let sc = Scenario::load(scenario)?;
+    let sc = mate_cli::load_with(scenario, sets)?;
     let sweep = sc.communication.n_com.clone();
     let n = n_com
         .or(sweep.iter().copied().max())

@@ -230,6 +230,8 @@ pub struct EvalOptions {
     pub oracle_cost: mate_planner::CostParams,
     /// Where the exchange cache lives (`DIR/<family>/cache`); None runs without one.
     pub cache: Option<std::path::PathBuf>,
+    /// `--set` overrides applied to every scenario file.
+    pub sets: Vec<mate_scenario::Override>,
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
@@ -243,7 +245,7 @@ pub fn evaluate(
     let model_hash = store::hash_file(&opts.model)?;
     let mut results = Vec::new();
     for path in &opts.scenarios {
-        let sc = mate_scenario::Scenario::load(path)?;
+        let sc = mate_cli::load_with(path, &opts.sets)?;
         let mut suite = sc.suite;
         if let Some(first) = opts.first_seed {
             suite.first_seed = first;
@@ -277,6 +279,7 @@ pub fn evaluate(
             format: store::FORMAT,
             family: sc.name.clone(),
             scenario_hash: store::hash_file(path)?,
+            sets: opts.sets.iter().map(ToString::to_string).collect(),
             model_hash: model_hash.clone(),
             sweep: engine.sweep.clone(),
             planners: engine.planners().to_vec(),

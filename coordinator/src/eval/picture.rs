@@ -58,7 +58,7 @@ impl Picture {
             frame: i.frame as u32,
             vehicle: i.vehicle as u32,
             n_com: largest.n_com,
-            replies: largest.heard as u32,
+            replies: largest.replies as u32,
             grid: *maps.own.grid(),
             t,
             forecast,
@@ -88,7 +88,7 @@ impl Choice {
         let (Some(Some(largest)), Some(planned)) = (i.fused.last(), i.row.at(pos)) else {
             return;
         };
-        if largest.heard == 0 {
+        if largest.replies == 0 {
             return;
         }
         let collides = |p: Planner| planned.outcomes[p].top1;

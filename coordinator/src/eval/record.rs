@@ -113,7 +113,7 @@ impl InstanceRow {
         // Keep speed fuses nothing: dictionary order.
         let keep_speed: Vec<u16> = (0..truth.collides.len() as u16).collect();
         let planned = |f: &Fused| Planned {
-            replies: f.heard as u32,
+            replies: f.replies as u32,
             outcomes: PerPlanner::from_fn(|p| match &f.plans[p] {
                 Some(plan) => {
                     let ranking: Vec<u16> = plan.ranking.iter().map(|&i| i as u16).collect();

@@ -27,6 +27,9 @@ pub struct Header {
     pub family: String,
     /// FNV-1a of the scenario file's bytes.
     pub scenario_hash: String,
+    /// The `--set` overrides applied to it (absent when none, as in stores without them).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sets: Vec<String>,
     /// FNV-1a of the ONNX model's bytes.
     pub model_hash: String,
     pub sweep: Vec<usize>,
@@ -181,6 +184,7 @@ mod tests {
 
     fn header(sweep: Vec<usize>) -> Header {
         Header {
+            sets: Vec::new(),
             format: FORMAT,
             family: "f".into(),
             scenario_hash: "1".into(),
