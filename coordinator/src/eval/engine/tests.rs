@@ -1,0 +1,274 @@
+//! The engine against the in-process reference run, its observers and its cache replay, on
+//! four cars and a fixed forecast.
+
+use super::*;
+use crate::eval::explain::{self, Decision, InstanceKey};
+use mate_agent::forecaster::ForecasterError;
+use mate_sim::scoring::ORACLE_COST;
+use mate_wire::{BevGrid, Class};
+
+/// A forecaster that always sees one car 8 m ahead and 2 m left: cheap and deterministic,
+/// yet it gives every contributor a different cost per candidate.
+struct Fixed(Forecast);
+
+impl ForecastModel for Fixed {
+    fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
+        Ok(self.0.clone())
+    }
+}
+
+fn model() -> Arc<dyn ForecastModel> {
+    let grid = BevGrid::default();
+    let cells = grid.cells();
+    let mut labels = vec![Class::Null as u8; 5 * cells];
+    for t in 0..5 {
+        grid.fill_box(
+            &Pose2::new(8.0, 2.0, 0.3),
+            4.5,
+            1.8,
+            Class::Allo as u8,
+            &mut labels[t * cells..(t + 1) * cells],
+        );
+    }
+    Arc::new(Fixed(Forecast::from_labels(grid, &labels).unwrap()))
+}
+
+const FOUR_CARS: &str = "
+timing: {duration: 8}
+communication: {n_com: [1, 3]}
+groups:
+  - {name: traffic, kind: car, count: 4, speed: [6, 9], start: {circle: {center: [0, 0], radius: 25}}, goal: {across: {center: [0, 0], radius: 25, spread_deg: 60}}}
+";
+
+#[test]
+fn per_planner_follows_the_order_of_all() {
+    for (i, p) in Planner::ALL.into_iter().enumerate() {
+        assert_eq!(p as usize, i, "{p:?}");
+    }
+    let names = PerPlanner::from_fn(Planner::name);
+    assert!(names.iter().all(|(p, &name)| names[p] == name));
+}
+
+fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
+    let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
+    let engine = Engine::new(
+        sc.clone(),
+        sweep,
+        model(),
+        PlannerConfig::default(),
+        ORACLE_COST,
+    )
+    .unwrap();
+    (sc, engine)
+}
+
+#[test]
+fn mate_matches_the_reference_run_and_ablations_are_paired() {
+    let (sc, engine) = four_cars(vec![3, 1]);
+    assert_eq!(engine.sweep, vec![1, 3]);
+    let seed = 7;
+    let rec = engine.episode(seed).unwrap();
+    assert!(!rec.instances.is_empty());
+    for (pos, n) in [(0, 1), (1, 3)] {
+        let reference =
+            crate::reference::run(&sc, 1, seed, n, &engine.vehicle_cfg, model(), &mut |_| {})
+                .unwrap();
+        let ours: Vec<_> = rec
+            .instances
+            .iter()
+            .filter_map(|i| Some((i.frame, i.vehicle, i.outcome(pos, Planner::Mate)?.top1)))
+            .collect();
+        let theirs: Vec<_> = reference
+            .instances
+            .iter()
+            .map(|i| (i.frame, i.vehicle, i.score.top1))
+            .collect();
+        assert_eq!(ours, theirs, "n_com {n}");
+        assert!(!ours.is_empty());
+    }
+    for inst in &rec.instances {
+        // At n_com = 1 nobody answers, so exchange equals the ego alone.
+        if let Some(at_1) = inst.at(0) {
+            assert_eq!(at_1.replies, 0);
+            assert_eq!(
+                at_1.outcomes[Planner::Mate],
+                at_1.outcomes[Planner::EgoOnly]
+            );
+        }
+        // A top-1 collision names the group it hit (the only one here).
+        for planned in inst.per_n_com.iter().flatten() {
+            for outcome in planned.outcomes.values() {
+                let expected = outcome.top1.then(|| "traffic".to_string());
+                assert_eq!(outcome.partner, expected);
+            }
+        }
+    }
+    assert!(rec.seconds.instances as usize == rec.instances.len());
+}
+
+#[test]
+fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
+    let (sc, _) = four_cars(vec![1, 3]);
+    let lossy = [
+        "conditions.link.loss=0.25",
+        "conditions.link.latency_ms=60",
+        "conditions.link.jitter_ms=100",
+    ]
+    .map(|s| s.parse().unwrap());
+    let sc = sc.with_overrides("four.yaml", &lossy).unwrap();
+    let engine = Engine::new(
+        sc.clone(),
+        vec![1, 3],
+        model(),
+        PlannerConfig::default(),
+        ORACLE_COST,
+    )
+    .unwrap();
+    let seed = 7;
+    let rec = engine.episode(seed).unwrap();
+    let reference =
+        crate::reference::run(&sc, 1, seed, 3, &engine.vehicle_cfg, model(), &mut |_| {}).unwrap();
+    let ours: Vec<_> = rec
+        .instances
+        .iter()
+        .filter_map(|i| {
+            let at = i.at(1)?;
+            Some((
+                i.frame,
+                i.vehicle,
+                at.outcomes[Planner::Mate].top1,
+                at.replies,
+            ))
+        })
+        .collect();
+    let theirs: Vec<_> = reference
+        .instances
+        .iter()
+        .map(|i| (i.frame, i.vehicle, i.score.top1, i.replies))
+        .collect();
+    assert_eq!(ours, theirs);
+    // Some replies were lost or late, and none was invented.
+    let (_, ideal) = four_cars(vec![1, 3]);
+    let ideal = ideal.episode(seed).unwrap();
+    let replies = |r: &EpisodeRecord| -> u32 {
+        r.instances
+            .iter()
+            .filter_map(|i| i.at(1))
+            .map(|p| p.replies)
+            .sum()
+    };
+    assert!(
+        replies(&rec) < replies(&ideal),
+        "{} of {}",
+        replies(&rec),
+        replies(&ideal)
+    );
+    assert!(replies(&rec) > 0);
+}
+
+#[test]
+fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
+    let (sc, engine) = four_cars(vec![1, 3]);
+    let dir = std::env::temp_dir().join(format!("mate-cache-replay-{}", std::process::id()));
+    let key = crate::eval::cache::Key::new(
+        &sc,
+        "model",
+        3,
+        &engine.config().planner,
+        engine.oracle_cost(),
+    )
+    .unwrap();
+    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let seed = 7;
+    let mut writer = cache.writer(seed).unwrap();
+    let run = engine
+        .run(seed, &mut |i| {
+            writer.add(i).unwrap();
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert!(!cache.has(seed), "visible only once finished");
+    writer.finish(&run.confusion).unwrap();
+    let mut entry = cache.reader(seed).unwrap().expect("the entry");
+    let replayed = engine.replay(seed, &mut entry, &|| false).unwrap();
+    assert!(
+        run.instances
+            .iter()
+            .any(|i| i.at(1).is_some_and(|p| p.replies > 0))
+    );
+    assert_eq!(replayed.instances, run.instances);
+    assert_eq!(replayed.confusion, run.confusion);
+    assert_eq!(replayed.rank_curve, run.rank_curve);
+    let s = replayed.seconds;
+    assert_eq!(
+        (s.instances, s.cached_instances, s.agent_frames),
+        (run.seconds.instances, run.seconds.instances, 0)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_observer_sees_every_scored_instance_and_can_stop_the_episode() {
+    let (_, engine) = four_cars(vec![1, 3]);
+    let whole = engine.episode(7).unwrap();
+    let mut seen = Vec::new();
+    let stopped = engine
+        .run(7, &mut |i| {
+            seen.push(i.row.clone());
+            if seen.len() == 3 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
+        .unwrap();
+    assert_eq!(seen, whole.instances[..3]);
+    assert_eq!(stopped.instances, seen);
+}
+
+#[test]
+fn an_explained_instance_shows_the_decisions_the_episode_scored() {
+    let (_, engine) = four_cars(vec![1, 3]);
+    let seed = 7;
+    let rec = engine.episode(seed).unwrap();
+    // An instance with replies at n_com = 3, so peers show among the contributors.
+    let inst = rec
+        .instances
+        .iter()
+        .find(|i| i.at(1).is_some_and(|at| at.replies > 0))
+        .expect("an instance with replies");
+    let key = InstanceKey {
+        frame: inst.frame,
+        vehicle: Some(inst.vehicle),
+    };
+    let decisions = explain::decisions(&engine, seed, key).unwrap();
+    for (pos, n) in [(0, 1), (1, 3)] {
+        let Some(planned) = inst.at(pos) else {
+            continue;
+        };
+        let at_n: Vec<&Decision> = decisions.iter().filter(|d| d.n_com == n).collect();
+        // Every planner with a fused cost, once; keep speed has none.
+        let planners: Vec<Planner> = at_n.iter().map(|d| d.planner).collect();
+        let expected: Vec<Planner> = Planner::ALL
+            .into_iter()
+            .filter(|&p| p != Planner::KeepSpeed)
+            .collect();
+        assert_eq!(planners, expected, "n_com {n}");
+        for d in at_n {
+            assert_eq!(d.best[0].collides, planned.outcomes[d.planner].top1);
+            let peers = if d.planner == Planner::EgoOnly {
+                0
+            } else {
+                planned.replies as usize
+            };
+            assert_eq!(d.contributors.len(), 1 + peers, "{:?}", d.planner);
+            assert!(d.contributors[0].0.starts_with("own map"));
+        }
+    }
+    // A vehicle that never plans there has nothing to explain.
+    let none = InstanceKey {
+        frame: 0,
+        vehicle: Some(inst.vehicle),
+    };
+    assert!(explain::decisions(&engine, seed, none).unwrap().is_empty());
+}
