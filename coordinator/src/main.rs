@@ -100,6 +100,12 @@ struct EvalArgs {
     /// Run without the exchange cache: neither read nor write it.
     #[arg(long)]
     no_cache: bool,
+    /// Evaluate once per value of one scenario field, e.g. `conditions.link.loss=0,0.1,0.3`:
+    /// each point is a `--set` with its store in OUT/conditions/<KEY>=<V>/, and
+    /// OUT/conditions/<family>/<KEY>.md|csv|png puts the largest n_com against the value.
+    /// Link conditions replay the shared exchange cache; other fields get a cache per point.
+    #[arg(long, value_name = "KEY=V1,V2,...")]
+    sweep: Option<eval::sweep::Sweep>,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
@@ -377,6 +383,25 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         sets: a.scenarios.sets.clone(),
     };
     let started = Instant::now();
+    if let Some(sweep) = &a.sweep {
+        let families = eval::sweep::run(&opts, sweep, &interrupt::requested, &mut |l| {
+            eprintln!("{l}")
+        })?;
+        for f in &families {
+            println!(
+                "\n## {}: {} at the largest n_com\n\n{}",
+                f.family,
+                sweep.key,
+                eval::sweep::table(&sweep.key, &f.points).markdown()
+            );
+        }
+        eprintln!(
+            "sweep took {:.0} s; tables in {}",
+            started.elapsed().as_secs_f64(),
+            a.out.join("conditions").display()
+        );
+        return Ok(());
+    }
     let results = eval::evaluate(&opts, &interrupt::requested, &mut |l| eprintln!("{l}"))?;
     for r in &results {
         println!(

@@ -1,6 +1,7 @@
 //! `coordinator eval`'s exchange cache as a user meets it: a second run that reads another
 //! run's cache gives the same store and tables as computing everything again, with the same
-//! settings and with another fusion setting, and an unreadable entry is recomputed.
+//! settings and with another fusion setting; a link sweep replays it; and an unreadable entry
+//! is recomputed.
 
 use mate_e2e::{bin_dir, eval_outputs, eval_store, model, scratch};
 use std::path::Path;
@@ -89,6 +90,41 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
         store.1,
         eval_store(&family("first").join("episodes.jsonl")).1,
         "the fusion setting changes what is scored"
+    );
+
+    // A link sweep replays the same cache: its ideal point is the first run's episodes, and
+    // a lossy point fuses fewer replies.
+    let sweep = root.join("sweep");
+    let o = eval(
+        &sweep,
+        &["--cache", &cache, "--sweep", "conditions.link.loss=0,0.5"],
+    );
+    assert_eq!(replayed(&o), 4, "two points of two cached episodes each");
+    let point = |v: &str| {
+        eval_store(
+            &sweep
+                .join("conditions")
+                .join(format!("conditions.link.loss={v}"))
+                .join("blind_corner/episodes.jsonl"),
+        )
+    };
+    let first_run = eval_store(&family("first").join("episodes.jsonl"));
+    assert_eq!(point("0").1, first_run.1);
+    assert!(point("0.5").0.contains("conditions.link.loss=0.5"));
+    let table =
+        std::fs::read_to_string(sweep.join("conditions/blind_corner/conditions.link.loss.md"))
+            .unwrap();
+    let replies: Vec<f64> = table
+        .lines()
+        .skip(2)
+        .map(|l| l.split('|').nth(4).unwrap().trim().parse().unwrap())
+        .collect();
+    assert_eq!(replies.len(), 2, "{table}");
+    assert!(replies[1] < replies[0], "{table}");
+    assert!(
+        sweep
+            .join("conditions/blind_corner/conditions.link.loss.png")
+            .exists()
     );
 
     // A torn entry (a disk error, a copy cut short) is recomputed, not misread.

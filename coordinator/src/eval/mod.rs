@@ -13,6 +13,7 @@ pub mod plot;
 pub mod record;
 pub mod report;
 pub mod store;
+pub mod sweep;
 
 pub use engine::Engine;
 pub use picture::Picture;

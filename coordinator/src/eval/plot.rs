@@ -62,16 +62,16 @@ struct Series {
     points: Vec<(f64, f64)>,
 }
 
-/// Top-1 collision rate (%) against n_com of the planners shown, then of the references, over
-/// `rows`.
-fn collision_series(rows: &[&Row]) -> Vec<Series> {
+/// Top-1 collision rate (%) of the planners shown, then of the references, over `rows`, each
+/// at its x (n_com, or a swept condition).
+fn collision_series(rows: &[(f64, &Row)]) -> Vec<Series> {
     let line = |name: &str, color, dashed, rate: &dyn Fn(&Row) -> f64| Series {
         name: name.to_string(),
         color,
         dashed,
         points: rows
             .iter()
-            .map(|row| (row.n_com as f64, 100.0 * rate(row)))
+            .map(|&(x, row)| (x, 100.0 * rate(row)))
             .collect(),
     };
     let planners = [
@@ -98,91 +98,152 @@ fn collision_series(rows: &[&Row]) -> Vec<Series> {
 /// Top-1 collision rate (%) against n_com: mate, paper-eq6, ego-only, perfect-forecast,
 /// keep-speed, random, oracle and visible oracle.
 pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
-    fonts()?;
-    let e = err(path);
-    let rows: Vec<&Row> = r.rows.iter().filter(|row| row.instances > 0).collect();
-    let series = collision_series(&rows);
-    let x_min = rows.iter().map(|r| r.n_com).min().unwrap_or(1) as f64;
-    let x_max = rows.iter().map(|r| r.n_com).max().unwrap_or(1) as f64;
-    let pad = ((x_max - x_min) * 0.04).max(0.5);
-    let y_max = series
+    let rows: Vec<(f64, &Row)> = r
+        .rows
+        .iter()
+        .filter(|row| row.instances > 0)
+        .map(|row| (row.n_com as f64, row))
+        .collect();
+    let chart = CollisionChart {
+        caption: format!(
+            "{}: top-1 collision rate vs n_com ({})",
+            r.family,
+            seeds_label(r)
+        ),
+        x_desc: "n_com (communicating vehicles)".into(),
+        x_label: &|x| format!("{x:.0}"),
+        x_labels: None,
+        min_pad: 0.5,
+    };
+    chart.draw(&rows, path)
+}
+
+/// Top-1 collision rate (%) at the largest n_com against a swept condition (`--sweep`), one
+/// point per value of `points` (x, the family's result there).
+pub fn collision_vs_condition(
+    family: &str,
+    key: &str,
+    points: &[(f64, &FamilyResult)],
+    path: &Path,
+) -> Result<()> {
+    let rows: Vec<(f64, &Row)> = points
+        .iter()
+        .filter_map(|&(x, r)| Some((x, r.rows.last()?)))
+        .collect();
+    let n_com = rows.first().map_or(0, |(_, row)| row.n_com);
+    let chart = CollisionChart {
+        caption: format!("{family}: top-1 collision rate vs {key} at n_com = {n_com}"),
+        x_desc: key.to_string(),
+        // Three decimals at most, without trailing zeros (0.6, not 0.6000000000000001).
+        x_label: &|x| {
+            let s = format!("{x:.3}");
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        },
+        x_labels: Some(rows.len().max(2)),
+        min_pad: 0.02,
+    };
+    chart.draw(&rows, path)
+}
+
+/// A chart of [`collision_series`] against some x.
+struct CollisionChart<'a> {
+    caption: String,
+    x_desc: String,
+    x_label: &'a dyn Fn(&f64) -> String,
+    /// How many x labels; None: one per whole unit of the range (n_com), 2 to 20.
+    x_labels: Option<usize>,
+    /// The least margin left and right of the points, in x units.
+    min_pad: f64,
+}
+
+impl CollisionChart<'_> {
+    fn draw(&self, rows: &[(f64, &Row)], path: &Path) -> Result<()> {
+        fonts()?;
+        let e = err(path);
+        let series = collision_series(rows);
+        let x_min = rows.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
+        let x_max = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
+        let (x_min, x_max) = if x_min.is_finite() {
+            (x_min, x_max)
+        } else {
+            (1.0, 1.0)
+        };
+        let pad = ((x_max - x_min) * 0.04).max(self.min_pad);
+        let y_max = series
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.1))
         .fold(1.0f64, f64::max)
         // Headroom for the legend in the upper right.
         * 1.55;
 
-    let root = BitMapBackend::new(path, (1000, 640)).into_drawing_area();
-    root.fill(&WHITE).map_err(&e)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "{}: top-1 collision rate vs n_com ({})",
-                r.family,
-                seeds_label(r)
-            ),
-            (FONT, 24),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(64)
-        .build_cartesian_2d((x_min - pad)..(x_max + pad), 0.0..y_max)
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("n_com (communicating vehicles)")
-        .y_desc("top-1 collision rate (%)")
-        .label_style((FONT, 16))
-        .axis_desc_style((FONT, 18))
-        .x_labels(((x_max - x_min) as usize + 2).clamp(2, 20))
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .y_label_formatter(&|y| format!("{y:.0}"))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(&e)?;
-    for Series {
-        name,
-        color,
-        dashed,
-        points,
-    } in &series
-    {
-        let style = ShapeStyle::from(color).stroke_width(if *dashed { 2 } else { 3 });
-        if *dashed {
-            chart
-                .draw_series(DashedLineSeries::new(points.iter().copied(), 8, 5, style))
-                .map_err(&e)?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    EmptyElement::at((x, y))
-                        + PathElement::new(vec![(0, 0), (8, 0)], style)
-                        + PathElement::new(vec![(12, 0), (20, 0)], style)
-                });
-        } else {
-            chart
-                .draw_series(LineSeries::new(points.iter().copied(), style))
-                .map_err(&e)?
-                .label(name.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
-            chart
-                .draw_series(
-                    points
-                        .iter()
-                        .map(|&p| Circle::new(p, 4, ShapeStyle::from(color).filled())),
-                )
-                .map_err(&e)?;
+        let root = BitMapBackend::new(path, (1000, 640)).into_drawing_area();
+        root.fill(&WHITE).map_err(&e)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(self.caption.as_str(), (FONT, 24))
+            .margin(16)
+            .x_label_area_size(48)
+            .y_label_area_size(64)
+            .build_cartesian_2d((x_min - pad)..(x_max + pad), 0.0..y_max)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_desc.as_str())
+            .y_desc("top-1 collision rate (%)")
+            .label_style((FONT, 16))
+            .axis_desc_style((FONT, 18))
+            .x_labels(
+                self.x_labels
+                    .unwrap_or(((x_max - x_min) as usize + 2).clamp(2, 20)),
+            )
+            .x_label_formatter(self.x_label)
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(&e)?;
+        for Series {
+            name,
+            color,
+            dashed,
+            points,
+        } in &series
+        {
+            let style = ShapeStyle::from(color).stroke_width(if *dashed { 2 } else { 3 });
+            if *dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(points.iter().copied(), 8, 5, style))
+                    .map_err(&e)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (8, 0)], style)
+                            + PathElement::new(vec![(12, 0), (20, 0)], style)
+                    });
+            } else {
+                chart
+                    .draw_series(LineSeries::new(points.iter().copied(), style))
+                    .map_err(&e)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+                chart
+                    .draw_series(
+                        points
+                            .iter()
+                            .map(|&p| Circle::new(p, 4, ShapeStyle::from(color).filled())),
+                    )
+                    .map_err(&e)?;
+            }
         }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FONT, 16))
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+        Ok(())
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT, 16))
-        .draw()
-        .map_err(&e)?;
-    root.present().map_err(&e)?;
-    Ok(())
 }
 
 /// Mean normalised fused cost (top) and collision rate (bottom) per rank position, `mate` at

@@ -301,7 +301,7 @@ pub fn mcnemar_p(b: u64, c: u64) -> f64 {
     (2.0 * tail.exp()).min(1.0)
 }
 
-fn p_value(p: f64) -> String {
+pub(super) fn p_value(p: f64) -> String {
     if p < 0.001 {
         "<0.001".into()
     } else {
@@ -309,11 +309,11 @@ fn p_value(p: f64) -> String {
     }
 }
 
-fn pct(x: f64) -> String {
+pub(super) fn pct(x: f64) -> String {
     format!("{:.1}", 100.0 * x)
 }
 
-fn change(x: f64, base: f64) -> String {
+pub(super) fn change(x: f64, base: f64) -> String {
     if base > 0.0 {
         format!("{:+.1}", 100.0 * (x - base) / base)
     } else {
