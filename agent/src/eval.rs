@@ -46,7 +46,7 @@ pub fn evaluate(
     let grid = scenario.sensors.raster.grid();
     let (t_past, t_future) = (scenario.timing.t_past, scenario.timing.t_future);
     let forecaster = Forecaster::load(model, grid, t_past, t_future)?;
-    let mut sensors = Sensors::new(&scenario.sensors);
+    let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut confusion = Confusion::new(t_future);
     let opts = ExportOptions::default();
     let mut samples = 0;

@@ -294,7 +294,8 @@ impl Node {
     /// Answers `zq` now, or holds it when its frame's maps are still to come. Dropping a
     /// query without a reply finalises it for the querier. A reply the link conditions delay
     /// is sent that much later, from a task of its own (the vehicle goes on meanwhile); a lost
-    /// one is never sent, so the wire carries what a real radio would.
+    /// one, or one the send budget drops, is never sent, so the wire carries what a real radio
+    /// would.
     async fn answer(&mut self, q: Query, zq: zenoh::query::Query) {
         let (reply, after_ms) = match self.vehicle.answer(&q) {
             Answer::Reply { reply, after_ms } | Answer::Late { reply, after_ms } => {
@@ -302,6 +303,7 @@ impl Node {
             }
             Answer::NotYet => return self.pending.push((q, zq)),
             Answer::Lost
+            | Answer::OverBudget
             | Answer::Own
             | Answer::Stale
             | Answer::OutOfRange

@@ -9,8 +9,11 @@ use crate::forecaster::{Forecaster, ForecasterError};
 use mate_planner::Forecast;
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
+use mate_planner::pose::widen_entropy;
 use mate_planner::sampling::sample_reply;
-use mate_planner::{DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, Reply, Responder};
+use mate_planner::{
+    DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, PoseSigma, Reply, Responder,
+};
 use mate_scenario::{Fate, LinkConditions, LinkKey};
 use mate_wire::history::{History, input_channels};
 use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
@@ -55,6 +58,9 @@ pub struct VehicleConfig {
     pub radio_range: f64,
     /// What the links between vehicles lose and delay (the scenario's `conditions.link`).
     pub link: LinkConditions,
+    /// How far every vehicle's pose estimate is off (the scenario's `conditions.pose_noise`),
+    /// which the fusion knows when `planner.pose_uncertainty` says so.
+    pub pose_sigma: PoseSigma,
     pub planner: PlannerConfig,
 }
 
@@ -74,6 +80,8 @@ pub enum Answer {
     },
     /// The link lost the query or the reply: nothing is sent.
     Lost,
+    /// The send budget would queue the reply past the deadline: it is dropped unsent.
+    OverBudget,
     /// The query's frame is ahead of ours, or our maps are not built yet: ask again later.
     NotYet,
     /// Our own query (an ego's queryable also matches `agent/*/eval`).
@@ -99,6 +107,9 @@ pub struct VehicleCounters {
     pub link_lost: u64,
     #[serde(default)]
     pub link_late: u64,
+    /// Replies the send budget dropped (`conditions.link.send_budget_bps`).
+    #[serde(default)]
+    pub link_over_budget: u64,
 }
 
 /// Wall time of each stage of a vehicle's own pipeline, seconds, summed over its frames: where
@@ -138,6 +149,8 @@ struct Current {
     seed: u64,
     pose: Pose2,
     maps_ready: bool,
+    /// Bytes of the replies sent this frame (the send budget's queue).
+    sent_bytes: u64,
 }
 
 /// One vehicle: its pose history, forecaster, maps and the exchange arithmetic.
@@ -275,6 +288,7 @@ impl Vehicle {
             seed: obs.seed,
             pose,
             maps_ready: false,
+            sent_bytes: 0,
         });
         if !obs.forecast {
             self.times.input += since(started);
@@ -337,7 +351,7 @@ impl Vehicle {
             ego: q.ego,
             peer: self.id,
         };
-        let (after_ms, late) = match self.cfg.link_fate(key, &q.pose.pose(), &cur.pose) {
+        let (mut after_ms, late) = match self.cfg.link_fate(key, &q.pose.pose(), &cur.pose) {
             Fate::Lost => {
                 self.counters.link_lost += 1;
                 return Answer::Lost;
@@ -347,6 +361,12 @@ impl Vehicle {
                 late,
             } => (round_trip_ms, late),
         };
+        let queue_ms = self.cfg.link.queue_ms(cur.sent_bytes);
+        if !late && after_ms + queue_ms > self.cfg.link.deadline_ms {
+            self.counters.link_over_budget += 1;
+            return Answer::OverBudget;
+        }
+        after_ms += queue_ms;
         let started = Instant::now();
         let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
         self.responder.reply(
@@ -367,6 +387,11 @@ impl Vehicle {
             cost,
             entropy,
         };
+        if self.cfg.link.send_budget_bps > 0.0
+            && let Some(cur) = self.current.as_mut()
+        {
+            cur.sent_bytes += message::encode(&reply).len() as u64;
+        }
         if late {
             self.counters.link_late += 1;
             Answer::Late { reply, after_ms }
@@ -406,13 +431,17 @@ impl Vehicle {
         let mut contributions = Vec::with_capacity(replies.len() + 1);
         contributions.push(self.own_reply.clone());
         let n = replies.len() as u32;
+        let sigma = self.cfg.fusion_pose_sigma();
         for r in replies {
-            contributions.push(Reply::from_parts(
+            let peer = r.pose.pose();
+            let mut reply = Reply::from_parts(
                 dict.candidates(),
                 dict.waypoints_per_candidate(),
                 r.cost,
                 r.entropy,
-            )?);
+            )?;
+            widen_entropy(&mut reply, dict, &ego, &peer, sigma, &self.cfg.planner.cost);
+            contributions.push(reply);
         }
         let p = &self.cfg.planner;
         let fused = plan(
@@ -446,7 +475,21 @@ impl VehicleConfig {
             frame_dt: sc.timing.frame_dt,
             radio_range: sc.communication.radio_range,
             link: sc.conditions.link.clone(),
+            pose_sigma: PoseSigma {
+                metres: sc.conditions.pose_noise.sigma_m,
+                radians: sc.conditions.pose_noise.sigma_deg.to_radians(),
+            },
             planner,
+        }
+    }
+
+    /// The pose uncertainty the fusion treats as entropy of the peers' samples: the pose
+    /// noise, unless the planner fuses as if poses were exact.
+    pub fn fusion_pose_sigma(&self) -> PoseSigma {
+        if self.planner.pose_uncertainty {
+            self.pose_sigma
+        } else {
+            PoseSigma::default()
         }
     }
 
@@ -503,6 +546,7 @@ mod tests {
             frame_dt: 0.5,
             radio_range: 60.0,
             link: Default::default(),
+            pose_sigma: Default::default(),
             planner: PlannerConfig {
                 tolerance: 0.0,
                 ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)

@@ -213,6 +213,11 @@ pub struct PlannerArgs {
     /// Default 4.
     #[arg(long, value_parser = parse_non_negative)]
     pub exclusion_growth: Option<f64>,
+    /// Fuse as if poses were exact: do not treat the scenario's pose noise
+    /// (`conditions.pose_noise`) as entropy of the peers' samples (the ablation of
+    /// planner/src/pose.rs). Without pose noise it changes nothing.
+    #[arg(long)]
+    pub plain_pose_fusion: bool,
 }
 
 impl PlannerArgs {
@@ -236,6 +241,7 @@ impl PlannerArgs {
             fx.margin = self.exclusion_margin.unwrap_or(fx.margin);
             fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
         }
+        cfg.pose_uncertainty = !self.plain_pose_fusion;
         cfg
     }
 
@@ -253,10 +259,14 @@ impl PlannerArgs {
             ["--fusion".to_string(), self.fusion.name().to_string()],
             ["--exclusion".to_string(), self.exclusion.name().to_string()],
         ];
+        let plain = self
+            .plain_pose_fusion
+            .then(|| "--plain-pose-fusion".to_string());
         fixed
             .into_iter()
             .flatten()
             .chain(set.into_iter().flatten().flatten())
+            .chain(plain)
             .collect()
     }
 }
@@ -435,6 +445,7 @@ mod tests {
             "0.4",
             "--fusion",
             "entropy-weighted-mean",
+            "--plain-pose-fusion",
             "--episodes",
             "3",
             "--first-seed",
@@ -457,6 +468,7 @@ mod tests {
         assert_eq!(c.cost.safe_distance, 2.5);
         assert_eq!(c.cost.theta, 0.4);
         assert_eq!(c.rule, FusionRule::EntropyWeightedMean);
+        assert!(!c.pose_uncertainty);
         let SelfExclusion::Footprint(fx) = c.exclusion else {
             panic!("footprint")
         };

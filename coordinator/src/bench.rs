@@ -143,6 +143,7 @@ fn fleet() -> Result<Fleet, BenchError> {
         frame_dt: mate_wire::defaults::FRAME_DT,
         radio_range: mate_wire::defaults::RADIO_RANGE,
         link: Default::default(),
+        pose_sigma: Default::default(),
         planner: PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)

@@ -12,11 +12,13 @@
 //! - [`eval`]: `coordinator eval` and `coordinator explain`.
 //! - [`bench`]: `coordinator bench-exchange`, query → fused ranking latency and bytes per reply
 //!   over real Zenoh sessions.
+//! - [`router`]: `coordinator router`, the Zenoh router of a run on several hosts (no zenohd).
 
 pub mod bench;
 pub mod eval;
 pub mod launch;
 pub mod reference;
+pub mod router;
 pub mod run;
 pub mod summary;
 

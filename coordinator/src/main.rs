@@ -10,6 +10,7 @@ use mate_cli::{
 };
 use mate_coordinator::bench::{self, BenchConfig};
 use mate_coordinator::eval;
+use mate_coordinator::router;
 use mate_coordinator::run::{self, RunOptions};
 use mate_coordinator::summary;
 use std::path::{Path, PathBuf};
@@ -45,6 +46,23 @@ enum Command {
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
     BenchExchange(BenchArgs),
+    /// A Zenoh router for a run on several hosts, so that none needs zenohd.
+    ///
+    /// The router `run` embeds (router mode, multicast scouting and gossip off), listening on
+    /// --listen. Start it where every host can reach it, then `sim-server serve` and each
+    /// `agent run` on any host with `--connect tcp/ROUTER_HOST:PORT` and the same `--run`
+    /// (coordinator/README.md, "Agents on several hosts"). Prints `router listening on
+    /// ENDPOINT` on stdout once it listens, then routes until SIGINT or SIGTERM (exit status
+    /// 130 or 143).
+    Router {
+        /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (every interface of this host) or
+        /// tcp/10.0.0.5:7447 (one); repeatable.
+        #[arg(long, value_name = "ENDPOINT", required = true)]
+        listen: Vec<String>,
+        /// Any other zenoh setting of the router, as KEY:VALUE with a JSON5 value; repeatable.
+        #[arg(long, value_name = "KEY:VALUE")]
+        cfg: Vec<String>,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -103,9 +121,12 @@ struct EvalArgs {
     /// Evaluate once per value of one scenario field, e.g. `conditions.link.loss=0,0.1,0.3`:
     /// each point is a `--set` with its store in OUT/conditions/<KEY>=<V>/, and
     /// OUT/conditions/<family>/<KEY>.md|csv|png puts the largest n_com against the value.
-    /// Link conditions replay the shared exchange cache; other fields get a cache per point.
+    /// Link conditions, and a point equal to a run already cached, replay the exchange cache;
+    /// any other point computes (and caches) its exchanges.
+    /// Given several times with as many values each, the fields vary together (point i sets
+    /// every key's i-th value; tables OUT/conditions/<family>/<KEY1>+<KEY2>.*).
     #[arg(long, value_name = "KEY=V1,V2,...")]
-    sweep: Option<eval::sweep::Sweep>,
+    sweep: Vec<eval::sweep::Sweep>,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
@@ -223,6 +244,15 @@ async fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => tokio::task::spawn_blocking(move || eval_cmd(a)).await?,
         Command::Explain(a) => unless_interrupted(explain_cmd(a)).await,
         Command::BenchExchange(a) => unless_interrupted(bench_cmd(a)).await,
+        Command::Router { listen, cfg } => {
+            let net = mate_net::NetSettings {
+                listen,
+                cfg,
+                ..Default::default()
+            };
+            let mut print = |line: &str| println!("{line}");
+            Ok(router::run(&net, interrupt::wait(), &mut print).await?)
+        }
     }
 }
 
@@ -383,16 +413,17 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         sets: a.scenarios.sets.clone(),
     };
     let started = Instant::now();
-    if let Some(sweep) = &a.sweep {
-        let families = eval::sweep::run(&opts, sweep, &interrupt::requested, &mut |l| {
+    if !a.sweep.is_empty() {
+        let sweep = eval::sweep::Joint::new(a.sweep.clone()).map_err(anyhow::Error::msg)?;
+        let families = eval::sweep::run(&opts, &sweep, &interrupt::requested, &mut |l| {
             eprintln!("{l}")
         })?;
         for f in &families {
             println!(
                 "\n## {}: {} at the largest n_com\n\n{}",
                 f.family,
-                sweep.key,
-                eval::sweep::table(&sweep.key, &f.points).markdown()
+                sweep.name(),
+                eval::sweep::table(&sweep.name(), &f.points).markdown()
             );
         }
         eprintln!(

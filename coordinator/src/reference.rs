@@ -73,7 +73,7 @@ pub fn run_until(
     let mut vehicles = (0..n_com as u32)
         .map(|i| Vehicle::new(i, vehicle_cfg.clone(), set.clone(), model.clone()))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut sensors = Sensors::new(&scenario.sensors);
+    let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut observations = vec![Observation::default(); n_com];
     let mut report = ServeReport {
         n_com,

@@ -34,6 +34,13 @@ pub struct PlannerSettings {
     pub tolerance: f32,
     pub exclusion: SelfExclusion,
     pub cost: CostParams,
+    /// Whether the fusion treats pose noise as entropy (`--plain-pose-fusion` turns it off).
+    #[serde(default = "yes")]
+    pub pose_uncertainty: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl PlannerSettings {
@@ -44,6 +51,7 @@ impl PlannerSettings {
             tolerance: cfg.planner.tolerance,
             exclusion: cfg.planner.exclusion,
             cost: cfg.planner.cost,
+            pose_uncertainty: cfg.planner.pose_uncertainty,
         }
     }
 }

@@ -15,6 +15,9 @@ pub struct PlannerConfig {
     pub rule: FusionRule,
     /// Rank tolerance ([`crate::fusion::rank_within`]), in units of the rule's F.
     pub tolerance: f32,
+    /// Whether the fusion treats the known pose uncertainty as entropy of the peers' samples
+    /// ([`crate::pose`]); without pose noise either way is the same.
+    pub pose_uncertainty: bool,
 }
 
 impl Default for PlannerConfig {
@@ -31,6 +34,7 @@ impl PlannerConfig {
             exclusion: SelfExclusion::default(),
             rule,
             tolerance: rule.default_tolerance(),
+            pose_uncertainty: true,
         }
     }
 

@@ -12,6 +12,7 @@
 //! - [`sampling`]: R_e^a and the reply, C and U bilinearly sampled at every waypoint (eq. 4–5).
 //! - [`exclusion`]: keeping the querying ego's own predicted occupancy out of its costs.
 //! - [`fusion`]: fusing replies (eq. 6 and an entropy-weighted mean), argsort and top-k (eq. 7).
+//! - [`pose`]: pose uncertainty as entropy of a peer's samples.
 //! - [`config`]: [`PlannerConfig`], the cost, self-exclusion and fusion a vehicle plans with.
 //! - [`oracle`]: the same pipeline fed with ground-truth future occupancy.
 //! - [`error`]: the one error type.
@@ -26,6 +27,7 @@ pub mod exclusion;
 pub mod forecast;
 pub mod fusion;
 pub mod oracle;
+pub mod pose;
 pub mod sampling;
 
 pub use config::PlannerConfig;
@@ -38,4 +40,5 @@ pub use error::Error;
 pub use exclusion::{FootprintExclusion, SelfExclusion};
 pub use forecast::Forecast;
 pub use fusion::{FusionRule, Plan};
+pub use pose::PoseSigma;
 pub use sampling::{Maps, Reply, Responder};

@@ -289,6 +289,11 @@ impl Reply {
         &self.entropy
     }
 
+    /// U, candidate-major, to revise (`crate::pose::widen_entropy`); values stay in [0, ln 3].
+    pub fn entropy_mut(&mut self) -> &mut [f32] {
+        &mut self.entropy
+    }
+
     pub fn into_parts(self) -> (Vec<f32>, Vec<f32>) {
         (self.cost, self.entropy)
     }

@@ -14,8 +14,9 @@
 //! - `suite`: [`Suite`], the held-out evaluation seeds, and [`FIRST_TRAINING_SEED`].
 //! - `timing`: [`Timing`]; `sensors`: [`SensorConfig`]; `communication`: [`Communication`];
 //!   `generation`: [`GenerationConfig`].
-//! - `conditions`: [`Conditions`], the world beyond the ideal one (links so far), and the link
-//!   model every run shares ([`LinkConditions::fate`]).
+//! - `conditions`: [`Conditions`], the world beyond the ideal one (links, positioning,
+//!   lidars), and the seeded models every run shares ([`LinkConditions::fate`],
+//!   [`PoseNoise::estimate`], [`LidarConditions::beam`]).
 //! - `overrides`: [`Scenario::with_overrides`], the command line's `--set KEY=VALUE`.
 //! - `map`: [`MapConfig`] and the [`Building`]s it makes.
 //! - `group`: [`Group`], [`AgentKind`], [`Pace`].
@@ -37,7 +38,7 @@ mod timing;
 mod validation;
 
 pub use communication::Communication;
-pub use conditions::{Conditions, Fate, LinkConditions, LinkKey};
+pub use conditions::{Beam, Conditions, Fate, LidarConditions, LinkConditions, LinkKey, PoseNoise};
 pub use error::ScenarioError;
 pub use generation::GenerationConfig;
 pub use group::{AgentKind, Group, Pace};
@@ -76,7 +77,7 @@ pub struct Scenario {
     /// The fixed held-out evaluation suite (`coordinator eval`).
     #[serde(default)]
     pub suite: Suite,
-    /// Lossy and late links; absent, the ideal world.
+    /// Lossy and late links, noisy poses, degraded lidars; absent, the ideal world.
     #[serde(default)]
     pub conditions: Conditions,
     pub groups: Vec<Group>,
@@ -106,7 +107,14 @@ impl Scenario {
                 .unwrap_or_default();
         }
         scenario.validate(file)?;
-        Ok(scenario)
+        Ok(scenario.normalised())
+    }
+
+    /// Conditions that change nothing written as absent (`LidarConditions::normalised`).
+    pub(crate) fn normalised(mut self) -> Self {
+        let lidar = &self.sensors.lidar;
+        self.conditions.lidar = self.conditions.lidar.normalised(lidar.range, lidar.beams);
+        self
     }
 
     /// Every building of the map (junction corners first), world metres and radians.

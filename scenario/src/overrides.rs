@@ -69,7 +69,7 @@ impl Scenario {
         })?;
         let applied: Vec<String> = sets.iter().map(Override::to_string).collect();
         scenario.validate(&format!("{file} with --set {}", applied.join(" ")))?;
-        Ok(scenario)
+        Ok(scenario.normalised())
     }
 }
 
@@ -144,6 +144,40 @@ mod tests {
 
     fn set(s: &str) -> Override {
         s.parse().unwrap()
+    }
+
+    #[test]
+    fn pose_noise_lidar_and_send_budget_can_be_set() {
+        let sc = Scenario::from_str(MINIMAL, "m.yaml").unwrap();
+        let out = sc
+            .with_overrides(
+                "m.yaml",
+                &[
+                    set("conditions.pose_noise.sigma_m=0.5"),
+                    set("conditions.lidar.range_m=15"),
+                    set("conditions.lidar.groups=[cars]"),
+                    set("conditions.link.send_budget_bps=2e5"),
+                ],
+            )
+            .unwrap();
+        assert_eq!(out.conditions.pose_noise.sigma_m, 0.5);
+        assert_eq!(out.conditions.pose_noise.bias_share, 0.5);
+        assert_eq!(out.conditions.lidar.range_m, Some(15.0));
+        assert!(out.conditions.lidar.applies_to("cars"));
+        assert_eq!(out.conditions.link.send_budget_bps, 2e5);
+        // The sensor's own range is no degradation: the scenario equals the ideal one.
+        let same = sc
+            .with_overrides("m.yaml", &[set("conditions.lidar.range_m=20")])
+            .unwrap();
+        assert_eq!(same.conditions, sc.conditions);
+        let e = sc
+            .with_overrides("m.yaml", &[set("conditions.lidar.groups=[bikes]")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("conditions.lidar.groups[0]") && e.contains("bikes"),
+            "{e}"
+        );
     }
 
     #[test]

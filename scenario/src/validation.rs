@@ -17,7 +17,7 @@ impl Scenario {
         check.communication(&self.communication, self.eligible_count())?;
         check.map(&self.map)?;
         check.generation(&self.generation)?;
-        check.conditions(&self.conditions)?;
+        check.conditions(&self.conditions, &self.sensors, &self.groups)?;
         check.groups(&self.groups)
     }
 }
@@ -76,13 +76,56 @@ impl Check<'_> {
         }
     }
 
-    fn conditions(&self, c: &Conditions) -> Checked {
+    /// `sensors`: the lidar a degradation reduces; `groups`: the names it may apply to.
+    fn conditions(&self, c: &Conditions, sensors: &SensorConfig, groups: &[Group]) -> Checked {
         let l = &c.link;
         self.non_negative("conditions.link.latency_ms", l.latency_ms)?;
         self.non_negative("conditions.link.jitter_ms", l.jitter_ms)?;
         self.probability("conditions.link.loss", l.loss)?;
         self.probability("conditions.link.loss_at_range", l.loss_at_range)?;
-        self.positive("conditions.link.deadline_ms", l.deadline_ms)
+        self.positive("conditions.link.deadline_ms", l.deadline_ms)?;
+        self.non_negative("conditions.link.send_budget_bps", l.send_budget_bps)?;
+        let p = &c.pose_noise;
+        self.non_negative("conditions.pose_noise.sigma_m", p.sigma_m)?;
+        self.non_negative("conditions.pose_noise.sigma_deg", p.sigma_deg)?;
+        self.probability("conditions.pose_noise.bias_share", p.bias_share)?;
+        let d = &c.lidar;
+        if let Some(r) = d.range_m
+            && !(is_positive(r) && r <= sensors.lidar.range)
+        {
+            return Err(self.bad(
+                "conditions.lidar.range_m",
+                format!(
+                    "a range in (0, sensors.lidar.range = {}] m, got {r}",
+                    sensors.lidar.range
+                ),
+            ));
+        }
+        if let Some(b) = d.beams
+            && !(1..=sensors.lidar.beams).contains(&b)
+        {
+            return Err(self.bad(
+                "conditions.lidar.beams",
+                format!(
+                    "1 to sensors.lidar.beams = {} beams, got {b}",
+                    sensors.lidar.beams
+                ),
+            ));
+        }
+        self.probability("conditions.lidar.dropout", d.dropout)?;
+        self.probability("conditions.lidar.spurious", d.spurious)?;
+        if let Some((i, g)) = d
+            .groups
+            .iter()
+            .enumerate()
+            .find(|(_, g)| !groups.iter().any(|group| &group.name == *g))
+        {
+            return Err(self.bad(
+                &format!("conditions.lidar.groups[{i}]"),
+                format!("the name of a group, got `{g}`"),
+            ));
+        }
+        Ok(())
     }
 
     fn suite(&self, s: &Suite) -> Checked {

@@ -7,6 +7,8 @@ use mate_scenario::LidarConfig;
 
 /// Marks a beam that hit nothing within range.
 pub const NO_HIT: u32 = u32::MAX;
+/// Marks a spurious return, from nothing (`mate_scenario::LidarConditions::spurious`).
+pub const CLUTTER: u32 = u32::MAX - 1;
 
 #[derive(Clone, Debug)]
 pub struct Lidar {

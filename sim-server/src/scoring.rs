@@ -60,7 +60,8 @@ pub fn observation_message(
         vehicle: slot_vehicle as u32,
         length: a.length as f32,
         width: a.width as f32,
-        pose: WirePose::from(obs.pose),
+        // What the vehicle believes; the scoring keeps the truth.
+        pose: WirePose::from(obs.estimate),
         hits: obs.hits.clone(),
         forecast: in_planning_window(gt, frame),
         plan: is_instance(gt, slot_vehicle, frame),

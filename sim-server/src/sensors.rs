@@ -1,13 +1,18 @@
 //! Egocentric sensing of one agent at one instant: 2D lidar scan, BEV lidar raster and BEV
 //! semantic segmentation, all in the agent's own frame (+x forward, +y left; rasters on the
 //! `mate_wire::BevGrid`). The lidar sits at the footprint's centre and never sees its own box.
+//!
+//! Built [`Sensors::with_conditions`], the scan of a frame is degraded as the scenario's
+//! `conditions.lidar` says (per group) and the pose the vehicle reports is its estimate
+//! (`conditions.pose_noise`); the segmentation, the visible list's truth and every collision
+//! stay on the true pose.
 
 use crate::footprint::Obb;
 use crate::groundtruth::GroundTruth;
-use crate::lidar::{Lidar, NO_HIT};
+use crate::lidar::{CLUTTER, Lidar, NO_HIT};
 use crate::raster::rasterize_hits;
 use crate::segmentation::segment;
-use mate_scenario::SensorConfig;
+use mate_scenario::{Beam, LidarConditions, PoseNoise, SensorConfig};
 use mate_wire::{BevGrid, Pose2};
 
 /// What one agent perceives at one instant.
@@ -15,6 +20,8 @@ use mate_wire::{BevGrid, Pose2};
 pub struct Observation {
     /// World pose the observation was taken at.
     pub pose: Pose2,
+    /// The vehicle's own estimate of `pose` (equal to it with exact positioning).
+    pub estimate: Pose2,
     /// Range per beam, metres; the range limit where nothing was hit.
     pub scan: Vec<f32>,
     /// BEV lidar raster, S·S cells, 1 where a return lands.
@@ -35,10 +42,18 @@ pub struct Sensors {
     obstacles: Vec<(Obb, u32)>,
     poses: Vec<Pose2>,
     seen: Vec<bool>,
+    lidar_conditions: LidarConditions,
+    pose_noise: PoseNoise,
 }
 
 impl Sensors {
+    /// The sensors as built, in the ideal world.
     pub fn new(cfg: &SensorConfig) -> Self {
+        Self::with_conditions(cfg, &Default::default())
+    }
+
+    /// The sensors degraded by a scenario's `conditions`.
+    pub fn with_conditions(cfg: &SensorConfig, conditions: &mate_scenario::Conditions) -> Self {
         let lidar = Lidar::new(&cfg.lidar);
         Self {
             ranges: vec![0.0; lidar.beams],
@@ -48,6 +63,8 @@ impl Sensors {
             obstacles: Vec::new(),
             poses: Vec::new(),
             seen: Vec::new(),
+            lidar_conditions: conditions.lidar.clone(),
+            pose_noise: conditions.pose_noise.clone(),
         }
     }
 
@@ -59,30 +76,44 @@ impl Sensors {
         self.grid
     }
 
-    /// Observation of `agent` at perception frame `frame`.
+    /// Observation of `agent` at perception frame `frame`, with the conditions.
     pub fn observe(&mut self, gt: &GroundTruth, agent: usize, frame: usize, out: &mut Observation) {
         let mut poses = std::mem::take(&mut self.poses);
         poses.clear();
         poses.extend((0..gt.agents.len()).map(|j| gt.pose_at_frame(j, frame)));
-        self.observe_poses(gt, agent, &poses, out);
+        self.observe_in(gt, agent, &poses, Some(frame as u32), out);
         self.poses = poses;
     }
 
-    /// Observation of `agent` at time `t` seconds (poses interpolated between sim steps).
+    /// Observation of `agent` at time `t` seconds (poses interpolated between sim steps), by
+    /// the ideal sensors.
     pub fn observe_at(&mut self, gt: &GroundTruth, agent: usize, t: f64, out: &mut Observation) {
         let mut poses = std::mem::take(&mut self.poses);
         poses.clear();
         poses.extend((0..gt.agents.len()).map(|j| gt.pose_at(j, t)));
-        self.observe_poses(gt, agent, &poses, out);
+        self.observe_in(gt, agent, &poses, None, out);
         self.poses = poses;
     }
 
-    /// Observation of `agent` with every agent at the given world `poses`.
+    /// Observation of `agent` with every agent at the given world `poses`, by the ideal
+    /// sensors.
     pub fn observe_poses(
         &mut self,
         gt: &GroundTruth,
         agent: usize,
         poses: &[Pose2],
+        out: &mut Observation,
+    ) {
+        self.observe_in(gt, agent, poses, None, out);
+    }
+
+    /// The observation, degraded by the conditions when it is of perception frame `frame`.
+    fn observe_in(
+        &mut self,
+        gt: &GroundTruth,
+        agent: usize,
+        poses: &[Pose2],
+        frame: Option<u32>,
         out: &mut Observation,
     ) {
         let me = poses[agent];
@@ -101,6 +132,14 @@ impl Sensors {
         }
         self.lidar
             .scan(&self.obstacles, &mut self.ranges, &mut self.ids);
+        out.estimate = me;
+        if let Some(frame) = frame {
+            let key = (gt.seed, frame, agent as u32);
+            if self.lidar_conditions.applies_to(&gt.agents[agent].group) {
+                self.degrade_scan(key);
+            }
+            out.estimate = self.pose_noise.estimate(me, key.0, key.1, key.2);
+        }
 
         out.pose = me;
         out.scan.clear();
@@ -133,6 +172,29 @@ impl Sensors {
         }
         out.visible.clear();
         out.visible.extend((0..n).filter(|&j| self.seen[j]));
+    }
+}
+
+impl Sensors {
+    /// Applies `conditions.lidar` to the scan just cast: silent beams return nothing, a
+    /// spurious return replaces a farther one, and no return lies beyond the reduced range.
+    fn degrade_scan(&mut self, key: (u64, u32, u32)) {
+        let (beams, range) = (self.lidar.beams, self.lidar.range);
+        for (i, (r, id)) in self.ranges.iter_mut().zip(&mut self.ids).enumerate() {
+            match self.lidar_conditions.beam(key, i, beams, range) {
+                Beam::Silent => (*r, *id) = (range, NO_HIT),
+                Beam::Spurious { range_m } => {
+                    if range_m < *r {
+                        (*r, *id) = (range_m, CLUTTER);
+                    }
+                }
+                Beam::Measures { range_m } => {
+                    if *r > range_m {
+                        (*r, *id) = (range, NO_HIT);
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -226,6 +288,80 @@ groups:
             assert!((obs.scan[0] - 5.75).abs() < 1e-4, "{}", obs.scan[0]);
             assert_eq!(obs.scan[135], 20.0);
         }
+    }
+
+    fn observe_under(gt: &GroundTruth, lidar: LidarConditions, pose: PoseNoise) -> Observation {
+        let c = mate_scenario::Conditions {
+            lidar,
+            pose_noise: pose,
+            ..Default::default()
+        };
+        let mut out = Observation::default();
+        Sensors::with_conditions(&gt.sensors, &c).observe(gt, 0, 0, &mut out);
+        out
+    }
+
+    #[test]
+    fn a_degraded_lidar_sees_less_and_a_noisy_vehicle_reports_its_estimate() {
+        let gt = world(0.3);
+        let ideal = render_observation(&gt, 0, 0);
+        assert_eq!(ideal.estimate, ideal.pose);
+        let hits = |o: &Observation| o.hits.iter().filter(|&&h| h == 1).count();
+        // 7 m of range: the walker (6 m) stays, the front car's face (5.75 m) too, the
+        // building (10 m) goes.
+        let short = observe_under(
+            &gt,
+            LidarConditions {
+                range_m: Some(7.0),
+                ..Default::default()
+            },
+            PoseNoise::default(),
+        );
+        assert_eq!(short.visible, vec![1, 4]);
+        assert!(hits(&short) < hits(&ideal));
+        assert!(short.scan.iter().all(|&r| r <= 7.0 || r == 20.0));
+        // Only the named group's vehicles suffer.
+        let others = observe_under(
+            &gt,
+            LidarConditions {
+                range_m: Some(7.0),
+                groups: vec!["front".into()],
+                ..Default::default()
+            },
+            PoseNoise::default(),
+        );
+        assert_eq!(others.hits, ideal.hits);
+        let silent = observe_under(
+            &gt,
+            LidarConditions {
+                dropout: 1.0,
+                ..Default::default()
+            },
+            PoseNoise::default(),
+        );
+        assert!(silent.visible.is_empty() && hits(&silent) == 0);
+        let clutter = observe_under(
+            &gt,
+            LidarConditions {
+                spurious: 0.5,
+                ..Default::default()
+            },
+            PoseNoise::default(),
+        );
+        assert!(hits(&clutter) > hits(&ideal));
+        assert_eq!(clutter.visible, ideal.visible, "clutter is no vehicle");
+        let noisy = observe_under(
+            &gt,
+            LidarConditions::default(),
+            PoseNoise {
+                sigma_m: 1.0,
+                sigma_deg: 3.0,
+                ..Default::default()
+            },
+        );
+        assert_eq!(noisy.pose, ideal.pose);
+        assert_ne!(noisy.estimate, ideal.pose);
+        assert_eq!(noisy.hits, ideal.hits, "the lidar sees from the truth");
     }
 
     #[test]

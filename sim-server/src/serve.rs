@@ -275,7 +275,7 @@ impl<'c> Server<'c> {
         Ok(Self {
             cfg,
             scorer: Scorer::new()?,
-            sensors: Sensors::new(&cfg.scenario.sensors),
+            sensors: Sensors::with_conditions(&cfg.scenario.sensors, &cfg.scenario.conditions),
             observations: vec![Observation::default(); n],
             lost: (0..n as u32).filter(|i| !alive.contains(i)).collect(),
             alive,

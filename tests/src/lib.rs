@@ -4,7 +4,8 @@
 //! # Layout
 //! - [`workspace`], [`bin_dir`]: paths; `bin_dir` builds the three binaries once (a no-op when
 //!   they are fresh), because `cargo test` only builds the binaries of the package under test.
-//! - [`model`]: the forecaster the tests use (models/forecaster.onnx).
+//! - [`model`]: the forecaster the tests use (models/forecaster.onnx); [`skip`]: a test that
+//!   cannot run here says so, and fails under CI.
 //! - [`run_with_timeout`]: a child process that is killed at its deadline.
 //! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running.
 
@@ -75,13 +76,18 @@ pub fn model() -> Option<PathBuf> {
     if p.exists() {
         return Some(p);
     }
-    let why = format!("no forecaster at {} (set MATE_TEST_MODEL)", p.display());
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{why}: CI runs with the shipped model"
+    skip(
+        &format!("no forecaster at {} (set MATE_TEST_MODEL)", p.display()),
+        "CI runs with the shipped model",
     );
-    eprintln!("\n*** SKIPPED: {why} ***\n");
     None
+}
+
+/// Says loudly on stderr that a test is skipped and why; under CI (`CI` set), where every test
+/// must run, fails instead, with `under_ci` saying why it cannot be skipped there.
+pub fn skip(why: &str, under_ci: &str) {
+    assert!(std::env::var_os("CI").is_none(), "{why}: {under_ci}");
+    eprintln!("\n*** SKIPPED: {why} ***\n");
 }
 
 /// A fresh, empty directory under the target dir.

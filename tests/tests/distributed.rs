@@ -80,30 +80,8 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
         assert!(f(d, "payload_bytes") > 0.0, "{d}");
         assert!(f(d, "wire_tx_bytes") > f(d, "payload_bytes"), "{d}");
         assert!(f(d, "wire_rx_bytes") > f(d, "payload_bytes"), "{d}");
-        assert_eq!(
-            d["missed_deadlines"], 0,
-            "equality needs every deadline met: {d}"
-        );
         assert_eq!(d["lost_instances"], 0, "{d}");
-        for k in [
-            "n_com",
-            "instances",
-            "top1_collision_rate",
-            "top10_collision_rate",
-            "random_collision_rate",
-            "oracle_collision_rate",
-            "visible_oracle_collision_rate",
-            "floor_rate",
-            "replies",
-            "payload_bytes",
-        ] {
-            assert_eq!(d[k], r[k], "{k} differs: distributed {d}\nin-process {r}");
-        }
-        // Rankings, instance by instance.
-        let n = d["n_com"].as_u64().unwrap();
-        let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
-        let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
-        assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
+        same_figures((d, &dist_dir), (r, &ref_dir));
     }
     let n4 = &dc[1];
     assert!(
@@ -112,6 +90,39 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
     );
     let per_reply = f(n4, "payload_bytes_per_reply");
     assert!(per_reply > 9600.0 && per_reply < 10_000.0, "{per_reply}");
+}
+
+/// Checks that one n_com's summary row `d` of the distributed run (written in its directory)
+/// gives the in-process row `r`'s figures and rankings, and no deadline was missed; returns
+/// the n_com.
+fn same_figures(
+    (d, dist_dir): (&Value, &std::path::Path),
+    (r, ref_dir): (&Value, &std::path::Path),
+) -> u64 {
+    assert_eq!(
+        d["missed_deadlines"], 0,
+        "equality needs every deadline met: {d}"
+    );
+    for k in [
+        "n_com",
+        "instances",
+        "top1_collision_rate",
+        "top10_collision_rate",
+        "random_collision_rate",
+        "oracle_collision_rate",
+        "visible_oracle_collision_rate",
+        "floor_rate",
+        "replies",
+        "payload_bytes",
+    ] {
+        assert_eq!(d[k], r[k], "{k} differs: distributed {d}\nin-process {r}");
+    }
+    // Rankings, instance by instance.
+    let n = d["n_com"].as_u64().unwrap();
+    let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
+    let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
+    assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
+    n
 }
 
 #[test]
@@ -141,23 +152,11 @@ fn a_lossy_late_link_gives_the_in_process_figures_and_fewer_bytes() {
         .zip(&configs(&reference))
         .zip(&configs(&ideal))
     {
-        assert_eq!(d["missed_deadlines"], 0, "{d}");
         assert_eq!(
             d["timed_out_queries"], 0,
             "a 100 ms round trip meets 200 ms: {d}"
         );
-        for k in [
-            "instances",
-            "top1_collision_rate",
-            "replies",
-            "payload_bytes",
-        ] {
-            assert_eq!(d[k], r[k], "{k} differs: distributed {d}\nin-process {r}");
-        }
-        let n = d["n_com"].as_u64().unwrap();
-        let a = read_json(&lossy_dir.join(format!("serve-n{n}.json")));
-        let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
-        assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
+        let n = same_figures((d, &lossy_dir), (r, &ref_dir));
         if n > 1 {
             assert!(f(d, "replies") < f(i, "replies"), "lossy {d}\nideal {i}");
             assert!(f(d, "replies") > 0.0, "{d}");
@@ -168,6 +167,31 @@ fn a_lossy_late_link_gives_the_in_process_figures_and_fewer_bytes() {
         }
     }
     for dir in [lossy_dir, ref_dir, ideal_dir] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+#[test]
+fn noisy_poses_and_a_degraded_lidar_give_the_in_process_figures() {
+    let Some(model) = model() else { return };
+    let world = [
+        "--set",
+        "conditions.pose_noise.sigma_m=0.5",
+        "--set",
+        "conditions.pose_noise.sigma_deg=2",
+        "--set",
+        "conditions.lidar.dropout=0.3",
+        "--set",
+        "conditions.lidar.range_m=15",
+    ];
+    let (dist_dir, ref_dir) = (scratch("noisy-distributed"), scratch("noisy-in-process"));
+    let dist = coordinator(&dist_dir, &model, &world);
+    let reference = coordinator(&ref_dir, &model, &[&world[..], &["--in-process"]].concat());
+    let configs = |v: &Value| v["configs"].as_array().unwrap().clone();
+    for (d, r) in configs(&dist).iter().zip(&configs(&reference)) {
+        same_figures((d, &dist_dir), (r, &ref_dir));
+    }
+    for dir in [dist_dir, ref_dir] {
         let _ = std::fs::remove_dir_all(dir);
     }
 }

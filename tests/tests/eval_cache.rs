@@ -51,7 +51,15 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
     let family = |run: &str| root.join(run).join("blind_corner");
     let first = eval(&root.join("first"), &[]);
     assert_eq!(replayed(&first), 0);
-    let cache_dir = family("first").join("cache");
+    // One directory per set of inputs, named by the key's digest.
+    let digests: Vec<_> = std::fs::read_dir(family("first").join("cache"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(digests.len(), 1, "{digests:?}");
+    let cache_dir = digests[0].clone();
+    assert!(cache_dir.join("key.json").exists());
     let entries = std::fs::read_dir(&cache_dir)
         .unwrap()
         .flatten()

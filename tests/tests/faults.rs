@@ -51,6 +51,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         frame_dt: 0.5,
         radio_range: 60.0,
         link: Default::default(),
+        pose_sigma: Default::default(),
         planner: PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)

@@ -5,9 +5,11 @@
 //! that changes only those settings replays fusion and scoring from it ([`Engine::replay`])
 //! instead of observing, forecasting and sampling again, which is nine tenths of the work.
 //!
-//! `DIR/<family>/cache/key.json` names the inputs ([`Key`]); `<seed>.bin` holds one episode,
-//! zstd-compressed, written under a temporary name and renamed once complete, so a run that
-//! dies leaves no torn entry. Opening with another key empties the cache first.
+//! `DIR/<family>/cache/<digest>/` holds the entries of one set of inputs ([`Key`], written
+//! there as `key.json`; `<digest>` is [`Key::digest`]), so runs of other inputs (a sweep's
+//! points) keep their entries side by side. `<seed>.bin` holds one episode, zstd-compressed,
+//! written under a temporary name and renamed once complete, so a run that dies leaves no torn
+//! entry. Opening a directory with another key empties it first.
 //!
 //! The key names inputs, not code: after a change to the forecasting, maps, sampling or
 //! collision checks, run without the cache (`--no-cache`) or bump [`FORMAT`].
@@ -18,7 +20,7 @@ use super::engine::{Exchange, Instance, PeerReplies};
 use super::planner::PerExclusion;
 use anyhow::{Context, Result, bail};
 use mate_agent::quality::Confusion;
-use mate_planner::{CostParams, Reply, SelfExclusion};
+use mate_planner::{CostParams, DictionaryId, Reply, SelfExclusion};
 use mate_scenario::Scenario;
 use mate_sim::scoring::InstanceTruth;
 use mate_wire::Pose2;
@@ -29,7 +31,7 @@ use std::path::{Path, PathBuf};
 
 /// The layout of an entry; bumped with it (and with any change to what the key's inputs
 /// produce), so that entries of another layout are dropped instead of misread.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 /// zstd's fastest levels compress these entries about as well as its default, at a fraction of
 /// the time.
@@ -56,6 +58,12 @@ pub struct Key {
 }
 
 impl Key {
+    /// FNV-1a of the key: the name of its entries' directory.
+    pub fn digest(&self) -> Result<String> {
+        let json = serde_json::to_vec(self)?;
+        Ok(format!("{:016x}", mate_planner::dictionary::fnv1a64(&json)))
+    }
+
     pub fn new(
         sc: &Scenario,
         model_hash: &str,
@@ -345,6 +353,7 @@ fn get_truth(r: &mut impl Read) -> Result<InstanceTruth> {
 /// with the first, which it equals but where a peer's own footprint was cleared.
 fn put_exchange(b: &mut Vec<u8>, x: &Exchange) {
     put_pose(b, &x.ego_pose);
+    b.extend_from_slice(&x.dictionary.0.to_le_bytes());
     put_u32(b, x.peers.len() as u32);
     put_modes(b, &x.own);
     put_reply(b, &x.own_perfect, None);
@@ -358,6 +367,9 @@ fn put_exchange(b: &mut Vec<u8>, x: &Exchange) {
 
 fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
     let ego_pose = get_pose(r)?;
+    let mut dictionary = [0u8; 8];
+    r.read_exact(&mut dictionary)?;
+    let dictionary = DictionaryId(u64::from_le_bytes(dictionary));
     let peers = get_u32(r)? as usize;
     let own = get_modes(r)?;
     let own_perfect = get_reply(r, None)?;
@@ -375,6 +387,7 @@ fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
     Ok(Exchange {
         slot,
         ego_pose,
+        dictionary,
         own,
         own_perfect,
         peers,

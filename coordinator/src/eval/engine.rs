@@ -26,17 +26,18 @@ use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
+use mate_planner::pose::widen_entropy;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
     CostParams, Dictionary, DictionaryId, DictionarySet, Forecast, Maps, Occupancy, Plan,
     PlannerConfig, Reply, Responder, SelfExclusion,
 };
-use mate_scenario::{LinkKey, Scenario};
+use mate_scenario::{Fate, LinkKey, Scenario};
 use mate_sim::scoring::{InstanceTruth, Scorer, observation_message};
 use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
 use mate_wire::Pose2;
-use mate_wire::message::{FrameId, Query};
+use mate_wire::message::{self, FrameId, Query, ReplyMsg};
 use std::borrow::Borrow;
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -99,8 +100,11 @@ pub struct Contributor<'a> {
 pub struct Exchange {
     /// The querying ego's slot.
     pub(super) slot: usize,
-    /// Where the ego was, as its query says (the link's distance).
+    /// Where the ego was, as its query says (the link's distance, the pose uncertainty's
+    /// lever arms).
     pub(super) ego_pose: Pose2,
+    /// The dictionary the ego asked about.
+    pub(super) dictionary: DictionaryId,
     pub(super) own: PerExclusion<Reply>,
     pub(super) own_perfect: Reply,
     /// By ascending slot: the fusion order, and the peers of a smaller n_com come first.
@@ -109,13 +113,42 @@ pub struct Exchange {
 
 pub(super) struct PeerReplies {
     pub(super) slot: usize,
-    /// Where the peer was when it answered.
+    /// Where the peer was when it answered, as it estimated.
     pub(super) pose: Pose2,
     pub(super) forecast: PerExclusion<Reply>,
     pub(super) perfect: Reply,
     /// The link delivered its reply by the deadline ([`Engine::apply_link`]); a reply that did
     /// not is no contribution, to any planner.
     pub(super) arrived: bool,
+}
+
+/// What each peer has sent in one frame, bytes by slot: the send budget's queue.
+#[derive(Default)]
+struct SendBudget {
+    frame: Option<usize>,
+    sent: std::collections::HashMap<usize, u64>,
+}
+
+impl SendBudget {
+    fn new(frame: usize) -> Self {
+        Self {
+            frame: Some(frame),
+            sent: Default::default(),
+        }
+    }
+}
+
+/// The bytes `p`'s reply at `frame` takes on the wire, as the runtime encodes it.
+fn reply_wire_bytes(p: &PeerReplies, frame: usize) -> u64 {
+    let (cost, entropy) = p.forecast.footprint.clone().into_parts();
+    let msg = ReplyMsg {
+        peer: p.slot as u32,
+        at: frame_id(frame),
+        pose: p.pose.into(),
+        cost,
+        entropy,
+    };
+    message::encode(&msg).len() as u64
 }
 
 /// One reply in fusion order, and the slot of the vehicle that gave it.
@@ -324,6 +357,7 @@ impl Engine {
                 continue;
             }
             let started = Instant::now();
+            let mut budget = SendBudget::new(k);
             self.build_perfect_maps(&mut episode, k, &mut edt)?;
             seconds.perfect_maps += since(started);
             let contributors = episode.contributors(k);
@@ -349,7 +383,8 @@ impl Engine {
                     &contributors,
                     &mut responder,
                 );
-                self.apply_link(&mut exchange, episode.seed, k);
+                self.apply_link(&mut exchange, episode.seed, &mut budget);
+                self.apply_pose_uncertainty(&mut exchange)?;
                 seconds.replies += since(started);
                 let started = Instant::now();
                 let (fused, row) = self.fuse_and_score(
@@ -415,7 +450,7 @@ impl Engine {
         Ok(Episode {
             seed,
             perfect,
-            sensors: Sensors::new(&self.scenario.sensors),
+            sensors: Sensors::with_conditions(&self.scenario.sensors, &self.scenario.conditions),
             observations: vec![Observation::default(); comm.len()],
             gt,
             comm,
@@ -501,6 +536,7 @@ impl Engine {
         Exchange {
             slot,
             ego_pose: *ego,
+            dictionary: dict.id(),
             own: own_replies,
             own_perfect,
             peers,
@@ -529,6 +565,7 @@ impl Engine {
             rank_curve: RankCurve::default(),
             seconds: StageSeconds::default(),
         };
+        let mut budget = SendBudget::default();
         loop {
             let started = Instant::now();
             let item = entry.next_item()?;
@@ -541,7 +578,11 @@ impl Engine {
                 }
             };
             let started = Instant::now();
-            self.apply_link(&mut cached.exchange, seed, cached.frame);
+            if budget.frame != Some(cached.frame) {
+                budget = SendBudget::new(cached.frame);
+            }
+            self.apply_link(&mut cached.exchange, seed, &mut budget);
+            self.apply_pose_uncertainty(&mut cached.exchange)?;
             let (_, row) = self.fuse_and_score(
                 (cached.frame, cached.slot, cached.vehicle),
                 &cached.exchange,
@@ -561,10 +602,15 @@ impl Engine {
 
     /// Which of the exchange's replies the link delivers by the deadline: the same draw as
     /// the runtime's ([`VehicleConfig::link_fate`]), keyed by the episode's seed, the frame and
-    /// the two slots. Applied after the exchange (and after a cache replay), since the link does
-    /// not change what a peer answers, only whether it arrives.
-    fn apply_link(&self, exchange: &mut Exchange, seed: u64, frame: usize) {
+    /// the two slots, and the same send-budget queue (`budget`: what each peer has sent this
+    /// frame, to egos of smaller slots, as the in-process run answers them). Applied after the
+    /// exchange (and after a cache replay), since the link does not change what a peer
+    /// answers, only whether it arrives. The egos before this one in slot order are in every
+    /// run this ego is in (the communicating sets are prefixes), so the queue is the same at
+    /// every n_com.
+    fn apply_link(&self, exchange: &mut Exchange, seed: u64, budget: &mut SendBudget) {
         let cfg = &self.vehicle_cfg;
+        let frame = budget.frame.unwrap_or_default();
         for p in &mut exchange.peers {
             let key = LinkKey {
                 seed,
@@ -572,8 +618,49 @@ impl Engine {
                 ego: exchange.slot as u32,
                 peer: p.slot as u32,
             };
-            p.arrived = cfg.link_fate(key, &exchange.ego_pose, &p.pose).arrives();
+            let Fate::Delayed {
+                round_trip_ms,
+                late,
+            } = cfg.link_fate(key, &exchange.ego_pose, &p.pose)
+            else {
+                p.arrived = false;
+                continue;
+            };
+            if cfg.link.send_budget_bps == 0.0 {
+                p.arrived = !late;
+                continue;
+            }
+            let sent = budget.sent.entry(p.slot).or_default();
+            if !late && round_trip_ms + cfg.link.queue_ms(*sent) > cfg.link.deadline_ms {
+                // Dropped unsent.
+                p.arrived = false;
+                continue;
+            }
+            *sent += reply_wire_bytes(p, frame);
+            p.arrived = !late;
         }
+    }
+
+    /// Raises the peers' entropy by the pose uncertainty the `mate` fusion knows
+    /// ([`widen_entropy`]); a no-op with exact poses or `--plain-pose-fusion`.
+    fn apply_pose_uncertainty(&self, exchange: &mut Exchange) -> Result<(), mate_planner::Error> {
+        let sigma = self.vehicle_cfg.fusion_pose_sigma();
+        if sigma.is_exact() {
+            return Ok(());
+        }
+        let dict = self.set.get(exchange.dictionary)?;
+        let cost = &self.vehicle_cfg.planner.cost;
+        let ego = exchange.ego_pose;
+        for p in &mut exchange.peers {
+            for reply in [
+                &mut p.forecast.footprint,
+                &mut p.forecast.off,
+                &mut p.perfect,
+            ] {
+                widen_entropy(reply, dict, &ego, &p.pose, sigma, cost);
+            }
+        }
+        Ok(())
     }
 
     /// Stages 4 and 5 of one instance (`at`: frame, slot and agent id of the ego): every

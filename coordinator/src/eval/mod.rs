@@ -289,6 +289,7 @@ pub fn evaluate(
             cost: engine.config().planner.cost,
             exclusion: engine.config().planner.exclusion,
             oracle_cost: engine.oracle_cost(),
+            pose_uncertainty: engine.config().planner.pose_uncertainty,
         };
         let opened = Instant::now();
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
@@ -337,7 +338,8 @@ fn open_cache(
         &engine.config().planner,
         engine.oracle_cost(),
     )?;
-    let (cache, opened) = cache::Cache::open(&root.join(&sc.name).join("cache"), &key)?;
+    let dir = root.join(&sc.name).join("cache").join(key.digest()?);
+    let (cache, opened) = cache::Cache::open(&dir, &key)?;
     if let cache::Opened::Emptied(n) = opened {
         progress(&format!(
             "{}: the exchange cache in {} was of other inputs; {n} entries deleted",

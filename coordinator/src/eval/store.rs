@@ -43,10 +43,18 @@ pub struct Header {
     pub exclusion: mate_planner::SelfExclusion,
     /// The reference oracles' cost (`--oracle-safe-distance`, `--oracle-footprint-offset`).
     pub oracle_cost: mate_planner::CostParams,
+    /// Whether the fusion treats pose noise as entropy (false with `--plain-pose-fusion`;
+    /// absent in stores from before the flag, which fused without pose noise).
+    #[serde(default = "yes")]
+    pub pose_uncertainty: bool,
 }
 
 fn first_format() -> u32 {
     1
+}
+
+fn yes() -> bool {
+    true
 }
 
 pub struct Store {
@@ -196,6 +204,7 @@ mod tests {
             cost: Default::default(),
             exclusion: Default::default(),
             oracle_cost: Default::default(),
+            pose_uncertainty: true,
         }
     }
 

@@ -1,9 +1,14 @@
 //! `coordinator eval --sweep KEY=V1,V2,…`: the evaluation once per value of one scenario field,
 //! each point a `--set KEY=V` with its own store in `OUT/conditions/<KEY>=<V>/`, all reading
-//! and writing one exchange cache (`--cache`, default OUT). A field that acts after the
-//! exchange, such as the link conditions, then costs a replay per point. Per family it writes
+//! and writing one exchange cache (`--cache`, default OUT), where each set of inputs has its
+//! own entries. A field that acts after the exchange, such as the link conditions, and a point
+//! that equals a run already cached (the ideal value) then cost a replay. Per family it writes
 //! the largest n_com against the value, paired on the same instances:
 //! `OUT/conditions/<family>/<KEY>.md|csv` and `<KEY>.png`.
+//!
+//! Several `--sweep` flags with as many values each vary together (a [`Joint`] sweep): point i
+//! sets every key's i-th value, e.g. position and heading noise as one level of positioning.
+//! Its points are `OUT/conditions/<KEY1>=<V1>,<KEY2>=<V2>/` and its tables `<KEY1>+<KEY2>.*`.
 
 use super::report::{FamilyResult, Table, change, mcnemar_p, p_value, pct};
 use super::{EvalOptions, Planner, Stop, evaluate, plot};
@@ -40,6 +45,69 @@ pub fn point_dir(out: &Path, key: &str, value: &str) -> PathBuf {
     out.join("conditions").join(format!("{key}={value}"))
 }
 
+/// One or more fields varied together, point by point.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Joint {
+    parts: Vec<Sweep>,
+}
+
+impl Joint {
+    /// The sweeps of every `--sweep` flag, which must have as many values each.
+    pub fn new(parts: Vec<Sweep>) -> Result<Self, String> {
+        let Some(first) = parts.first() else {
+            return Err("no --sweep given".into());
+        };
+        if let Some(other) = parts.iter().find(|p| p.values.len() != first.values.len()) {
+            return Err(format!(
+                "--sweep {} has {} values and --sweep {} has {}; sweeps given together vary \
+                 together and need as many values each",
+                first.key,
+                first.values.len(),
+                other.key,
+                other.values.len()
+            ));
+        }
+        Ok(Self { parts })
+    }
+
+    /// The name of the tables: the keys joined by `+`.
+    pub fn name(&self) -> String {
+        self.keys().join("+")
+    }
+
+    fn keys(&self) -> Vec<&str> {
+        self.parts.iter().map(|p| p.key.as_str()).collect()
+    }
+
+    /// How many points.
+    pub fn points(&self) -> usize {
+        self.parts[0].values.len()
+    }
+
+    /// Point `i` as the tables show it: the values joined by ` / `.
+    pub fn label(&self, i: usize) -> String {
+        let values: Vec<&str> = self.parts.iter().map(|p| p.values[i].as_str()).collect();
+        values.join(" / ")
+    }
+
+    /// The `--set`s of point `i`.
+    pub fn sets(&self, i: usize) -> Vec<Override> {
+        self.parts
+            .iter()
+            .map(|p| Override {
+                key: p.key.clone(),
+                value: p.values[i].clone(),
+            })
+            .collect()
+    }
+
+    /// Where point `i` keeps its stores.
+    pub fn point_dir(&self, out: &Path, i: usize) -> PathBuf {
+        let sets: Vec<String> = self.sets(i).iter().map(ToString::to_string).collect();
+        out.join("conditions").join(sets.join(","))
+    }
+}
+
 /// One family's results, one per value of the sweep.
 pub struct FamilySweep {
     pub family: String,
@@ -50,37 +118,31 @@ pub struct FamilySweep {
 /// tables and plots.
 pub fn run(
     opts: &EvalOptions,
-    sweep: &Sweep,
+    sweep: &Joint,
     stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<FamilySweep>> {
     let mut families: Vec<FamilySweep> = Vec::new();
-    for value in &sweep.values {
+    for i in 0..sweep.points() {
         let mut point = opts.clone();
-        point.out = point_dir(&opts.out, &sweep.key, value);
-        // The link acts after the exchange, so its points share the cache; any other field is
-        // part of the cache's key, and a shared cache would be emptied at every point.
-        point.cache = match &opts.cache {
-            Some(_) if !sweep.key.starts_with("conditions.link.") => Some(point.out.clone()),
-            shared => shared.clone(),
-        };
-        point.sets.push(Override {
-            key: sweep.key.clone(),
-            value: value.clone(),
-        });
-        progress(&format!("sweep: {}={value}", sweep.key));
+        point.out = sweep.point_dir(&opts.out, i);
+        let sets = sweep.sets(i);
+        let shown: Vec<String> = sets.iter().map(ToString::to_string).collect();
+        point.sets.extend(sets);
+        progress(&format!("sweep: {}", shown.join(" ")));
+        let label = sweep.label(i);
         for r in evaluate(&point, stop, progress)? {
             match families.iter_mut().find(|f| f.family == r.family) {
-                Some(f) => f.points.push((value.clone(), r)),
+                Some(f) => f.points.push((label.clone(), r)),
                 None => families.push(FamilySweep {
                     family: r.family.clone(),
-                    points: vec![(value.clone(), r)],
+                    points: vec![(label.clone(), r)],
                 }),
             }
         }
     }
     for f in &families {
-        write_family(&opts.out, &sweep.key, f)?;
+        write_family(&opts.out, &sweep.name(), f)?;
     }
     Ok(families)
 }
@@ -93,8 +155,10 @@ fn write_family(out: &Path, key: &str, f: &FamilySweep) -> Result<()> {
         let p = dir.join(format!("{key}.{ext}"));
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
     }
-    // Numeric values are plotted at their value, anything else at its position.
-    let numeric: Option<Vec<f64>> = f.points.iter().map(|(v, _)| v.parse().ok()).collect();
+    // Numeric values are plotted at their value (a joint sweep's at its first key's), anything
+    // else at its position.
+    let first = |v: &str| v.split(" / ").next().unwrap_or_default().parse().ok();
+    let numeric: Option<Vec<f64>> = f.points.iter().map(|(v, _)| first(v)).collect();
     let xs = numeric.unwrap_or_else(|| (0..f.points.len()).map(|i| i as f64).collect());
     let points: Vec<(f64, &FamilyResult)> =
         xs.into_iter().zip(f.points.iter().map(|p| &p.1)).collect();
@@ -155,5 +219,32 @@ mod tests {
             point_dir(Path::new("out"), &s.key, "0.3"),
             Path::new("out/conditions/conditions.link.loss=0.3")
         );
+        let one = Joint::new(vec![s.clone()]).unwrap();
+        assert_eq!(
+            one.point_dir(Path::new("out"), 1),
+            point_dir(Path::new("out"), &s.key, "0.3")
+        );
+        assert_eq!(one.name(), s.key);
+    }
+
+    #[test]
+    fn sweeps_given_together_vary_together() {
+        let m: Sweep = "conditions.pose_noise.sigma_m=0,0.5".parse().unwrap();
+        let d: Sweep = "conditions.pose_noise.sigma_deg=0,2".parse().unwrap();
+        let j = Joint::new(vec![m.clone(), d]).unwrap();
+        assert_eq!(
+            j.name(),
+            "conditions.pose_noise.sigma_m+conditions.pose_noise.sigma_deg"
+        );
+        assert_eq!(j.label(1), "0.5 / 2");
+        assert_eq!(
+            j.point_dir(Path::new("out"), 1),
+            Path::new(
+                "out/conditions/conditions.pose_noise.sigma_m=0.5,conditions.pose_noise.sigma_deg=2"
+            )
+        );
+        let three: Sweep = "conditions.lidar.dropout=0,0.3,0.6".parse().unwrap();
+        let e = Joint::new(vec![m, three]).unwrap_err();
+        assert!(e.contains("as many values"), "{e}");
     }
 }

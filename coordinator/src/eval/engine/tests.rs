@@ -106,29 +106,22 @@ fn mate_matches_the_reference_run_and_ablations_are_paired() {
     assert!(rec.seconds.instances as usize == rec.instances.len());
 }
 
-#[test]
-fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
+/// (frame, vehicle, mate's top-1 collision, replies) of every instance.
+type Figures = Vec<(u32, u32, bool, u32)>;
+
+/// Episode 7 of the four cars under `sets`, here and in the in-process reference run at
+/// n_com = 3: (frame, vehicle, mate's top-1 collision, replies) of every instance, and the
+/// replies fused in all.
+fn here_and_in_the_reference_run(sets: &[&str], planner: PlannerConfig) -> (Figures, Figures) {
     let (sc, _) = four_cars(vec![1, 3]);
-    let lossy = [
-        "conditions.link.loss=0.25",
-        "conditions.link.latency_ms=60",
-        "conditions.link.jitter_ms=100",
-    ]
-    .map(|s| s.parse().unwrap());
-    let sc = sc.with_overrides("four.yaml", &lossy).unwrap();
-    let engine = Engine::new(
-        sc.clone(),
-        vec![1, 3],
-        model(),
-        PlannerConfig::default(),
-        ORACLE_COST,
-    )
-    .unwrap();
+    let sets: Vec<_> = sets.iter().map(|s| s.parse().unwrap()).collect();
+    let sc = sc.with_overrides("four.yaml", &sets).unwrap();
+    let engine = Engine::new(sc.clone(), vec![1, 3], model(), planner, ORACLE_COST).unwrap();
     let seed = 7;
     let rec = engine.episode(seed).unwrap();
     let reference =
         crate::reference::run(&sc, 1, seed, 3, &engine.vehicle_cfg, model(), &mut |_| {}).unwrap();
-    let ours: Vec<_> = rec
+    let ours = rec
         .instances
         .iter()
         .filter_map(|i| {
@@ -141,29 +134,69 @@ fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
             ))
         })
         .collect();
-    let theirs: Vec<_> = reference
+    let theirs = reference
         .instances
         .iter()
         .map(|i| (i.frame, i.vehicle, i.score.top1, i.replies))
         .collect();
+    (ours, theirs)
+}
+
+fn replies(instances: &Figures) -> u32 {
+    instances.iter().map(|i| i.3).sum()
+}
+
+#[test]
+fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
+    let lossy = [
+        "conditions.link.loss=0.25",
+        "conditions.link.latency_ms=60",
+        "conditions.link.jitter_ms=100",
+    ];
+    let (ours, theirs) = here_and_in_the_reference_run(&lossy, PlannerConfig::default());
     assert_eq!(ours, theirs);
     // Some replies were lost or late, and none was invented.
-    let (_, ideal) = four_cars(vec![1, 3]);
-    let ideal = ideal.episode(seed).unwrap();
-    let replies = |r: &EpisodeRecord| -> u32 {
-        r.instances
-            .iter()
-            .filter_map(|i| i.at(1))
-            .map(|p| p.replies)
-            .sum()
-    };
+    let (ideal, _) = here_and_in_the_reference_run(&[], PlannerConfig::default());
     assert!(
-        replies(&rec) < replies(&ideal),
+        replies(&ours) < replies(&ideal),
         "{} of {}",
-        replies(&rec),
+        replies(&ours),
         replies(&ideal)
     );
-    assert!(replies(&rec) > 0);
+    assert!(replies(&ours) > 0);
+}
+
+#[test]
+fn a_send_budget_drops_the_same_replies_here_as_in_the_reference_run() {
+    // A reply is about 9.6 kB: at 40 kB/s a peer's second reply of a frame would wait 240 ms,
+    // past the 200 ms deadline (at n_com = 3 a peer answers at most two egos).
+    let (ours, theirs) = here_and_in_the_reference_run(
+        &["conditions.link.send_budget_bps=40000"],
+        PlannerConfig::default(),
+    );
+    assert_eq!(ours, theirs);
+    let (ideal, _) = here_and_in_the_reference_run(&[], PlannerConfig::default());
+    assert!(replies(&ours) < replies(&ideal) && replies(&ours) > 0);
+}
+
+#[test]
+fn noisy_poses_and_a_degraded_lidar_give_the_reference_run_figures_with_either_fusion() {
+    let noisy = [
+        "conditions.pose_noise.sigma_m=1.0",
+        "conditions.pose_noise.sigma_deg=5",
+        "conditions.lidar.range_m=12",
+        "conditions.lidar.dropout=0.3",
+        "conditions.lidar.spurious=0.05",
+    ];
+    for pose_uncertainty in [true, false] {
+        let planner = PlannerConfig {
+            pose_uncertainty,
+            ..Default::default()
+        };
+        let (ours, theirs) = here_and_in_the_reference_run(&noisy, planner);
+        assert_eq!(ours, theirs, "pose uncertainty {pose_uncertainty}");
+        assert!(replies(&ours) > 0);
+    }
 }
 
 #[test]

@@ -1,18 +1,10 @@
-//! The world beyond the ideal one: what the vehicles' links suffer. Absent, every field takes
-//! its default, which is today's ideal world (lossless, instant links), so every figure
-//! published without a `conditions:` section stays what it was.
-//!
-//! The link model is the same in the evaluation, the in-process run and the distributed run:
-//! [`LinkConditions::fate`] draws one reply's fate from a hash of the episode's seed, the frame
-//! and the two vehicles' slots in the communicating order, so the three agree draw for draw.
+//! The link between two vehicles: loss, distance loss, latency, jitter, the query deadline
+//! and the answering vehicle's send budget. [`LinkConditions::fate`] draws one reply's fate
+//! from the episode's seed, the frame and the two vehicles' slots in the communicating order,
+//! so the evaluation, the in-process run and the distributed run agree draw for draw.
 
+use super::draw::{self, Domain};
 use serde::{Deserialize, Serialize};
-
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Conditions {
-    pub link: LinkConditions,
-}
 
 /// Every query an ego sends a peer and the peer's reply back are one message each. Each is lost
 /// with [`LinkConditions::loss_at`] and delayed by `latency_ms` plus a uniform draw from
@@ -32,6 +24,10 @@ pub struct LinkConditions {
     pub loss_at_range: f64,
     /// The ego plans with the replies whose round trip took at most this, milliseconds.
     pub deadline_ms: f64,
+    /// What each vehicle's radio can send, bytes per second; 0, no limit. A vehicle's replies
+    /// of one frame queue behind each other ([`LinkConditions::queue_ms`]); one the queue would
+    /// make late is dropped unsent.
+    pub send_budget_bps: f64,
 }
 
 impl Default for LinkConditions {
@@ -42,6 +38,7 @@ impl Default for LinkConditions {
             loss: 0.0,
             loss_at_range: 0.0,
             deadline_ms: 200.0,
+            send_budget_bps: 0.0,
         }
     }
 }
@@ -75,12 +72,23 @@ impl Fate {
 }
 
 impl LinkConditions {
-    /// The ideal link: nothing lost, nothing delayed.
+    /// The ideal link: nothing lost, nothing delayed, no budget.
     pub fn is_ideal(&self) -> bool {
         self.latency_ms == 0.0
             && self.jitter_ms == 0.0
             && self.loss == 0.0
             && self.loss_at_range == 0.0
+            && self.send_budget_bps == 0.0
+    }
+
+    /// How long a reply waits for the radio behind `bytes_ahead` bytes this vehicle already
+    /// sends this frame, milliseconds (0 without a send budget).
+    pub fn queue_ms(&self, bytes_ahead: u64) -> f64 {
+        if self.send_budget_bps > 0.0 {
+            1000.0 * bytes_ahead as f64 / self.send_budget_bps
+        } else {
+            0.0
+        }
     }
 
     /// Loss probability of one message between vehicles `distance` metres apart.
@@ -103,7 +111,8 @@ impl LinkConditions {
             };
         }
         let p = self.loss_at(distance, radio_range);
-        let draw = |i: u64| uniform(key, i);
+        let fields = [key.seed, key.frame as u64, key.ego as u64, key.peer as u64];
+        let draw = |i: u64| draw::uniform(Domain::Link, &fields, i);
         // Draws 0 and 1: the query and the reply lost; 2 and 3: their jitter.
         if draw(0) < p || draw(1) < p {
             return Fate::Lost;
@@ -114,29 +123,6 @@ impl LinkConditions {
             late: round_trip_ms > self.deadline_ms,
         }
     }
-}
-
-/// A uniform draw in [0, 1) from `key` and the draw's index: SplitMix64 over the key's fields,
-/// so that no run's order of events changes a fate.
-fn uniform(key: LinkKey, index: u64) -> f64 {
-    let mut h = 0x6d61_7465_6c69_6e6b_u64; // "matelink"
-    for v in [
-        key.seed,
-        key.frame as u64,
-        key.ego as u64,
-        key.peer as u64,
-        index,
-    ] {
-        h = splitmix64(h ^ v);
-    }
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 #[cfg(test)]
@@ -156,6 +142,7 @@ mod tests {
     fn the_ideal_link_delivers_everything_at_once() {
         let link = LinkConditions::default();
         assert!(link.is_ideal());
+        assert_eq!(link.queue_ms(1_000_000), 0.0);
         for i in 0..100 {
             let fate = link.fate(key(i), 40.0, 50.0);
             assert_eq!(
@@ -182,6 +169,17 @@ mod tests {
         let share = arrived as f64 / n as f64;
         assert!((share - 0.49).abs() < 0.02, "{share}");
         assert_eq!(link.fate(key(5), 10.0, 50.0), link.fate(key(5), 10.0, 50.0));
+    }
+
+    #[test]
+    fn a_send_budget_queues_replies_behind_each_other() {
+        let link = LinkConditions {
+            send_budget_bps: 100_000.0,
+            ..Default::default()
+        };
+        // 10 kB ahead at 100 kB/s: 100 ms.
+        assert!((link.queue_ms(10_000) - 100.0).abs() < 1e-9);
+        assert_eq!(link.queue_ms(0), 0.0);
     }
 
     #[test]

@@ -1,0 +1,585 @@
+//! Hosts for real: the several-hosts recipe of coordinator/README.md ("Agents on several
+//! hosts"), read from the README and run as written, with the router in one network namespace,
+//! the sim-server in a second and the agents in a third, R linked to A and to B by veth pairs
+//! on addresses of their own, so that every byte between the sim-server and the agents crosses
+//! the router. Its figures and rankings must equal `coordinator run` of the same case on
+//! loopback. Needs root and `ip netns`: without them it says so and is skipped, and under CI
+//! (`CI` set, run as root) it fails instead.
+
+use mate_agent::node::NodeReport;
+use mate_coordinator::ConfigSummary;
+use mate_e2e::{
+    bin_dir, model, read_json, run_with_timeout, scratch, skip, wait_with_timeout, workspace,
+};
+use mate_sim::serve::ServeReport;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// A whole run of the small case, either way.
+const RUN_TIMEOUT: Duration = Duration::from_secs(600);
+/// The router's first line, the agents' exit after the sim-server's, any exit on SIGTERM.
+const SHORT: Duration = Duration::from_secs(30);
+
+/// The README's section and the placeholders of its recipe.
+const README: &str = "coordinator/README.md";
+const SECTION: &str = "## Agents on several hosts";
+const HOST_R: &str = "HOST_R";
+const SLOT: &str = "K";
+
+// R–A on 10.213.1.0/30 and R–B on 10.213.2.0/30, inside the namespaces only.
+const R_TO_A: &str = "10.213.1.1";
+const A_ADDR: &str = "10.213.1.2";
+const R_TO_B: &str = "10.213.2.1";
+const B_ADDR: &str = "10.213.2.2";
+
+/// One command line of the recipe: the program under `target/release/` and its arguments.
+#[derive(Clone, Debug)]
+struct Line {
+    program: String,
+    args: Vec<String>,
+}
+
+impl Line {
+    /// The value after `flag`.
+    fn value(&self, flag: &str) -> &str {
+        let i = self.args.iter().position(|a| a == flag);
+        i.and_then(|i| self.args.get(i + 1))
+            .unwrap_or_else(|| panic!("{README}: no `{flag} VALUE` in {self:?}"))
+    }
+
+    /// The arguments with `from` replaced by `to` inside each, and the values of the flags in
+    /// `values` (each required) replaced.
+    fn filled(&self, from: &str, to: &str, values: &[(&str, &str)]) -> Vec<String> {
+        let mut out: Vec<String> = self.args.iter().map(|a| a.replace(from, to)).collect();
+        for (flag, v) in values {
+            self.value(flag);
+            let i = out.iter().position(|a| a == flag).unwrap_or_default();
+            out[i + 1] = v.to_string();
+        }
+        out
+    }
+}
+
+/// The three kinds of line of the recipe, by program.
+struct Recipe {
+    router: Line,
+    sim: Line,
+    agent: Line,
+}
+
+impl Recipe {
+    /// The first code block of the section, its `#` lines left out.
+    fn from_readme() -> Self {
+        let path = workspace().join(README);
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+        let section = text
+            .split_once(SECTION)
+            .map(|(_, rest)| rest)
+            .unwrap_or_else(|| panic!("{README}: no section {SECTION:?}"));
+        let block = section
+            .split("```")
+            .nth(1)
+            .unwrap_or_else(|| panic!("{README}: no code block in {SECTION:?}"));
+        let lines: Vec<Line> = block
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty() && !l.starts_with('#'))
+            .map(|l| {
+                let mut words = l.split_whitespace().map(str::to_string);
+                let first = words.next().unwrap_or_default();
+                let program = first
+                    .strip_prefix("target/release/")
+                    .unwrap_or_else(|| panic!("{README}: {l:?} does not start target/release/"))
+                    .to_string();
+                Line {
+                    program,
+                    args: words.collect(),
+                }
+            })
+            .collect();
+        let one = |program: &str, command: &str| {
+            let found: Vec<&Line> = lines
+                .iter()
+                .filter(|l| l.program == program && l.args.first().is_some_and(|c| c == command))
+                .collect();
+            assert_eq!(
+                found.len(),
+                1,
+                "{README}: expected one `{program} {command}` line in {lines:?}"
+            );
+            found[0].clone()
+        };
+        let recipe = Self {
+            router: one("coordinator", "router"),
+            sim: one("sim-server", "serve"),
+            agent: one("agent", "run"),
+        };
+        assert_eq!(lines.len(), 3, "{README}: unexpected lines in {lines:?}");
+        assert_eq!(
+            recipe.sim.value("--run"),
+            recipe.agent.value("--run"),
+            "{README}: one run name"
+        );
+        let router = format!("tcp/{HOST_R}:{}", recipe.port());
+        for line in [&recipe.sim, &recipe.agent] {
+            assert_eq!(line.value("--connect"), router, "{README}: {line:?}");
+        }
+        recipe
+    }
+
+    fn n_com(&self) -> usize {
+        let n = self.sim.value("--n-com");
+        n.parse()
+            .unwrap_or_else(|e| panic!("{README}: --n-com {n}: {e}"))
+    }
+
+    /// The port of the router's `--listen tcp/ADDR:PORT`.
+    fn port(&self) -> &str {
+        let listen = self.router.value("--listen");
+        listen
+            .rsplit_once(':')
+            .map(|(_, p)| p)
+            .unwrap_or_else(|| panic!("{README}: --listen {listen}: no port"))
+    }
+}
+
+/// Three network namespaces, deleted on drop (a panic included): R for the router, linked
+/// to A (the sim-server) and to B (the agents) by veth pairs.
+struct Hosts {
+    router: String,
+    sim: String,
+    agents: String,
+    created: Vec<String>,
+}
+
+impl Hosts {
+    /// Creates the namespaces and their links, or says why it cannot.
+    fn create() -> Result<Self, String> {
+        let pid = std::process::id();
+        let name = |h: &str| format!("mate-e2e-{pid}-{h}");
+        let mut hosts = Self {
+            router: name("r"),
+            sim: name("a"),
+            agents: name("b"),
+            created: Vec::new(),
+        };
+        for ns in [
+            hosts.router.clone(),
+            hosts.sim.clone(),
+            hosts.agents.clone(),
+        ] {
+            ip(&["netns", "add", &ns])?;
+            hosts.created.push(ns.clone());
+            ip(&["-n", &ns, "link", "set", "lo", "up"])?;
+        }
+        // Interface names live in their namespace: the same in every run of this test.
+        for (peer, r_addr, peer_addr) in [
+            (hosts.sim.clone(), R_TO_A, A_ADDR),
+            (hosts.agents.clone(), R_TO_B, B_ADDR),
+        ] {
+            let (r_dev, peer_dev) = (format!("to-{}", tail(&peer)), "to-r".to_string());
+            let r = hosts.router.clone();
+            ip(&[
+                "-n", &r, "link", "add", &r_dev, "type", "veth", "peer", "name", &peer_dev,
+                "netns", &peer,
+            ])?;
+            for (ns, dev, addr) in [(&r, &r_dev, r_addr), (&peer, &peer_dev, peer_addr)] {
+                ip(&["-n", ns, "addr", "add", &format!("{addr}/30"), "dev", dev])?;
+                ip(&["-n", ns, "link", "set", dev, "up"])?;
+            }
+        }
+        Ok(hosts)
+    }
+
+    /// Bytes through R's end of the link to `peer`, both ways (its kernel counters).
+    fn link_bytes(&self, peer: &str) -> u64 {
+        let dev = format!("to-{}", tail(peer));
+        ["rx_bytes", "tx_bytes"]
+            .iter()
+            .map(|c| {
+                let path = format!("/sys/class/net/{dev}/statistics/{c}");
+                let o = run_with_timeout(
+                    Path::new("ip"),
+                    &["netns", "exec", &self.router, "cat", &path],
+                    SHORT,
+                );
+                let text = String::from_utf8_lossy(&o.stdout);
+                text.trim()
+                    .parse::<u64>()
+                    .unwrap_or_else(|e| panic!("{} {path}: {text:?}: {e}", self.router))
+            })
+            .sum()
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for ns in &self.created {
+            if let Err(e) = ip(&["netns", "del", ns]) {
+                eprintln!("hosts: deleting namespace {ns}: {e}");
+            }
+        }
+    }
+}
+
+/// The last letter of a namespace's name (`r`, `a`, `b`).
+fn tail(ns: &str) -> &str {
+    ns.rsplit('-').next().unwrap_or(ns)
+}
+
+/// `ip ARGS`, or what went wrong (no `ip`, not root, …).
+fn ip(args: &[&str]) -> Result<(), String> {
+    let child = Command::new("ip")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => "no `ip` command (iproute2) on PATH".to_string(),
+            _ => format!("`ip {}`: {e}", args.join(" ")),
+        })?;
+    let o = wait_with_timeout(child, SHORT);
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "`ip {}`: {} ({})",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim(),
+            o.status
+        ))
+    }
+}
+
+/// The processes of the run, killed on drop (a panic included) and reaped.
+#[derive(Default)]
+struct Processes(Vec<(String, Child)>);
+
+impl Processes {
+    /// Starts `program args` in namespace `ns` from the workspace root; stdout piped.
+    fn start(&mut self, name: String, ns: &str, program: &Path, args: &[String]) -> &mut Child {
+        // `ip netns exec` execs the program: the child's pid is the program's.
+        let child = Command::new("ip")
+            .args(["netns", "exec", ns])
+            .arg(program)
+            .args(args)
+            .current_dir(workspace())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name} in {ns}: {e}"));
+        self.0.push((name, child));
+        &mut self.0.last_mut().expect("just pushed").1
+    }
+
+    /// Waits for the process `i` to exit within `timeout`, panicking after it, or as soon as
+    /// another one fails (an agent that cannot start would otherwise keep the sim-server
+    /// waiting for its `--startup-timeout-s`).
+    fn wait(&mut self, i: usize, timeout: Duration) -> std::process::ExitStatus {
+        let until = Instant::now() + timeout;
+        loop {
+            for (j, (name, child)) in self.0.iter_mut().enumerate() {
+                let status = child
+                    .try_wait()
+                    .unwrap_or_else(|e| panic!("waiting for {name}: {e}"));
+                match status {
+                    Some(status) if j == i => return status,
+                    Some(status) if !status.success() => {
+                        panic!("{name} failed ({status}); its messages are above")
+                    }
+                    _ => {}
+                }
+            }
+            let name = &self.0[i].0;
+            assert!(
+                Instant::now() < until,
+                "{name} did not exit within {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// All of `stdout`, echoed to stderr line by line with `name`.
+fn collect(name: String, stdout: Option<impl Read + Send + 'static>) -> JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        let Some(out) = stdout else { return text };
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            eprintln!("{name}: {line}");
+            text.push_str(&line);
+            text.push('\n');
+        }
+        text
+    })
+}
+
+/// What the recipe's run produced.
+struct HostsRun {
+    serve: ServeReport,
+    agents: Vec<NodeReport>,
+    /// Bytes through the router's links to the sim-server's host and to the agents' host.
+    link_a: u64,
+    link_b: u64,
+}
+
+/// Runs the README's recipe on `hosts`: router in R, sim-server in A, agents in B.
+fn run_recipe(hosts: &Hosts, recipe: &Recipe, model: &Path, dir: &Path) -> HostsRun {
+    let bins = bin_dir();
+    let serve_out = dir.join("serve.json");
+    let (model_s, out_s) = (model.display().to_string(), serve_out.display().to_string());
+    let mut procs = Processes::default();
+
+    let router = procs.start(
+        "router".into(),
+        &hosts.router,
+        &bins.join(&recipe.router.program),
+        &recipe.router.args,
+    );
+    let (tx, rx) = mpsc::channel();
+    let router_out = router.stdout.take();
+    std::thread::spawn(move || {
+        let Some(out) = router_out else { return };
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            eprintln!("router: {line}");
+            let _ = tx.send(line);
+        }
+    });
+    let first = rx
+        .recv_timeout(SHORT)
+        .unwrap_or_else(|e| panic!("the router printed nothing within {SHORT:?}: {e}"));
+    assert!(
+        first.starts_with(mate_coordinator::router::LISTENING),
+        "router's first line: {first:?}"
+    );
+
+    let sim = procs.start(
+        "sim-server".into(),
+        &hosts.sim,
+        &bins.join(&recipe.sim.program),
+        &recipe.sim.filled(HOST_R, R_TO_A, &[("--out", &out_s)]),
+    );
+    let sim_out = collect("sim-server".into(), sim.stdout.take());
+
+    let mut agent_outs = Vec::new();
+    for k in 0..recipe.n_com() {
+        let k_s = k.to_string();
+        let args: Vec<String> = recipe
+            .agent
+            .filled(HOST_R, R_TO_B, &[("--model", &model_s)])
+            .into_iter()
+            .map(|a| if a == SLOT { k_s.clone() } else { a })
+            .collect();
+        assert!(
+            args.contains(&k_s),
+            "{README}: the agent line has no --id {SLOT}"
+        );
+        let agent = procs.start(
+            format!("agent {k}"),
+            &hosts.agents,
+            &bins.join(&recipe.agent.program),
+            &args,
+        );
+        agent_outs.push(collect(format!("agent {k}"), agent.stdout.take()));
+    }
+
+    let sim_status = procs.wait(1, RUN_TIMEOUT);
+    assert!(sim_status.success(), "sim-server: {sim_status}");
+    let sim_text = sim_out.join().unwrap_or_default();
+    assert!(
+        sim_text
+            .lines()
+            .any(|l| l.trim() == mate_sim::serve::STARTED_LINE),
+        "the sim-server never started the run: {sim_text:?}"
+    );
+    let mut agents = Vec::new();
+    for (k, out) in agent_outs.into_iter().enumerate() {
+        let status = procs.wait(2 + k, SHORT);
+        assert!(status.success(), "agent {k}: {status}");
+        let text = out.join().unwrap_or_default();
+        let report = text
+            .lines()
+            .rev()
+            .find_map(|l| serde_json::from_str::<NodeReport>(l).ok())
+            .unwrap_or_else(|| panic!("agent {k} printed no report: {text:?}"));
+        assert!(report.completed, "agent {k}: {report:?}");
+        agents.push(report);
+    }
+
+    // The router stops on SIGTERM as every command does, with the shell's status for it.
+    let pid = procs.0[0].1.id().to_string();
+    let killed = Command::new("kill").args(["-TERM", &pid]).status();
+    assert!(killed.is_ok_and(|s| s.success()), "kill -TERM {pid}");
+    let status = procs.wait(0, SHORT);
+    assert_eq!(status.code(), Some(143), "router after SIGTERM: {status}");
+
+    let text = std::fs::read_to_string(&serve_out)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", serve_out.display()));
+    let serve: ServeReport = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("parsing {}: {e}", serve_out.display()));
+    HostsRun {
+        serve,
+        agents,
+        link_a: hosts.link_bytes(&hosts.sim),
+        link_b: hosts.link_bytes(&hosts.agents),
+    }
+}
+
+/// `coordinator run` of the recipe's case on loopback (its embedded router), into `dir`.
+fn loopback_run(recipe: &Recipe, model: &Path, dir: &Path) -> (ConfigSummary, ServeReport) {
+    let (out_s, model_s) = (dir.display().to_string(), model.display().to_string());
+    let sim = &recipe.sim;
+    let args = [
+        "run",
+        &sim.args[1],
+        "--episodes",
+        sim.value("--episodes"),
+        "--seed",
+        sim.value("--seed"),
+        "--n-com",
+        sim.value("--n-com"),
+        "--out",
+        &out_s,
+        "--model",
+        &model_s,
+    ];
+    let o = run_with_timeout(&bin_dir().join("coordinator"), &args, RUN_TIMEOUT);
+    assert!(o.status.success(), "coordinator {args:?}: {:?}", o.status);
+    eprintln!("loopback:\n{}", String::from_utf8_lossy(&o.stdout));
+    let summary: mate_coordinator::Summary =
+        serde_json::from_value(read_json(&dir.join("summary.json")))
+            .unwrap_or_else(|e| panic!("summary.json: {e}"));
+    assert_eq!(summary.mode, "distributed");
+    let config = summary.configs.into_iter().next().expect("one n_com");
+    let serve: ServeReport = serde_json::from_value(read_json(
+        &dir.join(format!("serve-n{}.json", recipe.n_com())),
+    ))
+    .unwrap_or_else(|e| panic!("serve report: {e}"));
+    (config, serve)
+}
+
+#[test]
+fn the_readme_recipe_on_three_network_namespaces_gives_the_loopback_figures() {
+    let Some(model) = model() else { return };
+    let recipe = Recipe::from_readme();
+    let hosts = match Hosts::create() {
+        Ok(h) => h,
+        Err(why) => {
+            skip(
+                &format!(
+                    "hosts.rs cannot create network namespaces ({why}); it needs root and `ip netns`"
+                ),
+                "CI runs as root, and this test must run there",
+            );
+            return;
+        }
+    };
+    let started = Instant::now();
+    let dirs: [PathBuf; 2] = [scratch("hosts"), scratch("hosts-loopback")];
+    let run = run_recipe(&hosts, &recipe, &model, &dirs[0]);
+    drop(hosts);
+    eprintln!(
+        "recipe over namespaces: {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    let (reference, reference_serve) = loopback_run(&recipe, &model, &dirs[1]);
+
+    let hosts = ConfigSummary::from_reports(&run.serve, &run.agents, run.serve.wall_s);
+    eprintln!("over namespaces: {hosts:?}\non loopback: {reference:?}");
+    assert_eq!(
+        hosts.missed_deadlines, 0,
+        "equality needs every deadline met"
+    );
+    assert_eq!(
+        reference.missed_deadlines, 0,
+        "equality needs every deadline met"
+    );
+    assert!(hosts.instances > 0 && hosts.replies > 0, "{hosts:?}");
+    // Every figure of the table but time and wire bytes (keys and ids differ in length).
+    let deterministic = |c: &ConfigSummary| ConfigSummary {
+        wire_tx_bytes: 0,
+        wire_rx_bytes: 0,
+        wire_tx_bytes_per_reply: 0.0,
+        latency_p50_ms: 0.0,
+        latency_p99_ms: 0.0,
+        wall_s: 0.0,
+        ..c.clone()
+    };
+    assert_eq!(deterministic(&hosts), deterministic(&reference));
+    assert_eq!(run.serve.tally, reference_serve.tally);
+    assert_eq!(run.serve.eligible, reference_serve.eligible);
+    assert!(
+        run.serve.instances == reference_serve.instances,
+        "rankings or scores differ"
+    );
+    // Everything the run exchanged went through the router's links.
+    assert!(hosts.wire_tx_bytes > hosts.payload_bytes, "{hosts:?}");
+    assert!(
+        run.link_b > hosts.payload_bytes,
+        "R–B carried {} B",
+        run.link_b
+    );
+    assert!(run.link_a > 0, "R–A carried nothing");
+    eprintln!(
+        "R–A {} B, R–B {} B for {} B of exchange payload; {:.0} s in all",
+        run.link_a,
+        run.link_b,
+        hosts.payload_bytes,
+        started.elapsed().as_secs_f64()
+    );
+    for dir in dirs {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+/// The router without namespaces: its help, its line, its exit on SIGTERM.
+#[test]
+fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
+    let coordinator = bin_dir().join("coordinator");
+    let help = run_with_timeout(&coordinator, &["router", "--help"], SHORT);
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains("--listen") && help.contains("zenohd"),
+        "{help}"
+    );
+    let endpoint = mate_net::free_loopback_endpoint().unwrap();
+    let mut child = Command::new(&coordinator)
+        .args(["router", "--listen", &endpoint])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let line = rx.recv_timeout(SHORT);
+    let pid = child.id().to_string();
+    let killed = Command::new("kill").args(["-TERM", &pid]).status();
+    let o = wait_with_timeout(child, SHORT);
+    assert_eq!(
+        line.as_deref(),
+        Ok(format!("{} {endpoint}", mate_coordinator::router::LISTENING).as_str())
+    );
+    assert!(killed.is_ok_and(|s| s.success()));
+    assert_eq!(o.status.code(), Some(143), "{:?}", o.status);
+}
