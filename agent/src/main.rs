@@ -191,6 +191,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
         query_deadline,
         cells: cfg.grid.cells(),
         reply_values: d.candidates() * d.waypoints_per_candidate(),
+        scenario: sc.digest(),
     };
     let vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
     let rt = tokio::runtime::Builder::new_multi_thread()

@@ -27,6 +27,11 @@ pub enum NodeError {
     Zenoh(String),
     #[error(transparent)]
     Vehicle(#[from] VehicleError),
+    #[error(
+        "the sim-server runs another scenario (digest {theirs:016x}, this agent's {ours:016x}): \
+         give every process of the run the same scenario file and the same --set flags"
+    )]
+    OtherScenario { ours: u64, theirs: u64 },
 }
 
 fn zerr(e: impl std::fmt::Display) -> NodeError {
@@ -43,6 +48,9 @@ pub struct NodeConfig {
     /// Raster cells (observation check) and N·W (reply check).
     pub cells: usize,
     pub reply_values: usize,
+    /// `mate_scenario::Scenario::digest` of this agent's scenario; an observation of another
+    /// ends the agent with [`NodeError::OtherScenario`].
+    pub scenario: u64,
 }
 
 /// What an agent reports when the run ends (one JSON line on stdout from `agent run`).
@@ -174,7 +182,7 @@ pub async fn run(
             }
             sample = ends.observations.recv_async() => {
                 let Ok(sample) = sample else { break };
-                if let Some(q) = node.on_observation(&sample.payload().to_bytes()).await {
+                if let Some(q) = node.on_observation(&sample.payload().to_bytes()).await? {
                     spawn_exchange(ends.querier.clone(), q, node.cfg.query_deadline, done_tx.clone());
                 }
             }
@@ -254,16 +262,23 @@ impl Node {
         }
     }
 
-    /// Takes a frame; answers the queries held for it; returns this vehicle's own query.
-    async fn on_observation(&mut self, bytes: &[u8]) -> Option<Query> {
+    /// Takes a frame; answers the queries held for it; returns this vehicle's own query. An
+    /// observation of another scenario is an error: this agent would draw other conditions.
+    async fn on_observation(&mut self, bytes: &[u8]) -> Result<Option<Query>, NodeError> {
         let obs = match Observation::decode(bytes, self.cfg.cells) {
             Ok(o) => o,
             Err(e) => {
                 self.report.malformed += 1;
                 warn!(agent = self.id(), "dropped an observation: {e}");
-                return None;
+                return Ok(None);
             }
         };
+        if obs.scenario != self.cfg.scenario {
+            return Err(NodeError::OtherScenario {
+                ours: self.cfg.scenario,
+                theirs: obs.scenario,
+            });
+        }
         let query = match self.vehicle.on_observation(&obs) {
             Ok(q) => q,
             Err(e) => {
@@ -274,7 +289,7 @@ impl Node {
         for (q, zq) in std::mem::take(&mut self.pending) {
             self.answer(q, zq).await;
         }
-        query
+        Ok(query)
     }
 
     async fn on_query(&mut self, zq: zenoh::query::Query) {

@@ -561,6 +561,7 @@ mod tests {
         Observation {
             at: FrameId { episode: 0, frame },
             seed: 0,
+            scenario: 0,
             vehicle: 0,
             length: 4.5,
             width: 1.8,

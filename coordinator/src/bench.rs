@@ -169,6 +169,7 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
     Observation {
         at,
         seed: 0,
+        scenario: 0,
         vehicle: i as u32,
         length: 4.5,
         width: 1.8,

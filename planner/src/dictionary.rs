@@ -168,15 +168,7 @@ impl std::fmt::Display for DictionaryId {
     }
 }
 
-/// FNV-1a, 64 bit (offset basis 0xcbf29ce484222325, prime 0x100000001b3).
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+pub use mate_wire::fnv1a64;
 
 impl DictionaryParams {
     /// The canonical encoding: the layout tag, then little-endian u32 candidates, waypoints,

@@ -117,6 +117,20 @@ impl Scenario {
         self
     }
 
+    /// What every process of a run must agree on, as one number: FNV-1a of the scenario as
+    /// loaded (its `--set`s applied), without its name, description and suite, which only
+    /// label it. Processes on several hosts compare it so that a differing file or `--set`
+    /// fails at once rather than drawing other conditions.
+    pub fn digest(&self) -> u64 {
+        let mut world = self.clone();
+        world.name.clear();
+        world.description.clear();
+        world.suite = Suite::default();
+        // Serialising plain data to YAML cannot fail; an empty text would still be a digest.
+        let text = serde_yaml::to_string(&world).unwrap_or_default();
+        mate_wire::fnv1a64(text.as_bytes())
+    }
+
     /// Every building of the map (junction corners first), world metres and radians.
     pub fn buildings(&self) -> Vec<Building> {
         self.map.buildings()

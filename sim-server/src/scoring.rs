@@ -57,6 +57,7 @@ pub fn observation_message(
     message::Observation {
         at,
         seed: gt.seed,
+        scenario: 0,
         vehicle: slot_vehicle as u32,
         length: a.length as f32,
         width: a.width as f32,

@@ -262,6 +262,8 @@ struct Server<'c> {
     sensors: Sensors,
     /// Each slot's latest sensor output; its `visible` list feeds the visible-only oracle.
     observations: Vec<Observation>,
+    /// `Scenario::digest` of the run's scenario, sent with every observation.
+    digest: u64,
     /// Slots whose liveliness token is present.
     alive: BTreeSet<u32>,
     /// Slots never waited for again: not alive at the start, or whose token disappeared.
@@ -277,6 +279,7 @@ impl<'c> Server<'c> {
             scorer: Scorer::new()?,
             sensors: Sensors::with_conditions(&cfg.scenario.sensors, &cfg.scenario.conditions),
             observations: vec![Observation::default(); n],
+            digest: cfg.scenario.digest(),
             lost: (0..n as u32).filter(|i| !alive.contains(i)).collect(),
             alive,
             report: ServeReport {
@@ -346,13 +349,14 @@ impl<'c> Server<'c> {
         let mut expected = BTreeSet::new();
         for (slot, &vehicle) in episode.comm.iter().enumerate() {
             let slot_id = slot as u32;
-            let msg = observation_message(
+            let mut msg = observation_message(
                 &episode.gt,
                 &mut self.sensors,
                 vehicle,
                 at,
                 &mut self.observations[slot],
             );
+            msg.scenario = self.digest;
             if !self.alive.contains(&slot_id) {
                 self.report.eligible += msg.plan as u64;
                 self.report.lost_instances += msg.plan as u64;

@@ -68,6 +68,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         query_deadline: Duration::from_millis(500),
         cells: grid.cells(),
         reply_values: 1200,
+        scenario: 0,
     };
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
@@ -84,6 +85,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let obs = |frame: u32, hits: usize| Observation {
         at: FrameId { episode: 0, frame },
         seed: 0,
+        scenario: 0,
         vehicle: 7,
         length: 4.5,
         width: 1.8,

@@ -548,19 +548,10 @@ fn the_readme_recipe_on_three_network_namespaces_gives_the_loopback_figures() {
     }
 }
 
-/// The router without namespaces: its help, its line, its exit on SIGTERM.
-#[test]
-fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
-    let coordinator = bin_dir().join("coordinator");
-    let help = run_with_timeout(&coordinator, &["router", "--help"], SHORT);
-    let help = String::from_utf8_lossy(&help.stdout);
-    assert!(
-        help.contains("--listen") && help.contains("zenohd"),
-        "{help}"
-    );
-    let endpoint = mate_net::free_loopback_endpoint().unwrap();
-    let mut child = Command::new(&coordinator)
-        .args(["router", "--listen", &endpoint])
+/// `coordinator router --listen endpoint` on loopback, and the first line it printed.
+fn loopback_router(endpoint: &str) -> (Child, Result<String, mpsc::RecvTimeoutError>) {
+    let mut child = Command::new(bin_dir().join("coordinator"))
+        .args(["router", "--listen", endpoint])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -573,6 +564,21 @@ fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
         }
     });
     let line = rx.recv_timeout(SHORT);
+    (child, line)
+}
+
+/// The router without namespaces: its help, its line, its exit on SIGTERM.
+#[test]
+fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
+    let coordinator = bin_dir().join("coordinator");
+    let help = run_with_timeout(&coordinator, &["router", "--help"], SHORT);
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains("--listen") && help.contains("zenohd"),
+        "{help}"
+    );
+    let endpoint = mate_net::free_loopback_endpoint().unwrap();
+    let (child, line) = loopback_router(&endpoint);
     let pid = child.id().to_string();
     let killed = Command::new("kill").args(["-TERM", &pid]).status();
     let o = wait_with_timeout(child, SHORT);
@@ -582,4 +588,55 @@ fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
     );
     assert!(killed.is_ok_and(|s| s.success()));
     assert_eq!(o.status.code(), Some(143), "{:?}", o.status);
+}
+
+/// The recipe on loopback with a `--set` the agent was not given: the agent refuses at its
+/// first observation and says why, rather than drawing other conditions than the sim-server.
+#[test]
+fn an_agent_without_the_sim_servers_set_flags_refuses_to_run() {
+    let Some(model) = model() else { return };
+    let recipe = Recipe::from_readme();
+    let endpoint = mate_net::free_loopback_endpoint().unwrap();
+    let (router, line) = loopback_router(&endpoint);
+    let mut processes = Processes(vec![("router".into(), router)]);
+    assert!(line.is_ok(), "the router did not start: {line:?}");
+    let host_port = endpoint.trim_start_matches("tcp/");
+    let port_of_recipe = format!("{HOST_R}:{}", recipe.port());
+    let dir = scratch("other-scenario");
+    let (out, model_s) = (dir.join("serve.json"), model.display().to_string());
+    let mut sim = recipe.sim.filled(
+        &port_of_recipe,
+        host_port,
+        &[("--out", &out.display().to_string()), ("--n-com", "1")],
+    );
+    sim.extend(["--set".into(), "conditions.link.loss=0.3".into()]);
+    let bins = bin_dir();
+    let start = |program: &str, args: &[String]| {
+        Command::new(bins.join(program))
+            .args(args)
+            .current_dir(workspace())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    processes
+        .0
+        .push(("sim-server".into(), start("sim-server", &sim)));
+    // Agent 0 only: the first observation decides.
+    let agent = recipe.agent.filled(
+        &port_of_recipe,
+        host_port,
+        &[("--id", "0"), ("--model", &model_s)],
+    );
+    let o = wait_with_timeout(start("agent", &agent), RUN_TIMEOUT);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the agent ran: {stderr}");
+    assert!(
+        stderr.contains("the sim-server runs another scenario") && stderr.contains("--set"),
+        "{stderr}"
+    );
+    drop(processes);
+    let _ = std::fs::remove_dir_all(dir);
 }

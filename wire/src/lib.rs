@@ -21,3 +21,14 @@ pub mod pose;
 
 pub use bev::{BevGrid, Class};
 pub use pose::Pose2;
+
+/// FNV-1a, 64 bit (offset basis 0xcbf29ce484222325, prime 0x100000001b3): the digests that
+/// name a dictionary, a scenario or a cache's inputs.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}

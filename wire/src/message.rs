@@ -47,6 +47,10 @@ pub struct Observation {
     /// The episode's seed: with the frame and the two slots it keys every draw of the link
     /// conditions (`mate_scenario::LinkConditions::fate`), so every run draws the same.
     pub seed: u64,
+    /// The digest of the scenario the sim-server runs, `--set`s included
+    /// (`mate_scenario::Scenario::digest`): an agent whose own differs refuses to run, since
+    /// it would draw other conditions. 0 where no sim-server sends it (in-process paths).
+    pub scenario: u64,
     /// The vehicle in this slot this episode (for logs; the agent only needs its own geometry).
     pub vehicle: u32,
     /// The vehicle's footprint, metres (for its own History channel).
