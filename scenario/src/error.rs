@@ -36,9 +36,9 @@ fn location_prefix(line: Option<usize>, column: Option<usize>) -> String {
 }
 
 impl ScenarioError {
-    /// serde_yaml renders "path: message at line L column C"; reshape it to the project's
+    /// yaml_serde renders "path: message at line L column C"; reshape it to the project's
     /// form ("line L column C: field `path`: message"), the location taken from the error.
-    pub(crate) fn parse(file: &str, e: &serde_yaml::Error) -> ScenarioError {
+    pub(crate) fn parse(file: &str, e: &yaml_serde::Error) -> ScenarioError {
         let (line, column) = match e.location() {
             Some(loc) => (Some(loc.line()), Some(loc.column())),
             None => (None, None),

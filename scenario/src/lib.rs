@@ -3,7 +3,7 @@
 //! and each section's defaults live in its `Default` impl (the shared ones taken from
 //! `mate_wire::defaults`). The schema, field by field: `sim-server/README.md`.
 //!
-//! Parsing is two steps: serde_yaml checks syntax and types (its errors carry line and
+//! Parsing is two steps: yaml_serde checks syntax and types (its errors carry line and
 //! column), then [`Scenario::validate`] checks what types cannot say (ranges, references
 //! between groups, counts against the n_com sweep) and names the offending field.
 //!
@@ -99,7 +99,7 @@ impl Scenario {
     /// family name (its stem).
     pub fn from_str(text: &str, file: &str) -> Result<Scenario, ScenarioError> {
         let mut scenario: Scenario =
-            serde_yaml::from_str(text).map_err(|e| ScenarioError::parse(file, &e))?;
+            yaml_serde::from_str(text).map_err(|e| ScenarioError::parse(file, &e))?;
         if scenario.name.is_empty() {
             scenario.name = Path::new(file)
                 .file_stem()
@@ -127,7 +127,7 @@ impl Scenario {
         world.description.clear();
         world.suite = Suite::default();
         // Serialising plain data to YAML cannot fail; an empty text would still be a digest.
-        let text = serde_yaml::to_string(&world).unwrap_or_default();
+        let text = yaml_serde::to_string(&world).unwrap_or_default();
         mate_wire::fnv1a64(text.as_bytes())
     }
 

@@ -5,7 +5,7 @@
 //! is an error that names it.
 
 use crate::{Scenario, ScenarioError};
-use serde_yaml::Value;
+use yaml_serde::Value;
 
 /// One `KEY=VALUE`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -47,15 +47,15 @@ impl Scenario {
             set: o.to_string(),
             message,
         };
-        let mut tree = serde_yaml::to_value(self)
+        let mut tree = yaml_serde::to_value(self)
             .map(untag)
             .map_err(|e| fail(&sets[0], format!("the scenario does not serialise: {e}")))?;
         for o in sets {
-            let value: Value = serde_yaml::from_str(&o.value)
+            let value: Value = yaml_serde::from_str(&o.value)
                 .map_err(|e| fail(o, format!("the value is not YAML: {e}")))?;
             *field_mut(&mut tree, &o.key).map_err(|m| fail(o, m))? = value;
         }
-        let scenario: Scenario = serde_yaml::from_value(tree).map_err(|e| {
+        let scenario: Scenario = yaml_serde::from_value(tree).map_err(|e| {
             let keys: Vec<String> = sets.iter().map(|o| o.key.clone()).collect();
             ScenarioError::Override {
                 file: file.to_string(),
@@ -73,13 +73,13 @@ impl Scenario {
     }
 }
 
-/// serde_yaml writes an enum as a `!tag value`, but the file's syntax (and the parser) is the
+/// yaml_serde writes an enum as a `!tag value`, but the file's syntax (and the parser) is the
 /// one-key map `{tag: value}` (`region.rs`); rewrite the tree to the file's syntax.
 fn untag(v: Value) -> Value {
     match v {
         Value::Tagged(t) => {
             let tag = t.tag.to_string();
-            let mut map = serde_yaml::Mapping::new();
+            let mut map = yaml_serde::Mapping::new();
             map.insert(
                 Value::String(tag.trim_start_matches('!').to_string()),
                 untag(t.value),

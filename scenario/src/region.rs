@@ -1,5 +1,5 @@
 //! Regions: where each vehicle of a group draws its start or goal, and the draw itself. Read
-//! by hand from a one-key map, because serde_yaml 0.9 reads enums only from `!tags`.
+//! by hand from a one-key map, because yaml_serde (like serde_yaml 0.9) reads enums only from `!tags`.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -97,7 +97,7 @@ impl Region {
     }
 }
 
-/// serde_yaml 0.9 reads enums only from `!tags`; this reads the one-key map instead, inside
+/// yaml_serde (like serde_yaml 0.9) reads enums only from `!tags`; this reads the one-key map instead, inside
 /// the map itself, so every error in a region keeps its path and line.
 impl<'de> Deserialize<'de> for Region {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
