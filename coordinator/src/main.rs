@@ -422,8 +422,8 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
             println!(
                 "\n## {}: {} at the largest n_com\n\n{}",
                 f.family,
-                sweep.name(),
-                eval::sweep::table(&sweep.name(), &f.points).markdown()
+                sweep.title(),
+                eval::sweep::table(&sweep.title(), &f.points).markdown()
             );
         }
         eprintln!(

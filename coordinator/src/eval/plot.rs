@@ -132,7 +132,11 @@ pub fn collision_vs_condition(
         .collect();
     let n_com = rows.first().map_or(0, |(_, row)| row.n_com);
     let chart = CollisionChart {
-        caption: format!("{family}: top-1 collision rate vs {key} at n_com = {n_com}"),
+        // The scenario's fields under conditions: say what they are without the section.
+        caption: format!(
+            "{family}: top-1 collision rate vs {} at n_com = {n_com}",
+            key.strip_prefix("conditions.").unwrap_or(key)
+        ),
         x_desc: key.to_string(),
         // Three decimals at most, without trailing zeros (0.6, not 0.6000000000000001).
         x_label: &|x| {

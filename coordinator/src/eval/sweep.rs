@@ -75,6 +75,21 @@ impl Joint {
         self.keys().join("+")
     }
 
+    /// The name for a reader: the keys after the first written without the prefix they share
+    /// with it, e.g. `conditions.pose_noise.sigma_m / sigma_deg`.
+    pub fn title(&self) -> String {
+        let keys = self.keys();
+        let first = keys[0];
+        let prefix = first.rfind('.').map_or("", |i| &first[..=i]);
+        let rest = keys[1..]
+            .iter()
+            .map(|k| k.strip_prefix(prefix).unwrap_or(k));
+        std::iter::once(first)
+            .chain(rest)
+            .collect::<Vec<_>>()
+            .join(" / ")
+    }
+
     fn keys(&self) -> Vec<&str> {
         self.parts.iter().map(|p| p.key.as_str()).collect()
     }
@@ -142,15 +157,16 @@ pub fn run(
         }
     }
     for f in &families {
-        write_family(&opts.out, &sweep.name(), f)?;
+        write_family(&opts.out, sweep, f)?;
     }
     Ok(families)
 }
 
-fn write_family(out: &Path, key: &str, f: &FamilySweep) -> Result<()> {
+fn write_family(out: &Path, sweep: &Joint, f: &FamilySweep) -> Result<()> {
     let dir = out.join("conditions").join(&f.family);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let t = table(key, &f.points);
+    let (key, title) = (sweep.name(), sweep.title());
+    let t = table(&title, &f.points);
     for (ext, text) in [("md", t.markdown()), ("csv", t.csv())] {
         let p = dir.join(format!("{key}.{ext}"));
         std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
@@ -162,7 +178,7 @@ fn write_family(out: &Path, key: &str, f: &FamilySweep) -> Result<()> {
     let xs = numeric.unwrap_or_else(|| (0..f.points.len()).map(|i| i as f64).collect());
     let points: Vec<(f64, &FamilyResult)> =
         xs.into_iter().zip(f.points.iter().map(|p| &p.1)).collect();
-    plot::collision_vs_condition(&f.family, key, &points, &dir.join(format!("{key}.png")))
+    plot::collision_vs_condition(&f.family, &title, &points, &dir.join(format!("{key}.png")))
 }
 
 /// The largest n_com of each point: the replies that arrived and every reference's top-1, with
@@ -237,6 +253,7 @@ mod tests {
             "conditions.pose_noise.sigma_m+conditions.pose_noise.sigma_deg"
         );
         assert_eq!(j.label(1), "0.5 / 2");
+        assert_eq!(j.title(), "conditions.pose_noise.sigma_m / sigma_deg");
         assert_eq!(
             j.point_dir(Path::new("out"), 1),
             Path::new(
