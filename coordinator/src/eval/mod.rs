@@ -229,7 +229,7 @@ pub struct EvalOptions {
     pub planner: mate_planner::PlannerConfig,
     /// The reference oracles' cost ([`mate_sim::scoring::ORACLE_COST`] unless asked).
     pub oracle_cost: mate_planner::CostParams,
-    /// Where the exchange cache lives (`DIR/<family>/cache`); None runs without one.
+    /// Where the exchange cache lives (`DIR/<family>/cache/<digest>`); None runs without one.
     pub cache: Option<std::path::PathBuf>,
     /// `--set` overrides applied to every scenario file.
     pub sets: Vec<mate_scenario::Override>,
@@ -322,7 +322,7 @@ pub fn evaluate(
     Ok(results)
 }
 
-/// `root/<family>/cache`, opened for this family's inputs (emptied if they changed).
+/// `root/<family>/cache/<digest of the key>`: this family's inputs have a directory of their own.
 fn open_cache(
     root: &std::path::Path,
     sc: &mate_scenario::Scenario,
