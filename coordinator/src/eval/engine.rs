@@ -97,6 +97,7 @@ pub struct Contributor<'a> {
 
 /// Everything one ego's query gathers: its own map sampled, and the reply of every peer in
 /// radio range, each in both self-exclusion modes and from the perfect forecast.
+#[derive(Clone)]
 pub struct Exchange {
     /// The querying ego's slot.
     pub(super) slot: usize,
@@ -111,6 +112,7 @@ pub struct Exchange {
     pub(super) peers: Vec<PeerReplies>,
 }
 
+#[derive(Clone)]
 pub(super) struct PeerReplies {
     pub(super) slot: usize,
     /// Where the peer was when it answered, as it estimated.
@@ -384,12 +386,12 @@ impl Engine {
                     &mut responder,
                 );
                 self.apply_link(&mut exchange, episode.seed, &mut budget);
-                self.apply_pose_uncertainty(&mut exchange)?;
+                let fused_from = self.with_pose_uncertainty(&exchange)?;
                 seconds.replies += since(started);
                 let started = Instant::now();
                 let (fused, row) = self.fuse_and_score(
                     (k, slot, vehicle),
-                    &exchange,
+                    &fused_from,
                     &truth,
                     (&episode.sizes, &episode.gt),
                     &mut record.rank_curve,
@@ -582,10 +584,10 @@ impl Engine {
                 budget = SendBudget::new(cached.frame);
             }
             self.apply_link(&mut cached.exchange, seed, &mut budget);
-            self.apply_pose_uncertainty(&mut cached.exchange)?;
+            let fused_from = self.with_pose_uncertainty(&cached.exchange)?;
             let (_, row) = self.fuse_and_score(
                 (cached.frame, cached.slot, cached.vehicle),
-                &cached.exchange,
+                &fused_from,
                 &cached.truth,
                 (&sizes, &gt),
                 &mut record.rank_curve,
@@ -641,13 +643,19 @@ impl Engine {
         }
     }
 
-    /// Raises the peers' entropy by the pose uncertainty the `mate` fusion knows
-    /// ([`widen_entropy`]); a no-op with exact poses or `--plain-pose-fusion`.
-    fn apply_pose_uncertainty(&self, exchange: &mut Exchange) -> Result<(), mate_planner::Error> {
+    /// What the fusion takes: the exchange with the peers' entropy raised by the pose
+    /// uncertainty the `mate` fusion knows ([`widen_entropy`]), or the exchange itself with
+    /// exact poses or `--plain-pose-fusion`. A copy, because the exchange as answered is what
+    /// the observers (the cache above all) keep: a run with the other fusion replays it.
+    fn with_pose_uncertainty<'e>(
+        &self,
+        exchange: &'e Exchange,
+    ) -> Result<std::borrow::Cow<'e, Exchange>, mate_planner::Error> {
         let sigma = self.vehicle_cfg.fusion_pose_sigma();
         if sigma.is_exact() {
-            return Ok(());
+            return Ok(std::borrow::Cow::Borrowed(exchange));
         }
+        let mut exchange = exchange.clone();
         let dict = self.set.get(exchange.dictionary)?;
         let cost = &self.vehicle_cfg.planner.cost;
         let ego = exchange.ego_pose;
@@ -660,7 +668,7 @@ impl Engine {
                 widen_entropy(reply, dict, &ego, &p.pose, sigma, cost);
             }
         }
-        Ok(())
+        Ok(std::borrow::Cow::Owned(exchange))
     }
 
     /// Stages 4 and 5 of one instance (`at`: frame, slot and agent id of the ego): every

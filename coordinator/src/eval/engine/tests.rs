@@ -240,6 +240,44 @@ fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The cache keeps the replies as answered, so a run with the plain fusion replayed from a
+/// pose-aware run's entry equals the plain run computed from scratch.
+#[test]
+fn under_pose_noise_a_cache_written_with_one_fusion_replays_the_other() {
+    let (sc, _) = four_cars(vec![1, 3]);
+    let noisy = [
+        "conditions.pose_noise.sigma_m=1",
+        "conditions.pose_noise.sigma_deg=5",
+    ]
+    .map(|s| s.parse().unwrap());
+    let sc = sc.with_overrides("four.yaml", &noisy).unwrap();
+    let engine = |pose_uncertainty| {
+        let planner = PlannerConfig {
+            pose_uncertainty,
+            ..Default::default()
+        };
+        Engine::new(sc.clone(), vec![1, 3], model(), planner, ORACLE_COST).unwrap()
+    };
+    let (aware, plain) = (engine(true), engine(false));
+    let dir = std::env::temp_dir().join(format!("mate-cache-pose-{}", std::process::id()));
+    let key = crate::eval::cache::Key::new(&sc, "model", 3, &aware.config().planner, ORACLE_COST)
+        .unwrap();
+    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let seed = 7;
+    let mut writer = cache.writer(seed).unwrap();
+    let written = aware
+        .run(seed, &mut |i| {
+            writer.add(i).unwrap();
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    writer.finish(&written.confusion).unwrap();
+    let mut entry = cache.reader(seed).unwrap().expect("the entry");
+    let replayed = plain.replay(seed, &mut entry, &|| false).unwrap();
+    assert_eq!(replayed.instances, plain.episode(seed).unwrap().instances);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn an_observer_sees_every_scored_instance_and_can_stop_the_episode() {
     let (_, engine) = four_cars(vec![1, 3]);
