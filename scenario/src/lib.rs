@@ -246,6 +246,13 @@ groups:
                 MINIMAL.replace("    count: 3", "    count: 3\n    communicating: 4"),
                 "groups[0].communicating",
             ),
+            (
+                MINIMAL.replace(
+                    "{box: {center: [0, -30], size: [20, 2]}}",
+                    "{grid: {origin: [0, -30], step: [5, 0], columns: 0, row_step: [0, 5]}}",
+                ),
+                "field `groups[0].start`: expected a grid with at least 1 column",
+            ),
         ];
         for (text, want) in cases {
             let e = err(&text);

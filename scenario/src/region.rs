@@ -30,6 +30,16 @@ pub enum Region {
         step: [f64; 2],
         jitter: f64,
     },
+    /// The i-th vehicle of the group uniform in a box of `size` centred on grid point
+    /// `origin + (i mod columns)·step + (i div columns)·row_step`: one vehicle per junction of
+    /// a street grid, filled row by row, so a smaller `count` is a smaller grid.
+    Grid {
+        origin: [f64; 2],
+        step: [f64; 2],
+        columns: usize,
+        row_step: [f64; 2],
+        size: [f64; 2],
+    },
     /// Goals only: on the circle of `radius` around `center`, opposite the start's bearing
     /// from `center`, ± half of `spread_deg`.
     Across {
@@ -83,6 +93,28 @@ impl Region {
                     origin[1] + k * step[1] + j * step[1] / norm,
                 )
             }
+            Region::Grid {
+                origin,
+                step,
+                columns,
+                row_step,
+                size,
+            } => {
+                let (c, r) = (
+                    (index % columns.max(1)) as f64,
+                    (index / columns.max(1)) as f64,
+                );
+                (
+                    origin[0]
+                        + c * step[0]
+                        + r * row_step[0]
+                        + uniform(-size[0] / 2.0, size[0] / 2.0),
+                    origin[1]
+                        + c * step[1]
+                        + r * row_step[1]
+                        + uniform(-size[1] / 2.0, size[1] / 2.0),
+                )
+            }
             Region::Across {
                 center,
                 radius,
@@ -114,6 +146,7 @@ enum Key {
     Disc,
     Circle,
     Row,
+    Grid,
     Across,
 }
 
@@ -152,6 +185,17 @@ struct RowSpec {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
+struct GridSpec {
+    origin: [f64; 2],
+    step: [f64; 2],
+    columns: usize,
+    row_step: [f64; 2],
+    #[serde(default)]
+    size: [f64; 2],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct AcrossSpec {
     center: [f64; 2],
     radius: f64,
@@ -165,7 +209,7 @@ impl<'de> serde::de::Visitor<'de> for RegionVisitor {
 
     fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(
-            "a region: a map with one key of `point`, `box`, `disc`, `circle`, `row`, `across`",
+            "a region: a map with one key of `point`, `box`, `disc`, `circle`, `row`, `grid`, `across`",
         )
     }
 
@@ -173,7 +217,7 @@ impl<'de> serde::de::Visitor<'de> for RegionVisitor {
         use serde::de::Error;
         let Some(key) = map.next_key::<Key>()? else {
             return Err(A::Error::custom(
-                "an empty region; expected one key of `point`, `box`, `disc`, `circle`, `row`, `across`",
+                "an empty region; expected one key of `point`, `box`, `disc`, `circle`, `row`, `grid`, `across`",
             ));
         };
         let region = match key {
@@ -208,6 +252,22 @@ impl<'de> serde::de::Visitor<'de> for RegionVisitor {
                     origin,
                     step,
                     jitter,
+                }
+            }
+            Key::Grid => {
+                let GridSpec {
+                    origin,
+                    step,
+                    columns,
+                    row_step,
+                    size,
+                } = map.next_value()?;
+                Region::Grid {
+                    origin,
+                    step,
+                    columns,
+                    row_step,
+                    size,
                 }
             }
             Key::Across => {
@@ -253,6 +313,30 @@ mod tests {
             jitter: 0.0,
         };
         assert_eq!(row.sample(&mut rng, 2, (0.0, 0.0)), (5.0, -30.0));
+        let grid = Region::Grid {
+            origin: [1.75, -100.0],
+            step: [50.0, 0.0],
+            columns: 5,
+            row_step: [0.0, 50.0],
+            size: [0.0, 0.0],
+        };
+        assert_eq!(grid.sample(&mut rng, 0, (0.0, 0.0)), (1.75, -100.0));
+        assert_eq!(grid.sample(&mut rng, 7, (0.0, 0.0)), (101.75, -50.0));
+        let boxed = Region::Grid {
+            origin: [1.75, -100.0],
+            step: [50.0, 0.0],
+            columns: 5,
+            row_step: [0.0, 50.0],
+            size: [0.4, 6.0],
+        };
+        for i in 0..20 {
+            let (x, y) = boxed.sample(&mut rng, i, (0.0, 0.0));
+            let (cx, cy) = (1.75 + 50.0 * (i % 5) as f64, -100.0 + 50.0 * (i / 5) as f64);
+            assert!(
+                (x - cx).abs() <= 0.2 && (y - cy).abs() <= 3.0,
+                "{i}: {x}, {y}"
+            );
+        }
         let circle = Region::Circle {
             center: [1.0, 1.0],
             radius: 3.0,

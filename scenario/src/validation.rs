@@ -449,6 +449,13 @@ fn check_region(r: &Region, is_goal: bool) -> Result<(), String> {
             step,
             jitter,
         } => [origin.as_slice(), step, &[*jitter]].concat(),
+        Region::Grid {
+            origin,
+            step,
+            row_step,
+            size,
+            ..
+        } => [origin.as_slice(), step, row_step, size].concat(),
         Region::Across {
             center,
             radius,
@@ -468,8 +475,14 @@ fn check_region(r: &Region, is_goal: bool) -> Result<(), String> {
         Region::Row { jitter, .. } if !is_non_negative(*jitter) => {
             Err("a row with jitter >= 0".into())
         }
+        Region::Grid { columns, .. } if *columns == 0 => {
+            Err("a grid with at least 1 column".into())
+        }
+        Region::Grid { size, .. } if !(is_non_negative(size[0]) && is_non_negative(size[1])) => {
+            Err("a grid whose boxes have sizes >= 0".into())
+        }
         Region::Across { .. } if !is_goal => Err(
-            "one of point, box, disc, circle or row (`across` is relative to a start: goals only)"
+            "one of point, box, disc, circle, row or grid (`across` is relative to a start: goals only)"
                 .into(),
         ),
         Region::Across {
