@@ -6,7 +6,9 @@
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
 //!   shared by the agent process, the coordinator's in-process reference run and its evaluation.
-//! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryable, querier, liveliness).
+//! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryables, querier, liveliness).
+//! - [`routing`]: which grid cells an agent serves, so that the router delivers a query only
+//!   near its ego (spatial routing), or every query to every agent (flat).
 //! - `eval` and `bench` (feature `sim`, default): `agent eval-forecast` and
 //!   `agent bench-forecast`, the forecaster scored and timed on CoBEV-Sim episodes. Without the
 //!   feature the crate does not depend on the simulator.
@@ -18,6 +20,7 @@ pub mod eval;
 pub mod forecaster;
 pub mod node;
 pub mod quality;
+pub mod routing;
 pub mod vehicle;
 
 pub use forecaster::{Forecaster, ForecasterError};

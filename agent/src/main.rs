@@ -4,6 +4,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use mate_agent::Forecaster;
 use mate_agent::node::{self, NodeConfig};
+use mate_agent::routing::{Routing, SpatialRouting};
 use mate_agent::vehicle::{Vehicle, VehicleConfig};
 use mate_cli::{ModelArgs, NetArgs, PlannerArgs, ScenarioArg};
 use mate_planner::{DictionarySet, DictionarySetParams};
@@ -193,12 +194,29 @@ fn run_agent(a: RunArgs) -> Result<()> {
         reply_values: d.candidates() * d.waypoints_per_candidate(),
         scenario: sc.digest(),
     };
+    let routing = routing(&a.net, &sc)?;
     let vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let report = rt.block_on(node::run(node_cfg, vehicle, mate_cli::interrupt::wait()))?;
+    let report = rt.block_on(node::run_routed(
+        node_cfg,
+        routing,
+        vehicle,
+        mate_cli::interrupt::wait(),
+    ))?;
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
+}
+
+/// `--routing` and `--routing-cell-m` against the scenario.
+fn routing(net: &NetArgs, sc: &Scenario) -> Result<Routing> {
+    Ok(match net.routing.unwrap_or_default() {
+        mate_cli::Routing::Flat => Routing::Flat,
+        mate_cli::Routing::Spatial => Routing::Spatial(
+            SpatialRouting::from_scenario(sc, net.routing_cell_m)
+                .map_err(|e| anyhow::anyhow!("--routing-cell-m: {e}"))?,
+        ),
+    })
 }

@@ -1,17 +1,23 @@
-//! The agent process over Zenoh: one [`Vehicle`] behind a subscriber (observations), a
-//! queryable (peers' queries), a querier (its own queries to every peer), a publisher (plans)
-//! and a liveliness token. One task owns the vehicle; each exchange (query → replies) runs in
-//! a task of its own, so a vehicle keeps answering peers while it waits for its own replies.
+//! The agent process over Zenoh: one [`Vehicle`] behind a subscriber (observations),
+//! queryables (peers' queries), a querier (its own queries), a publisher (plans) and a
+//! liveliness token. One task owns the vehicle; each exchange (query → replies) runs in a task
+//! of its own, so a vehicle keeps answering peers while it waits for its own replies.
+//!
+//! Under spatial routing ([`crate::routing`], the default of `agent run`) the queryables are
+//! one per grid cell near the vehicle, re-declared on every observation before anything else of
+//! that frame, and an ego asks its own cell; under flat routing there is one queryable, and an
+//! ego asks every agent of the run.
 //!
 //! A query for a frame this vehicle has not built maps for yet is held (the Zenoh query stays
 //! open) and answered once the maps exist; queries for a frame that is over are dropped, which
 //! tells Zenoh this queryable is done. The ego's reply stream therefore ends when every live
 //! peer answered or declined, or at the query deadline.
 
-use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
+use crate::routing::{self, Incoming, Queryables, Routing};
+use crate::vehicle::{Answer, Received, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
 use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
-use mate_wire::message::{self, Control, Observation, Query, ReplyMsg};
+use mate_wire::message::{self, Control, FrameId, Observation, Query};
 use serde::{Deserialize, Serialize};
 use std::future::Future;
 use std::sync::Arc;
@@ -70,6 +76,12 @@ pub struct NodeReport {
     pub wire: WireStats,
     /// The sim-server said the run is over (false: interrupted).
     pub completed: bool,
+    /// Cell queryables declared and undeclared over the run (spatial routing; 0 when flat).
+    #[serde(default)]
+    pub cell_declarations: u64,
+    /// The agent process's peak resident memory at the end of the run, kB.
+    #[serde(default)]
+    pub peak_rss_kb: u64,
 }
 
 /// One finished exchange: the query and the raw replies that came back before the deadline.
@@ -85,8 +97,9 @@ struct Endpoints {
     observations:
         zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     control: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    queries: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
-    querier: Arc<zenoh::query::Querier<'static>>,
+    queryables: Queryables,
+    queries: tokio::sync::mpsc::UnboundedReceiver<Incoming>,
+    asker: Asker,
     plans: zenoh::pubsub::Publisher<'static>,
     /// Declared last: once the sim-server sees the token, everything above is routable.
     _alive: zenoh::liveliness::LivelinessToken,
@@ -98,6 +111,7 @@ impl Endpoints {
         run: &str,
         id: u32,
         deadline: Duration,
+        routing: Routing,
     ) -> Result<Self, NodeError> {
         let observations = session
             .declare_subscriber(keys::obs(run, id))
@@ -107,17 +121,26 @@ impl Endpoints {
             .declare_subscriber(keys::control(run))
             .await
             .map_err(zerr)?;
-        let queries = session
-            .declare_queryable(keys::eval(run, id))
+        let (queryables, queries) = Queryables::declare(session, run, id, routing)
             .await
             .map_err(zerr)?;
-        let querier = session
-            .declare_querier(keys::eval_all(run))
-            .target(QueryTarget::All)
-            .consolidation(ConsolidationMode::None)
-            .timeout(deadline)
-            .await
-            .map_err(zerr)?;
+        let asker = match routing {
+            Routing::Flat => Asker::Flat(Arc::new(
+                session
+                    .declare_querier(keys::eval_all(run))
+                    .target(QueryTarget::All)
+                    .consolidation(ConsolidationMode::None)
+                    .timeout(deadline)
+                    .await
+                    .map_err(zerr)?,
+            )),
+            Routing::Spatial(_) => Asker::Spatial {
+                session: session.clone(),
+                run: run.to_string(),
+                routing,
+                deadline,
+            },
+        };
         let plans = session
             .declare_publisher(keys::plan(run, id))
             .congestion_control(zenoh::qos::CongestionControl::Block)
@@ -131,11 +154,53 @@ impl Endpoints {
         Ok(Self {
             observations,
             control,
+            queryables,
             queries,
-            querier: Arc::new(querier),
+            asker,
             plans,
             _alive: alive,
         })
+    }
+}
+
+/// How an ego sends its query: one querier on every agent's key, or a get on its own cell.
+#[derive(Clone)]
+enum Asker {
+    Flat(Arc<zenoh::query::Querier<'static>>),
+    Spatial {
+        session: zenoh::Session,
+        run: String,
+        routing: Routing,
+        deadline: Duration,
+    },
+}
+
+impl Asker {
+    async fn ask(
+        &self,
+        q: &Query,
+        after_planning_frame: bool,
+    ) -> zenoh::Result<zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>> {
+        let payload = message::encode(q);
+        match self {
+            Self::Flat(querier) => querier.get().payload(payload).await,
+            Self::Spatial {
+                session,
+                run,
+                routing,
+                deadline,
+            } => {
+                // The cell of the pose the peers see in the query, so that theirs and ours agree.
+                let key = routing::query_key(routing, run, &q.pose.pose(), after_planning_frame);
+                session
+                    .get(key)
+                    .target(QueryTarget::All)
+                    .consolidation(ConsolidationMode::None)
+                    .timeout(*deadline)
+                    .payload(payload)
+                    .await
+            }
+        }
     }
 }
 
@@ -143,24 +208,35 @@ impl Endpoints {
 struct Node {
     vehicle: Vehicle,
     cfg: NodeConfig,
-    /// This agent's reply key.
-    my_eval: String,
-    /// Queries for a frame whose maps are still to come.
-    pending: Vec<(Query, zenoh::query::Query)>,
+    /// Queries for a frame whose maps are still to come, with the key to reply on.
+    pending: Vec<(Query, zenoh::query::Query, String)>,
+    /// The last frame taken, and whether it was a planning frame (`Observation::forecast`).
+    last_frame: Option<(FrameId, bool)>,
     report: NodeReport,
 }
 
-/// Runs the agent of `vehicle` until the sim-server's `Done` or `shutdown`.
+/// Runs the agent of `vehicle` with flat routing until the sim-server's `Done` or `shutdown`
+/// (see [`run_routed`]).
 pub async fn run(
     cfg: NodeConfig,
     vehicle: Vehicle,
     shutdown: impl Future<Output = ()>,
 ) -> Result<NodeReport, NodeError> {
+    run_routed(cfg, Routing::Flat, vehicle, shutdown).await
+}
+
+/// Runs the agent of `vehicle`, its queries and queryables routed as `routing` says, until the
+/// sim-server's `Done` or `shutdown`. Every agent of a run must route alike.
+pub async fn run_routed(
+    cfg: NodeConfig,
+    routing: Routing,
+    vehicle: Vehicle,
+    shutdown: impl Future<Output = ()>,
+) -> Result<NodeReport, NodeError> {
     let id = vehicle.id();
     let session = zenoh::open(cfg.net.client_config()?).await.map_err(zerr)?;
-    let ends = Endpoints::declare(&session, &cfg.run, id, cfg.query_deadline).await?;
+    let mut ends = Endpoints::declare(&session, &cfg.run, id, cfg.query_deadline, routing).await?;
     let mut node = Node {
-        my_eval: keys::eval(&cfg.run, id),
         report: NodeReport {
             id,
             ..NodeReport::default()
@@ -168,6 +244,7 @@ pub async fn run(
         vehicle,
         cfg,
         pending: Vec::new(),
+        last_frame: None,
     };
     let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<Exchange>();
     tokio::pin!(shutdown);
@@ -182,13 +259,15 @@ pub async fn run(
             }
             sample = ends.observations.recv_async() => {
                 let Ok(sample) = sample else { break };
-                if let Some(q) = node.on_observation(&sample.payload().to_bytes()).await? {
-                    spawn_exchange(ends.querier.clone(), q, node.cfg.query_deadline, done_tx.clone());
+                let bytes = sample.payload().to_bytes();
+                if let Some((q, paced)) = node.on_observation(&bytes, &mut ends.queryables).await? {
+                    let asked = (ends.asker.clone(), q, paced);
+                    spawn_exchange(asked, node.cfg.query_deadline, done_tx.clone());
                 }
             }
-            zq = ends.queries.recv_async() => {
-                let Ok(zq) = zq else { break };
-                node.on_query(zq).await;
+            incoming = ends.queries.recv() => {
+                let Some(incoming) = incoming else { break };
+                node.on_query(incoming, &ends.queryables).await;
             }
             Some(ex) = done_rx.recv() => node.on_exchange(ex, &ends.plans).await,
         }
@@ -202,6 +281,8 @@ pub async fn run(
     drop(pending);
     report.counters = vehicle.counters;
     report.times = vehicle.times;
+    report.cell_declarations = ends.queryables.changes;
+    report.peak_rss_kb = peak_rss_kb();
     report.wire = wire_stats(&session, "client").await.unwrap_or_else(|e| {
         warn!(agent = id, "{e}");
         WireStats::default()
@@ -211,18 +292,28 @@ pub async fn run(
     Ok(report)
 }
 
-/// Sends `q` to every peer and hands what came back by the deadline to the node's loop, so
+/// This process's peak resident memory (`VmHWM` of /proc/self/status), kB; 0 where there is
+/// no such file.
+fn peak_rss_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// Sends `q` to the peers and hands what came back by the deadline to the node's loop, so
 /// that the vehicle keeps answering its peers meanwhile.
 fn spawn_exchange(
-    querier: Arc<zenoh::query::Querier<'static>>,
-    q: Query,
+    (asker, q, after_planning_frame): (Asker, Query, bool),
     deadline: Duration,
     done: tokio::sync::mpsc::UnboundedSender<Exchange>,
 ) {
     tokio::spawn(async move {
         let started = Instant::now();
         let mut replies = Vec::new();
-        match querier.get().payload(message::encode(&q)).await {
+        match asker.ask(&q, after_planning_frame).await {
             Ok(rx) => {
                 while let Ok(reply) = rx.recv_async().await {
                     if let Ok(s) = reply.result() {
@@ -262,9 +353,16 @@ impl Node {
         }
     }
 
-    /// Takes a frame; answers the queries held for it; returns this vehicle's own query. An
-    /// observation of another scenario is an error: this agent would draw other conditions.
-    async fn on_observation(&mut self, bytes: &[u8]) -> Result<Option<Query>, NodeError> {
+    /// Takes a frame: serves the cells around its pose first (spatial routing), then runs the
+    /// vehicle, answers the queries held for the frame and returns this vehicle's own query,
+    /// with whether the frame before was a planning frame of the same episode (which routes
+    /// it spatially, [`routing::query_key`]). An observation of another scenario is an error:
+    /// this agent would draw other conditions.
+    async fn on_observation(
+        &mut self,
+        bytes: &[u8],
+        queryables: &mut Queryables,
+    ) -> Result<Option<(Query, bool)>, NodeError> {
         let obs = match Observation::decode(bytes, self.cfg.cells) {
             Ok(o) => o,
             Err(e) => {
@@ -279,6 +377,12 @@ impl Node {
                 theirs: obs.scenario,
             });
         }
+        if let Err(e) = queryables.follow(&obs.pose.pose()).await {
+            warn!(
+                agent = self.id(),
+                "frame {:?}: cells not (un)declared: {e}", obs.at
+            );
+        }
         let query = match self.vehicle.on_observation(&obs) {
             Ok(q) => q,
             Err(e) => {
@@ -286,15 +390,25 @@ impl Node {
                 None
             }
         };
-        for (q, zq) in std::mem::take(&mut self.pending) {
-            self.answer(q, zq).await;
+        for (q, zq, key) in std::mem::take(&mut self.pending) {
+            self.answer(q, zq, key).await;
         }
-        Ok(query)
+        let paced = self.last_frame.is_some_and(|(at, planning)| {
+            planning && at.episode == obs.at.episode && at.frame + 1 == obs.at.frame
+        });
+        self.last_frame = Some((obs.at, obs.forecast));
+        Ok(query.map(|q| (q, paced)))
     }
 
-    async fn on_query(&mut self, zq: zenoh::query::Query) {
+    async fn on_query(&mut self, incoming: Incoming, queryables: &Queryables) {
+        let Incoming { cell, query: zq } = incoming;
         match zq.payload().map(|p| Query::decode(&p.to_bytes())) {
-            Some(Ok(q)) => self.answer(q, zq).await,
+            Some(Ok(q)) => {
+                // `None`: the same query, come through another of our cells, answers there.
+                if let Some(key) = queryables.reply_key(cell, &q.pose.pose()) {
+                    self.answer(q, zq, key).await;
+                }
+            }
             Some(Err(e)) => {
                 self.report.malformed += 1;
                 warn!(agent = self.id(), "dropped a query: {e}");
@@ -311,12 +425,12 @@ impl Node {
     /// is sent that much later, from a task of its own (the vehicle goes on meanwhile); a lost
     /// one, or one the send budget drops, is never sent, so the wire carries what a real radio
     /// would.
-    async fn answer(&mut self, q: Query, zq: zenoh::query::Query) {
-        let (reply, after_ms) = match self.vehicle.answer(&q) {
-            Answer::Reply { reply, after_ms } | Answer::Late { reply, after_ms } => {
-                (reply, after_ms)
+    async fn answer(&mut self, q: Query, zq: zenoh::query::Query, key: String) {
+        let (bytes, after_ms) = match self.vehicle.answer(&q) {
+            Answer::Reply { bytes, after_ms } | Answer::Late { bytes, after_ms } => {
+                (bytes, after_ms)
             }
-            Answer::NotYet => return self.pending.push((q, zq)),
+            Answer::NotYet => return self.pending.push((q, zq, key)),
             Answer::Lost
             | Answer::OverBudget
             | Answer::Own
@@ -324,7 +438,7 @@ impl Node {
             | Answer::OutOfRange
             | Answer::UnknownDictionary => return,
         };
-        let (key, bytes, id) = (self.my_eval.clone(), message::encode(&reply), self.id());
+        let id = self.id();
         let send = async move {
             if let Err(e) = zq.reply(&key, bytes).await {
                 warn!(agent = id, "reply not sent: {e}");
@@ -344,7 +458,8 @@ impl Node {
     async fn on_exchange(&mut self, ex: Exchange, plans: &zenoh::pubsub::Publisher<'_>) {
         let mut replies = Vec::with_capacity(ex.replies.len());
         for bytes in &ex.replies {
-            match ReplyMsg::decode(bytes, self.cfg.reply_values) {
+            let encoding = self.vehicle.config().planner.reply_encoding;
+            match Received::decode(encoding, bytes, self.cfg.reply_values) {
                 Ok(r) => replies.push(r),
                 Err(e) => {
                     self.report.malformed += 1;

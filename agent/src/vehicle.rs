@@ -15,8 +15,9 @@ use mate_planner::{
     DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, PoseSigma, Reply, Responder,
 };
 use mate_scenario::{Fate, LinkConditions, LinkKey};
+use mate_wire::compact::ReplyEncoding;
 use mate_wire::history::{History, input_channels};
-use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
+use mate_wire::message::{self, DecodeError, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
 use std::sync::Arc;
 use std::time::Instant;
@@ -67,15 +68,16 @@ pub struct VehicleConfig {
 /// What a vehicle does with a peer's query.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Answer {
-    /// Send this reply `after_ms` from now (0 on an ideal link): the link's round trip.
+    /// Send this reply, encoded as the run says (`PlannerConfig::reply_encoding`), `after_ms`
+    /// from now (0 on an ideal link): the link's round trip.
     Reply {
-        reply: ReplyMsg,
+        bytes: Vec<u8>,
         after_ms: f64,
     },
     /// A reply whose round trip overruns the query deadline: a real radio still sends it,
     /// `after_ms` from now, but the ego has planned without it.
     Late {
-        reply: ReplyMsg,
+        bytes: Vec<u8>,
         after_ms: f64,
     },
     /// The link lost the query or the reply: nothing is sent.
@@ -90,6 +92,28 @@ pub enum Answer {
     Stale,
     OutOfRange,
     UnknownDictionary,
+}
+
+/// A peer's reply as the ego received it: decoded from the run's encoding, and its size.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Received {
+    pub reply: ReplyMsg,
+    /// Payload bytes as it arrived.
+    pub bytes: u64,
+}
+
+impl Received {
+    /// Decodes and validates a reply of `encoding` with `values` (N·W) values of C and of U.
+    pub fn decode(
+        encoding: ReplyEncoding,
+        bytes: &[u8],
+        values: usize,
+    ) -> Result<Self, DecodeError> {
+        Ok(Self {
+            reply: encoding.decode(bytes, values)?,
+            bytes: bytes.len() as u64,
+        })
+    }
 }
 
 /// Counters of one vehicle, reported at the end of a run.
@@ -110,6 +134,13 @@ pub struct VehicleCounters {
     /// Replies the send budget dropped (`conditions.link.send_budget_bps`).
     #[serde(default)]
     pub link_over_budget: u64,
+    /// Peers' queries this vehicle decided on (answered or not; its own and those it held
+    /// for a later frame not counted), and replies it received as an ego: what the routing
+    /// delivers.
+    #[serde(default)]
+    pub queries_received: u64,
+    #[serde(default)]
+    pub replies_received: u64,
 }
 
 /// Wall time of each stage of a vehicle's own pipeline, seconds, summed over its frames: where
@@ -332,6 +363,7 @@ impl Vehicle {
         if q.at > cur.at {
             return Answer::NotYet;
         }
+        self.counters.queries_received += 1;
         // Maps are built inside `on_observation`, so a current frame without them is one this
         // vehicle was told not to forecast in.
         if q.at < cur.at || !cur.maps_ready {
@@ -387,16 +419,17 @@ impl Vehicle {
             cost,
             entropy,
         };
-        if self.cfg.link.send_budget_bps > 0.0
-            && let Some(cur) = self.current.as_mut()
-        {
-            cur.sent_bytes += message::encode(&reply).len() as u64;
+        let started = Instant::now();
+        let bytes = self.cfg.planner.reply_encoding.encode(&reply);
+        self.times.answer += since(started);
+        if let Some(cur) = self.current.as_mut() {
+            cur.sent_bytes += bytes.len() as u64;
         }
         if late {
             self.counters.link_late += 1;
-            Answer::Late { reply, after_ms }
+            Answer::Late { bytes, after_ms }
         } else {
-            Answer::Reply { reply, after_ms }
+            Answer::Reply { bytes, after_ms }
         }
     }
 
@@ -405,26 +438,24 @@ impl Vehicle {
     pub fn plan(
         &mut self,
         query: &Query,
-        mut replies: Vec<ReplyMsg>,
+        mut replies: Vec<Received>,
         latency_us: u64,
         timed_out: bool,
     ) -> Result<PlanMsg, VehicleError> {
         let dict = self.set.get(DictionaryId(query.dictionary))?;
         let ego = query.pose.pose();
         let before = replies.len();
-        replies.retain(|r| {
+        self.counters.replies_received += before as u64;
+        replies.retain(|Received { reply: r, .. }| {
             r.at == query.at
                 && r.peer != self.id
                 && self.cfg.in_range(&r.pose.pose(), &ego)
                 && r.cost.len() == dict.candidates() * dict.waypoints_per_candidate()
         });
-        replies.sort_by_key(|r| r.peer);
-        replies.dedup_by_key(|r| r.peer);
+        replies.sort_by_key(|r| r.reply.peer);
+        replies.dedup_by_key(|r| r.reply.peer);
         self.counters.replies_rejected += (before - replies.len()) as u64;
-        let reply_bytes = replies
-            .iter()
-            .map(|r| message::encode(r).len() as u64)
-            .sum::<u64>();
+        let reply_bytes = replies.iter().map(|r| r.bytes).sum::<u64>();
         let payload_bytes = message::encode(query).len() as u64 + reply_bytes;
         let started = Instant::now();
         sample_reply(dict, &ego, &ego, &self.own, &mut self.own_reply);
@@ -432,7 +463,7 @@ impl Vehicle {
         contributions.push(self.own_reply.clone());
         let n = replies.len() as u32;
         let sigma = self.cfg.fusion_pose_sigma();
-        for r in replies {
+        for Received { reply: r, .. } in replies {
             let peer = r.pose.pose();
             let mut reply = Reply::from_parts(
                 dict.candidates(),
@@ -588,12 +619,14 @@ mod tests {
         }
         let q = query.unwrap();
         assert_eq!(q.at.frame, 1);
-        let replies: Vec<ReplyMsg> = v[1..]
+        let values = 80 * 15;
+        let encoding = v[0].config().planner.reply_encoding;
+        let replies: Vec<Received> = v[1..]
             .iter_mut()
             .map(|peer| match peer.answer(&q) {
-                Answer::Reply { reply, after_ms } => {
+                Answer::Reply { bytes, after_ms } => {
                     assert_eq!(after_ms, 0.0, "an ideal link delays nothing");
-                    reply
+                    Received::decode(encoding, &bytes, values).unwrap()
                 }
                 other => panic!("expected a reply, got {other:?}"),
             })
@@ -605,17 +638,19 @@ mod tests {
         // A duplicate, a stale and an out-of-range reply change nothing.
         shuffled.push(replies[0].clone());
         let mut stale = replies[1].clone();
-        stale.at.frame = 0;
+        stale.reply.at.frame = 0;
         shuffled.push(stale);
         let mut far = replies[2].clone();
-        far.peer = 9;
-        far.pose.x = 500.0;
+        far.reply.peer = 9;
+        far.reply.pose.x = 500.0;
         shuffled.push(far);
         let backward = v[0].plan(&q, shuffled, 0, false).unwrap();
         assert_eq!(forward.ranking, backward.ranking);
         assert_eq!(forward.replies, 3);
         assert_eq!(forward.payload_bytes, backward.payload_bytes);
-        assert!(forward.reply_bytes > 3 * 9600);
+        // The bytes as they arrived, each reply once.
+        let sent: u64 = replies.iter().map(|r| r.bytes).sum();
+        assert!(sent > 0 && forward.reply_bytes == sent);
         // Queries ahead of a vehicle wait, queries of a past frame are stale.
         let mut ahead = q;
         ahead.at.frame = 2;

@@ -11,7 +11,7 @@
 pub mod interrupt;
 
 use mate_net::NetSettings;
-use mate_planner::{FusionRule, PlannerConfig, SelfExclusion};
+use mate_planner::{FusionRule, PlannerConfig, ReplyEncoding, SelfExclusion};
 use mate_scenario::{Override, Scenario, ScenarioError};
 use std::path::PathBuf;
 
@@ -124,7 +124,8 @@ impl EpisodeArgs {
 }
 
 /// `--connect`, `--listen`, `--cfg`: where a process's Zenoh session goes (after zenoh's
-/// `examples/src/lib.rs`).
+/// `examples/src/lib.rs`); `--routing` and `--routing-cell-m`: how an agent's queries find
+/// its peers (`mate_agent::routing`).
 #[derive(Clone, Debug, Default, clap::Args)]
 pub struct NetArgs {
     /// Router endpoint(s) to connect to, e.g. tcp/127.0.0.1:7447 (the coordinator's embedded
@@ -137,6 +138,32 @@ pub struct NetArgs {
     /// Any other zenoh setting, as KEY:VALUE with a JSON5 value; repeatable.
     #[arg(long, value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
+    /// Agents: how a query finds the peers. spatial (default): each agent serves the grid
+    /// cells near it and an ego asks its own cell, so the router delivers a query only near
+    /// its ego; flat: every query reaches every agent of the run. Every agent of a run must
+    /// route alike.
+    #[arg(long, value_enum, value_name = "HOW")]
+    pub routing: Option<Routing>,
+    /// Agents, spatial routing: side of a grid cell, metres. Default: half the radio range.
+    #[arg(long, value_name = "METRES", value_parser = parse_positive_length)]
+    pub routing_cell_m: Option<f64>,
+}
+
+/// `--routing`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Routing {
+    #[default]
+    Spatial,
+    Flat,
+}
+
+impl Routing {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Spatial => "spatial",
+            Self::Flat => "flat",
+        }
+    }
 }
 
 impl From<&NetSettings> for NetArgs {
@@ -145,6 +172,8 @@ impl From<&NetSettings> for NetArgs {
             connect: s.connect.clone(),
             listen: s.listen.clone(),
             cfg: s.cfg.clone(),
+            routing: None,
+            routing_cell_m: None,
         }
     }
 }
@@ -171,7 +200,20 @@ impl NetArgs {
                 out.push(v.clone());
             }
         }
+        out.extend(self.routing_args());
         out
+    }
+
+    /// `--routing` and `--routing-cell-m` as given, for an agent.
+    pub fn routing_args(&self) -> Vec<String> {
+        [
+            flag("--routing", self.routing.map(Routing::name)),
+            flag("--routing-cell-m", self.routing_cell_m),
+        ]
+        .into_iter()
+        .flatten()
+        .flatten()
+        .collect()
     }
 }
 
@@ -218,6 +260,11 @@ pub struct PlannerArgs {
     /// planner/src/pose.rs). Without pose noise it changes nothing.
     #[arg(long)]
     pub plain_pose_fusion: bool,
+    /// How peers encode their replies: f32 (4 bytes per value), f32+zstd (the same,
+    /// compressed), qB (B bits per value, 2..8) or qB+zstd (quantised, then compressed).
+    /// wire/src/compact.rs states each one's error; RESULTS.md "Compact replies" measures them.
+    #[arg(long, default_value_t = ReplyEncoding::default())]
+    pub reply_encoding: ReplyEncoding,
 }
 
 impl PlannerArgs {
@@ -242,6 +289,7 @@ impl PlannerArgs {
             fx.along_growth = self.exclusion_growth.unwrap_or(fx.along_growth);
         }
         cfg.pose_uncertainty = !self.plain_pose_fusion;
+        cfg.reply_encoding = self.reply_encoding;
         cfg
     }
 
@@ -258,6 +306,10 @@ impl PlannerArgs {
         let fixed = [
             ["--fusion".to_string(), self.fusion.name().to_string()],
             ["--exclusion".to_string(), self.exclusion.name().to_string()],
+            [
+                "--reply-encoding".to_string(),
+                self.reply_encoding.to_string(),
+            ],
         ];
         let plain = self
             .plain_pose_fusion
@@ -297,6 +349,15 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(g) if g.is_finite() && g >= 0.0 => Ok(g),
         Ok(g) => Err(format!("{g}: must be finite and at least 0")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A finite length > 0.
+fn parse_positive_length(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(g) if g.is_finite() && g > 0.0 => Ok(g),
+        Ok(g) => Err(format!("{g}: must be finite and above 0")),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -418,6 +479,30 @@ mod tests {
             .err()
             .unwrap();
         assert!(e.to_string().contains("--set"), "{e}");
+    }
+
+    #[test]
+    fn routing_round_trips_and_is_left_out_when_not_given() {
+        let cli =
+            Cli::try_parse_from(["x", "--routing", "flat", "--routing-cell-m", "20"]).unwrap();
+        assert_eq!(
+            cli.net.to_args(),
+            ["--routing", "flat", "--routing-cell-m", "20"]
+        );
+        let again =
+            Cli::try_parse_from(std::iter::once("x".to_string()).chain(cli.net.to_args())).unwrap();
+        assert_eq!(again.net.routing, Some(Routing::Flat));
+        assert_eq!(again.net.routing_cell_m, Some(20.0));
+        // Settings carry no routing, so a child built from them gets none twice.
+        assert!(NetArgs::from(&cli.net.settings()).routing_args().is_empty());
+        for bad in [
+            "--routing=radial",
+            "--routing-cell-m=0",
+            "--routing-cell-m=inf",
+        ] {
+            let e = Cli::try_parse_from(["x", bad]).err().unwrap();
+            assert!(e.to_string().contains("--routing"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -12,11 +12,12 @@
 //! are counted by the same transport counters in both modes.
 
 use mate_agent::forecaster::ForecasterError;
-use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
-use mate_net::{NetError, NetSettings, WireStats, free_loopback_endpoint, wire_stats};
+use mate_agent::routing::SpatialRouting;
+use mate_agent::vehicle::{Answer, ForecastModel, Received, Vehicle, VehicleConfig, VehicleError};
+use mate_net::{NetError, WireStats, wire_stats};
 use mate_planner::{
     DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, PlannerConfig, Reply,
-    Responder,
+    ReplyEncoding, Responder,
 };
 use mate_wire::keys;
 use mate_wire::message::{self, DenseReplyMsg, FrameId, Observation, Query, ReplyMsg};
@@ -50,6 +51,8 @@ pub struct BenchConfig {
     /// Pause between rounds (a real run paces one round per frame).
     pub interval: Duration,
     pub query_deadline: Duration,
+    /// How the peers encode their sampled replies (the dense baseline is always f32).
+    pub reply_encoding: ReplyEncoding,
 }
 
 /// What the responding peers send.
@@ -134,7 +137,7 @@ struct Fleet {
     model: Arc<dyn ForecastModel>,
 }
 
-fn fleet() -> Result<Fleet, BenchError> {
+fn fleet(reply_encoding: ReplyEncoding) -> Result<Fleet, BenchError> {
     let grid = BevGrid::default();
     let t_past = mate_wire::defaults::T_PAST;
     let vcfg = VehicleConfig {
@@ -146,6 +149,7 @@ fn fleet() -> Result<Fleet, BenchError> {
         pose_sigma: Default::default(),
         planner: PlannerConfig {
             tolerance: 0.0,
+            reply_encoding,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
         },
     };
@@ -246,21 +250,18 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 
 /// `cfg.rounds` measured rounds, the responders answering as `mode` says.
 pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, BenchError> {
-    let Fleet { vcfg, set, model } = fleet()?;
+    let Fleet { vcfg, set, model } = fleet(cfg.reply_encoding)?;
     let grid = vcfg.grid;
-    let endpoint = free_loopback_endpoint()?;
-    let router = zenoh::open(
-        NetSettings {
-            listen: vec![endpoint.clone()],
-            ..NetSettings::default()
-        }
-        .router_config()?,
-    )
-    .await
-    .map_err(zerr)?;
-    let net = NetSettings::connecting_to(&endpoint);
+    let (router, net) = mate_net::loopback_router().await?;
     let run = format!("bench{}", std::process::id());
     let observation = |i: usize| observation(grid, cfg.agents, i);
+    // Spatial routing's keys (`mate_agent::routing`; these vehicles do not move, hence 1 m of
+    // reach): of the cells the rule gives a peer, the ego asks its own only, so each peer
+    // declares that one.
+    let range = vcfg.radio_range;
+    let rule = SpatialRouting::new(range, 1.0, range / SpatialRouting::DEFAULT_CELLS_PER_RANGE)
+        .map_err(zerr)?;
+    let ego_cell = rule.cell_of(&observation(0).pose.pose());
 
     let mut peers = Vec::new();
     let mut tasks = Vec::new();
@@ -268,7 +269,8 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         let mut v = Vehicle::new(i as u32, vcfg.clone(), set.clone(), model.clone())?;
         v.on_observation(&observation(i))?;
         let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
-        let key = keys::eval(&run, i as u32);
+        debug_assert!(rule.served(&observation(i).pose.pose()).contains(&ego_cell));
+        let key = keys::eval_cell(&run, ego_cell, i as u32);
         let queryable = session.declare_queryable(&key).await.map_err(zerr)?;
         tasks.push(tokio::spawn(async move {
             while let Ok(zq) = queryable.recv_async().await {
@@ -277,7 +279,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
                 };
                 let payload = match mode {
                     Mode::Sampled => match v.answer(&q) {
-                        Answer::Reply { reply, .. } => Some(message::encode(&reply)),
+                        Answer::Reply { bytes, .. } => Some(bytes),
                         _ => None,
                     },
                     Mode::Dense => dense_answer(&v, &q).map(|d| message::encode(&d)),
@@ -295,7 +297,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         .ok_or_else(|| zerr("the ego does not plan"))?;
     let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
     let querier = session
-        .declare_querier(keys::eval_all(&run))
+        .declare_querier(keys::eval_cell_query(&run, ego_cell))
         .target(QueryTarget::All)
         .consolidation(ConsolidationMode::None)
         .timeout(cfg.query_deadline)
@@ -306,18 +308,25 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
     let mut responder = Responder::new();
     // One query; every reply that decodes (dense ones sampled by the ego), and the payload
     // size of the last.
-    let mut exchange = async |reply_bytes: &mut usize| -> Result<Vec<ReplyMsg>, BenchError> {
+    let encoding = vcfg.planner.reply_encoding;
+    let mut exchange = async |reply_bytes: &mut usize| -> Result<Vec<Received>, BenchError> {
         match mode {
             Mode::Sampled => Ok(round(&querier, &query, reply_bytes, |b| {
-                ReplyMsg::decode(b, values).ok()
+                Received::decode(encoding, b, values).ok()
             })
             .await),
             Mode::Dense => round(&querier, &query, reply_bytes, |b| {
-                DenseReplyMsg::decode(b, cells).ok()
+                DenseReplyMsg::decode(b, cells).ok().map(|d| (d, b.len()))
             })
             .await
             .into_iter()
-            .map(|d| sample_dense(d, &query, &set, &vcfg, &mut responder))
+            .map(|(d, bytes)| {
+                let reply = sample_dense(d, &query, &set, &vcfg, &mut responder)?;
+                Ok(Received {
+                    reply,
+                    bytes: bytes as u64,
+                })
+            })
             .collect(),
         }
     };
@@ -543,9 +552,11 @@ mod tests {
     /// self-exclusion has something to clear and the shipped occupancy bits matter.
     #[test]
     fn the_dense_baseline_plans_exactly_as_the_sampled_exchange() {
-        let Fleet { vcfg, set, model } = fleet().unwrap();
+        // f32: the dense baseline's sampling gives the very same values.
+        let Fleet { vcfg, set, model } = fleet(ReplyEncoding::F32).unwrap();
         let (grid, agents) = (vcfg.grid, 15);
         let cells = mate_wire::defaults::T_FUTURE * grid.cells();
+        let values = mate_wire::defaults::CANDIDATES * mate_wire::defaults::WAYPOINTS;
         let vehicle = |i: usize| Vehicle::new(i as u32, vcfg.clone(), set.clone(), model.clone());
         let mut peers = Vec::new();
         for i in 1..agents {
@@ -575,7 +586,7 @@ mod tests {
         let sampled: Vec<ReplyMsg> = peers
             .iter_mut()
             .map(|p| match p.answer(&query) {
-                Answer::Reply { reply, .. } => reply,
+                Answer::Reply { bytes, .. } => ReplyMsg::decode(&bytes, values).unwrap(),
                 other => panic!("peer {}: {other:?}", p.id()),
             })
             .collect();
@@ -611,8 +622,15 @@ mod tests {
         .unwrap();
         assert_ne!(unexcluded.cost, sampled.last().unwrap().cost);
 
-        let from_sampled = ego.plan(&query, sampled, 0, false).unwrap();
-        let from_dense = ego.plan(&query, dense, 0, false).unwrap();
+        let received = |replies: Vec<ReplyMsg>| {
+            let bytes = 0;
+            replies
+                .into_iter()
+                .map(|reply| Received { reply, bytes })
+                .collect()
+        };
+        let from_sampled = ego.plan(&query, received(sampled), 0, false).unwrap();
+        let from_dense = ego.plan(&query, received(dense), 0, false).unwrap();
         assert_eq!(from_sampled.replies, agents as u32);
         assert_eq!(from_dense.ranking, from_sampled.ranking);
     }

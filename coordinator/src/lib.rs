@@ -13,6 +13,7 @@
 //! - [`bench`]: `coordinator bench-exchange`, query → fused ranking latency and bytes per reply
 //!   over real Zenoh sessions.
 //! - [`router`]: `coordinator router`, the Zenoh router of a run on several hosts (no zenohd).
+//! - [`scale`]: `coordinator bench-scale`, one family at several fleet sizes, per-agent costs.
 
 pub mod bench;
 pub mod eval;
@@ -20,6 +21,7 @@ pub mod launch;
 pub mod reference;
 pub mod router;
 pub mod run;
+pub mod scale;
 pub mod summary;
 
 pub use summary::{ConfigSummary, Summary};

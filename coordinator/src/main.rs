@@ -46,6 +46,12 @@ enum Command {
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
     BenchExchange(BenchArgs),
+    /// One family at several fleet sizes, at constant density (every group keeps its share,
+    /// every vehicle communicates), one distributed run each: the exchange round p50/p99, and
+    /// per agent and frame the queries and replies received, the bytes on the wire, the CPU of
+    /// each stage and the peak memory of an agent process. Prints the table and writes
+    /// OUT/scale.md and OUT/n<N>/summary.json.
+    BenchScale(BenchScaleArgs),
     /// A Zenoh router for a run on several hosts, so that none needs zenohd.
     ///
     /// The router `run` embeds (router mode, multicast scouting and gossip off), listening on
@@ -87,6 +93,10 @@ struct BenchArgs {
     /// ratio (--json then holds {"sampled": …, "dense": …}).
     #[arg(long)]
     compare: bool,
+    /// How the peers encode their sampled replies (see `run --help`); the dense baseline is
+    /// f32 either way.
+    #[arg(long, default_value_t = mate_planner::ReplyEncoding::default())]
+    reply_encoding: mate_planner::ReplyEncoding,
 }
 
 #[derive(Debug, clap::Args)]
@@ -127,6 +137,17 @@ struct EvalArgs {
     /// every key's i-th value; tables OUT/conditions/<family>/<KEY1>+<KEY2>.*).
     #[arg(long, value_name = "KEY=V1,V2,...")]
     sweep: Vec<eval::sweep::Sweep>,
+    /// Evaluate once per reply encoding (see --reply-encoding), e.g.
+    /// `f32,q8+zstd,q4+zstd`: each with its store in OUT/encodings/<E>/, replaying one exchange
+    /// cache; OUT/encodings/<family>.md|csv puts each encoding's bytes per reply and top-1 at
+    /// the largest n_com against the first's, paired on the same instances.
+    #[arg(
+        long,
+        value_name = "E1,E2,...",
+        value_delimiter = ',',
+        conflicts_with = "sweep"
+    )]
+    compare_encodings: Vec<mate_planner::ReplyEncoding>,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
@@ -160,6 +181,17 @@ struct ExplainArgs {
 }
 
 #[derive(Debug, clap::Args)]
+struct BenchScaleArgs {
+    /// Fleet sizes, comma-separated, e.g. 10,25,50,100 for scenarios/city.yaml.
+    #[arg(long, value_delimiter = ',', required = true)]
+    agents: Vec<usize>,
+    /// Every option of `coordinator run`; --out is the table's directory (default
+    /// runs/scale-<family>), --n-com is set per fleet.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Clone, Debug, clap::Args)]
 struct RunArgs {
     #[command(flatten)]
     scenario: ScenarioArg,
@@ -244,6 +276,7 @@ async fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => tokio::task::spawn_blocking(move || eval_cmd(a)).await?,
         Command::Explain(a) => unless_interrupted(explain_cmd(a)).await,
         Command::BenchExchange(a) => unless_interrupted(bench_cmd(a)).await,
+        Command::BenchScale(a) => bench_scale_cmd(a).await,
         Command::Router { listen, cfg } => {
             let net = mate_net::NetSettings {
                 listen,
@@ -286,6 +319,7 @@ async fn bench_cmd(a: BenchArgs) -> Result<()> {
         rounds: a.rounds,
         interval: Duration::from_millis(a.interval_ms),
         query_deadline: Duration::from_secs(1),
+        reply_encoding: a.reply_encoding,
     };
     let text = if a.compare {
         let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
@@ -354,11 +388,42 @@ fn run_options(a: RunArgs) -> Result<RunOptions> {
         scenario: sc,
         in_process: a.in_process,
         net: a.net.settings(),
-        agent_args: a.planner.to_args(),
+        agent_args: [a.planner.to_args(), a.net.routing_args()].concat(),
         bin_dir,
         frame_deadline_ms: a.frame_deadline_ms,
         query_deadline_ms: a.query_deadline_ms,
     })
+}
+
+async fn bench_scale_cmd(a: BenchScaleArgs) -> Result<()> {
+    let sc = a.run.scenario.load()?;
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("scale-{}", sc.name)));
+    let mut rows = Vec::new();
+    for &n in &a.agents {
+        let mut run = a.run.clone();
+        run.scenario
+            .sets
+            .extend(mate_coordinator::scale::fleet_sets(&sc, n)?);
+        run.n_com = vec![n];
+        run.out = Some(out.join(format!("n{n}")));
+        let opts = run_options(run)?;
+        eprintln!("bench-scale: {n} agents");
+        let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
+        if summary.interrupted {
+            bail!("interrupted at {n} agents");
+        }
+        rows.extend(summary.configs);
+    }
+    let table = mate_coordinator::scale::table(&rows);
+    print!("{table}");
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("scale.md"), &table)?;
+    eprintln!("wrote {}", out.join("scale.md").display());
+    Ok(())
 }
 
 async fn run_cmd(a: RunArgs) -> Result<()> {
@@ -430,6 +495,27 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
             "sweep took {:.0} s; tables in {}",
             started.elapsed().as_secs_f64(),
             a.out.join("conditions").display()
+        );
+        return Ok(());
+    }
+    if !a.compare_encodings.is_empty() {
+        let families = eval::encodings::run(
+            &opts,
+            &a.compare_encodings,
+            &interrupt::requested,
+            &mut |l| eprintln!("{l}"),
+        )?;
+        for f in &families {
+            println!(
+                "\n## {}: reply encodings at the largest n_com\n\n{}",
+                f.family,
+                eval::encodings::table(&f.points).markdown()
+            );
+        }
+        eprintln!(
+            "comparison took {:.0} s; tables in {}",
+            started.elapsed().as_secs_f64(),
+            a.out.join("encodings").display()
         );
         return Ok(());
     }

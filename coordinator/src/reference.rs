@@ -3,7 +3,7 @@
 //! queries every other vehicle and fuses). It produces the same [`ServeReport`] as
 //! `sim-server serve`, so for one seed and no missed deadline both runs must agree exactly.
 
-use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_agent::vehicle::{Answer, ForecastModel, Received, Vehicle, VehicleConfig, VehicleError};
 use mate_planner::{DictionaryId, DictionarySet};
 use mate_scenario::Scenario;
 use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer, observation_message};
@@ -23,6 +23,9 @@ pub enum ReferenceError {
     Score(#[from] ScoreError),
     #[error(transparent)]
     Planner(#[from] mate_planner::Error),
+    /// A reply this process encoded does not decode: a bug of the encoding.
+    #[error(transparent)]
+    Reply(#[from] mate_wire::message::DecodeError),
 }
 
 /// Runs `episodes` episodes of `scenario` with `n_com` communicating vehicles.
@@ -106,16 +109,21 @@ pub fn run_until(
                 }
             }
             for (slot, q) in queries {
+                let dict = set.get(DictionaryId(q.dictionary))?;
+                let values = dict.candidates() * dict.waypoints_per_candidate();
+                let encoding = vehicle_cfg.planner.reply_encoding;
                 let replies = vehicles
                     .iter_mut()
                     .enumerate()
                     .filter(|&(j, _)| j != slot && j < comm.len())
                     .filter_map(|(_, v)| match v.answer(&q) {
                         // Late and lost replies never reach the ego's plan.
-                        Answer::Reply { reply, .. } => Some(reply),
+                        Answer::Reply { bytes, .. } => Some(bytes),
                         _ => None,
                     })
-                    .collect();
+                    // Decoded as the ego's node decodes them.
+                    .map(|bytes| Received::decode(encoding, &bytes, values))
+                    .collect::<Result<Vec<_>, _>>()?;
                 let plan = vehicles[slot].plan(&q, replies, 0, false)?;
                 let vehicle = comm[slot];
                 let score = scorer.score(

@@ -8,7 +8,7 @@ use crate::summary::{ConfigSummary, PlannerSettings, Summary};
 use anyhow::{Context, Result};
 use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
-use mate_net::{NetSettings, free_loopback_endpoint};
+use mate_net::NetSettings;
 use mate_scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -116,17 +116,11 @@ async fn distributed(
 ) -> Result<Vec<ConfigSummary>> {
     // The router lives as long as this binding.
     let (net, _router) = if opts.net.connect.is_empty() {
-        let endpoint = free_loopback_endpoint()?;
-        let cfg = NetSettings {
-            listen: vec![endpoint.clone()],
-            ..NetSettings::default()
-        }
-        .router_config()?;
-        let router = zenoh::open(cfg)
+        let (router, reach) = mate_net::loopback_router()
             .await
-            .map_err(|e| anyhow::anyhow!("embedded router on {endpoint}: {e}"))?;
+            .context("the embedded router")?;
         let net = NetSettings {
-            connect: vec![endpoint],
+            connect: reach.connect,
             ..opts.net.clone()
         };
         (net, Some(router))

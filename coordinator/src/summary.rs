@@ -37,10 +37,18 @@ pub struct PlannerSettings {
     /// Whether the fusion treats pose noise as entropy (`--plain-pose-fusion` turns it off).
     #[serde(default = "yes")]
     pub pose_uncertainty: bool,
+    /// How the peers' replies travelled (`--reply-encoding`); absent in summaries from before
+    /// the flag, which are f32.
+    #[serde(default = "f32_replies")]
+    pub reply_encoding: mate_planner::ReplyEncoding,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn f32_replies() -> mate_planner::ReplyEncoding {
+    mate_planner::ReplyEncoding::F32
 }
 
 impl PlannerSettings {
@@ -52,6 +60,7 @@ impl PlannerSettings {
             exclusion: cfg.planner.exclusion,
             cost: cfg.planner.cost,
             pose_uncertainty: cfg.planner.pose_uncertainty,
+            reply_encoding: cfg.planner.reply_encoding,
         }
     }
 }
@@ -96,6 +105,56 @@ pub struct ConfigSummary {
     pub latency_p50_ms: f64,
     pub latency_p99_ms: f64,
     pub wall_s: f64,
+    /// What one agent received, sent and spent per frame, over the agents (0 in-process).
+    #[serde(default)]
+    pub per_agent: PerAgent,
+}
+
+/// Per agent and perception frame, the mean over the run's agents: what the routing delivered
+/// and what it cost (`coordinator bench-scale` tabulates it against the fleet's size).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PerAgent {
+    pub agents: usize,
+    /// Peers' queries decided on, and replies received as an ego.
+    pub queries: f64,
+    pub replies: f64,
+    /// Zenoh transport bytes, sent plus received.
+    pub wire_bytes: f64,
+    /// CPU of the vehicle's stages, ms: input and forecaster, maps, answering, fusion.
+    pub forecast_ms: f64,
+    pub maps_ms: f64,
+    pub answer_ms: f64,
+    pub fuse_ms: f64,
+    /// Peak resident memory of one agent process, MB: the mean and the largest.
+    pub peak_rss_mb: f64,
+    pub max_peak_rss_mb: f64,
+}
+
+impl PerAgent {
+    pub fn of(agents: &[NodeReport]) -> Self {
+        let frames: u64 = agents.iter().map(|a| a.counters.observations).sum();
+        if frames == 0 {
+            return Self::default();
+        }
+        let per_frame = |x: f64| x / frames as f64;
+        let sum = |f: &dyn Fn(&NodeReport) -> f64| agents.iter().map(f).sum::<f64>();
+        let rss: Vec<f64> = agents
+            .iter()
+            .map(|a| a.peak_rss_kb as f64 / 1024.0)
+            .collect();
+        Self {
+            agents: agents.len(),
+            queries: per_frame(sum(&|a| a.counters.queries_received as f64)),
+            replies: per_frame(sum(&|a| a.counters.replies_received as f64)),
+            wire_bytes: per_frame(sum(&|a| (a.wire.tx_bytes + a.wire.rx_bytes) as f64)),
+            forecast_ms: per_frame(1e3 * sum(&|a| a.times.input + a.times.forecast)),
+            maps_ms: per_frame(1e3 * sum(&|a| a.times.maps)),
+            answer_ms: per_frame(1e3 * sum(&|a| a.times.answer)),
+            fuse_ms: per_frame(1e3 * sum(&|a| a.times.fuse)),
+            peak_rss_mb: rss.iter().sum::<f64>() / rss.len() as f64,
+            max_peak_rss_mb: rss.iter().copied().fold(0.0, f64::max),
+        }
+    }
 }
 
 /// The q-quantile (nearest rank) of `values` in µs, as ms.
@@ -145,6 +204,7 @@ impl ConfigSummary {
             latency_p50_ms: quantile_ms(&serve.latencies_us, 0.5),
             latency_p99_ms: quantile_ms(&serve.latencies_us, 0.99),
             wall_s,
+            per_agent: PerAgent::of(agents),
         }
     }
 }

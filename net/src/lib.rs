@@ -106,6 +106,21 @@ pub fn free_loopback_endpoint() -> Result<String, NetError> {
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
+/// A router on a free loopback port (what `coordinator run` embeds, and the tests start), and
+/// the settings of a client session that reaches it. The router lives as long as its session.
+pub async fn loopback_router() -> Result<(zenoh::Session, NetSettings), NetError> {
+    let endpoint = free_loopback_endpoint()?;
+    let cfg = NetSettings {
+        listen: vec![endpoint.clone()],
+        ..NetSettings::default()
+    }
+    .router_config()?;
+    let router = zenoh::open(cfg)
+        .await
+        .map_err(|e| NetError::Zenoh(format!("router on {endpoint}: {e}")))?;
+    Ok((router, NetSettings::connecting_to(&endpoint)))
+}
+
 /// Bytes this session put on and took off the wire, from Zenoh's transport counters. They count
 /// Zenoh frames (rx also the 2-byte TCP length prefix per batch), not TCP/IP headers.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

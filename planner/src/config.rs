@@ -5,6 +5,7 @@ use crate::costmap::CostParams;
 use crate::error::Error;
 use crate::exclusion::SelfExclusion;
 use crate::fusion::FusionRule;
+use mate_wire::compact::ReplyEncoding;
 
 /// The cost, the self-exclusion, the fusion rule and its rank tolerance. `Default` is the
 /// shipped planner, the one every published figure was measured with.
@@ -18,6 +19,8 @@ pub struct PlannerConfig {
     /// Whether the fusion treats the known pose uncertainty as entropy of the peers' samples
     /// ([`crate::pose`]); without pose noise either way is the same.
     pub pose_uncertainty: bool,
+    /// How peers' replies travel ([`mate_wire::compact`]): the ego fuses them as decoded.
+    pub reply_encoding: ReplyEncoding,
 }
 
 impl Default for PlannerConfig {
@@ -35,6 +38,7 @@ impl PlannerConfig {
             rule,
             tolerance: rule.default_tolerance(),
             pose_uncertainty: true,
+            reply_encoding: ReplyEncoding::default(),
         }
     }
 

@@ -10,7 +10,7 @@ use mate_wire::{BevGrid, Class};
 
 /// ln 3, the entropy of the uniform distribution over the three classes: the value of every
 /// unknown cell or waypoint.
-pub const MAX_ENTROPY: f32 = 1.098_612_3;
+pub const MAX_ENTROPY: f32 = mate_wire::compact::UNKNOWN_ENTROPY;
 
 /// Smallest probability whose p·ln p is evaluated; below it the term is 0 (|p ln p| < 7e-29).
 const TINY: f32 = 1e-30;

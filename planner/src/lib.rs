@@ -40,5 +40,6 @@ pub use error::Error;
 pub use exclusion::{FootprintExclusion, SelfExclusion};
 pub use forecast::Forecast;
 pub use fusion::{FusionRule, Plan};
+pub use mate_wire::compact::ReplyEncoding;
 pub use pose::PoseSigma;
 pub use sampling::{Maps, Reply, Responder};

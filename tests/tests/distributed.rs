@@ -89,7 +89,8 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
         "with 4 communicating someone answers: {n4}"
     );
     let per_reply = f(n4, "payload_bytes_per_reply");
-    assert!(per_reply > 9600.0 && per_reply < 10_000.0, "{per_reply}");
+    // The default encoding (q6+zstd): at least four times smaller than an f32 reply (9,631 B).
+    assert!(per_reply > 0.0 && per_reply < 9631.0 / 4.0, "{per_reply}");
 }
 
 /// Checks that one n_com's summary row `d` of the distributed run (written in its directory)

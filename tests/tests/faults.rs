@@ -5,10 +5,10 @@ use mate_agent::forecaster::ForecasterError;
 use mate_agent::node::{self, NodeConfig};
 use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
 use mate_coordinator::bench::{self, BenchConfig};
-use mate_net::{NetSettings, free_loopback_endpoint};
-use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig};
+
+use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig, ReplyEncoding};
 use mate_wire::keys;
-use mate_wire::message::{self, Control, FrameId, Observation, Query, ReplyMsg};
+use mate_wire::message::{self, Control, FrameId, Observation, Query};
 use mate_wire::{BevGrid, Pose2};
 use std::sync::Arc;
 use std::time::Duration;
@@ -32,18 +32,7 @@ macro_rules! ztimeout {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let grid = BevGrid::default();
-    let endpoint = free_loopback_endpoint().unwrap();
-    let router = zenoh::open(
-        NetSettings {
-            listen: vec![endpoint.clone()],
-            ..NetSettings::default()
-        }
-        .router_config()
-        .unwrap(),
-    )
-    .await
-    .unwrap();
-    let net = NetSettings::connecting_to(&endpoint);
+    let (router, net) = mate_net::loopback_router().await.unwrap();
     let run = format!("faults{}", std::process::id());
     let cfg = VehicleConfig {
         grid,
@@ -61,6 +50,8 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let model = Arc::new(Empty(Forecast::from_labels(grid, &labels).unwrap()));
     let set = Arc::new(DictionarySet::new(Default::default()).unwrap());
     let id = set.for_speed(5.0).id().0;
+    // The run's encoding, as the ego's node decodes it.
+    let encoding = cfg.planner.reply_encoding;
     let vehicle = Vehicle::new(1, cfg, set, model).unwrap();
     let node_cfg = NodeConfig {
         run: run.clone(),
@@ -124,7 +115,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
             let mut n = Vec::new();
             while let Ok(r) = rx.recv_async().await {
                 if let Ok(sample) = r.result() {
-                    n.push(ReplyMsg::decode(&sample.payload().to_bytes(), 1200).unwrap());
+                    n.push(encoding.decode(&sample.payload().to_bytes(), 1200).unwrap());
                 }
             }
             n
@@ -159,7 +150,8 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     assert_eq!(report.counters.answered, 1);
     assert_eq!(report.counters.ignored_out_of_range, 1);
     assert_eq!(report.counters.ignored_stale, 1);
-    assert!(report.wire.rx_bytes > 0 && report.wire.tx_bytes > 9600);
+    let reply_bytes = encoding.encode(&good[0]).len() as u64;
+    assert!(report.wire.rx_bytes > 0 && report.wire.tx_bytes > reply_bytes);
     let _ = s.close().await;
     let _ = router.close().await;
 }
@@ -172,6 +164,7 @@ async fn wire_counters_agree_with_a_known_payload() {
         rounds: 100,
         interval: Duration::from_millis(2),
         query_deadline: Duration::from_secs(2),
+        reply_encoding: ReplyEncoding::F32,
     }))
     .unwrap();
     assert_eq!(r.replies, 200, "{r:?}");

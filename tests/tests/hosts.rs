@@ -511,8 +511,10 @@ fn the_readme_recipe_on_three_network_namespaces_gives_the_loopback_figures() {
         "equality needs every deadline met"
     );
     assert!(hosts.instances > 0 && hosts.replies > 0, "{hosts:?}");
-    // Every figure of the table but time and wire bytes (keys and ids differ in length).
+    // Every figure of the table but time, wire bytes (keys and ids differ in length) and the
+    // per-agent costs (CPU, memory, and deliveries, which depend on when each agent declared).
     let deterministic = |c: &ConfigSummary| ConfigSummary {
+        per_agent: Default::default(),
         wire_tx_bytes: 0,
         wire_rx_bytes: 0,
         wire_tx_bytes_per_reply: 0.0,

@@ -11,8 +11,10 @@
 //! - [`keys`]: the Zenoh key expressions of a run.
 //! - [`message`]: the postcard messages on those keys (observation, query, reply, plan), validated
 //!   on decode.
+//! - [`compact`]: the reply encodings (f32, or quantised and compressed), validated on decode.
 
 pub mod bev;
+pub mod compact;
 pub mod defaults;
 pub mod history;
 pub mod keys;

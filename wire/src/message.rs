@@ -146,7 +146,10 @@ pub fn encode<T: Serialize>(msg: &T) -> Vec<u8> {
     postcard::to_allocvec(msg).unwrap_or_default()
 }
 
-fn decode<'a, T: Deserialize<'a>>(what: &'static str, bytes: &'a [u8]) -> Result<T, DecodeError> {
+pub(crate) fn decode<'a, T: Deserialize<'a>>(
+    what: &'static str,
+    bytes: &'a [u8],
+) -> Result<T, DecodeError> {
     postcard::from_bytes(bytes).map_err(|source| DecodeError::Postcard {
         what,
         len: bytes.len(),
@@ -154,7 +157,7 @@ fn decode<'a, T: Deserialize<'a>>(what: &'static str, bytes: &'a [u8]) -> Result
     })
 }
 
-fn invalid(what: &'static str, reason: impl Into<String>) -> DecodeError {
+pub(crate) fn invalid(what: &'static str, reason: impl Into<String>) -> DecodeError {
     DecodeError::Invalid {
         what,
         reason: reason.into(),

@@ -21,7 +21,7 @@
 
 use super::cache::{EntryReader, Item};
 use super::planner::{PerExclusion, PerPlanner, Planner};
-use super::record::{EpisodeRecord, InstanceRow, RankCurve, StageSeconds};
+use super::record::{EpisodeRecord, InstanceRow, RankCurve, ReplyTally, StageSeconds};
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
@@ -37,7 +37,8 @@ use mate_sim::scoring::{InstanceTruth, Scorer, observation_message};
 use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
 use mate_wire::Pose2;
-use mate_wire::message::{self, FrameId, Query, ReplyMsg};
+use mate_wire::compact::ReplyEncoding;
+use mate_wire::message::{FrameId, Query, ReplyMsg};
 use std::borrow::Borrow;
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -140,17 +141,23 @@ impl SendBudget {
     }
 }
 
-/// The bytes `p`'s reply at `frame` takes on the wire, as the runtime encodes it.
-fn reply_wire_bytes(p: &PeerReplies, frame: usize) -> u64 {
-    let (cost, entropy) = p.forecast.footprint.clone().into_parts();
-    let msg = ReplyMsg {
+/// `reply` of the peer `p` at `frame` as it travels.
+fn reply_msg(p: &PeerReplies, reply: &Reply, frame: usize) -> ReplyMsg {
+    let (cost, entropy) = reply.clone().into_parts();
+    ReplyMsg {
         peer: p.slot as u32,
         at: frame_id(frame),
         pose: p.pose.into(),
         cost,
         entropy,
-    };
-    message::encode(&msg).len() as u64
+    }
+}
+
+/// The bytes `p`'s reply at `frame` takes on the wire, as the runtime encodes it.
+fn reply_wire_bytes(p: &PeerReplies, frame: usize, encoding: ReplyEncoding) -> u64 {
+    encoding
+        .encode(&reply_msg(p, &p.forecast.footprint, frame))
+        .len() as u64
 }
 
 /// One reply in fusion order, and the slot of the vehicle that gave it.
@@ -342,6 +349,7 @@ impl Engine {
         let mut episode = self.start(seed)?;
         let mut record = EpisodeRecord {
             seed,
+            replies: Default::default(),
             instances: Vec::new(),
             confusion: Confusion::new(episode.gt.t_future),
             rank_curve: RankCurve::default(),
@@ -386,7 +394,7 @@ impl Engine {
                     &mut responder,
                 );
                 self.apply_link(&mut exchange, episode.seed, &mut budget);
-                let fused_from = self.with_pose_uncertainty(&exchange)?;
+                let fused_from = self.as_received(&exchange, k, &mut record.replies)?;
                 seconds.replies += since(started);
                 let started = Instant::now();
                 let (fused, row) = self.fuse_and_score(
@@ -562,6 +570,7 @@ impl Engine {
             .collect();
         let mut record = EpisodeRecord {
             seed,
+            replies: Default::default(),
             instances: Vec::new(),
             confusion: Confusion::new(gt.t_future),
             rank_curve: RankCurve::default(),
@@ -584,7 +593,8 @@ impl Engine {
                 budget = SendBudget::new(cached.frame);
             }
             self.apply_link(&mut cached.exchange, seed, &mut budget);
-            let fused_from = self.with_pose_uncertainty(&cached.exchange)?;
+            let fused_from =
+                self.as_received(&cached.exchange, cached.frame, &mut record.replies)?;
             let (_, row) = self.fuse_and_score(
                 (cached.frame, cached.slot, cached.vehicle),
                 &fused_from,
@@ -638,34 +648,64 @@ impl Engine {
                 p.arrived = false;
                 continue;
             }
-            *sent += reply_wire_bytes(p, frame);
+            *sent += reply_wire_bytes(p, frame, cfg.planner.reply_encoding);
             p.arrived = !late;
         }
     }
 
-    /// What the fusion takes: the exchange with the peers' entropy raised by the pose
-    /// uncertainty the `mate` fusion knows ([`widen_entropy`]), or the exchange itself with
-    /// exact poses or `--plain-pose-fusion`. A copy, because the exchange as answered is what
-    /// the observers (the cache above all) keep: a run with the other fusion replays it.
-    fn with_pose_uncertainty<'e>(
+    /// What the fusion takes, as the ego's node receives it: every peer reply decoded from
+    /// the run's encoding (`--reply-encoding`), then its entropy raised by the pose uncertainty
+    /// the `mate` fusion knows ([`widen_entropy`]). The exchange itself with f32 replies and
+    /// exact poses or `--plain-pose-fusion`; otherwise a copy, because the exchange as
+    /// answered is what the observers (the cache above all) keep: a run with another encoding
+    /// or fusion replays it. Adds the arrived replies at `frame` and their bytes to `tally`.
+    fn as_received<'e>(
         &self,
         exchange: &'e Exchange,
-    ) -> Result<std::borrow::Cow<'e, Exchange>, mate_planner::Error> {
+        frame: usize,
+        tally: &mut ReplyTally,
+    ) -> Result<std::borrow::Cow<'e, Exchange>, EngineError> {
+        let encoding = self.vehicle_cfg.planner.reply_encoding;
         let sigma = self.vehicle_cfg.fusion_pose_sigma();
-        if sigma.is_exact() {
-            return Ok(std::borrow::Cow::Borrowed(exchange));
+        let arrived = exchange.peers.iter().filter(|p| p.arrived);
+        if encoding == ReplyEncoding::F32 {
+            for p in arrived {
+                tally.add(reply_wire_bytes(p, frame, encoding));
+            }
+            if sigma.is_exact() {
+                return Ok(std::borrow::Cow::Borrowed(exchange));
+            }
         }
         let mut exchange = exchange.clone();
         let dict = self.set.get(exchange.dictionary)?;
+        let (w, n) = (dict.waypoints_per_candidate(), dict.candidates());
         let cost = &self.vehicle_cfg.planner.cost;
         let ego = exchange.ego_pose;
         for p in &mut exchange.peers {
-            for reply in [
-                &mut p.forecast.footprint,
-                &mut p.forecast.off,
-                &mut p.perfect,
-            ] {
-                widen_entropy(reply, dict, &ego, &p.pose, sigma, cost);
+            if encoding != ReplyEncoding::F32 {
+                let decoded = |reply: &Reply| -> Result<(Reply, u64), EngineError> {
+                    let bytes = encoding.encode(&reply_msg(p, reply, frame));
+                    // What this process encoded decodes; a failure would be a bug.
+                    let back = encoding.decode(&bytes, n * w)?;
+                    let reply = Reply::from_parts(n, w, back.cost, back.entropy)?;
+                    Ok((reply, bytes.len() as u64))
+                };
+                let (footprint, bytes) = decoded(&p.forecast.footprint)?;
+                let (off, _) = decoded(&p.forecast.off)?;
+                let (perfect, _) = decoded(&p.perfect)?;
+                (p.forecast.footprint, p.forecast.off, p.perfect) = (footprint, off, perfect);
+                if p.arrived {
+                    tally.add(bytes);
+                }
+            }
+            if !sigma.is_exact() {
+                for reply in [
+                    &mut p.forecast.footprint,
+                    &mut p.forecast.off,
+                    &mut p.perfect,
+                ] {
+                    widen_entropy(reply, dict, &ego, &p.pose, sigma, cost);
+                }
             }
         }
         Ok(std::borrow::Cow::Owned(exchange))

@@ -5,6 +5,7 @@
 //! reads one instance's decisions off the same engine.
 
 pub mod cache;
+pub mod encodings;
 pub mod engine;
 pub mod explain;
 pub mod picture;
@@ -290,6 +291,7 @@ pub fn evaluate(
             exclusion: engine.config().planner.exclusion,
             oracle_cost: engine.oracle_cost(),
             pose_uncertainty: engine.config().planner.pose_uncertainty,
+            reply_encoding: engine.config().planner.reply_encoding,
         };
         let opened = Instant::now();
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
@@ -308,6 +310,7 @@ pub fn evaluate(
             progress,
         )?;
         let mut result = report::aggregate(&sc.name, &engine.sweep, &run.records);
+        result.payload.reply_encoding = engine.config().planner.reply_encoding;
         result.suite = run.seconds;
         result.suite.store += opened;
         let written = Instant::now();

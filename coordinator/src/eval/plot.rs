@@ -785,6 +785,7 @@ mod tests {
             seconds: StageSeconds::default(),
             suite: Default::default(),
             payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
+            records: Vec::new(),
         }
     }
 

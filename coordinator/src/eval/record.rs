@@ -191,11 +191,39 @@ impl RankCurve {
     }
 }
 
+/// Peer replies that arrived at the largest n_com and their payload bytes, in the run's
+/// reply encoding.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReplyTally {
+    pub replies: u64,
+    pub bytes: u64,
+}
+
+impl ReplyTally {
+    pub fn add(&mut self, bytes: u64) {
+        self.replies += 1;
+        self.bytes += bytes;
+    }
+
+    pub fn merge(&mut self, o: &ReplyTally) {
+        self.replies += o.replies;
+        self.bytes += o.bytes;
+    }
+
+    /// Mean payload bytes per reply, None without replies.
+    pub fn mean_bytes(&self) -> Option<f64> {
+        (self.replies > 0).then(|| self.bytes as f64 / self.replies as f64)
+    }
+}
+
 /// Everything one episode contributes to the evaluation (one line of `episodes.jsonl`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpisodeRecord {
     pub seed: u64,
     pub instances: Vec<InstanceRow>,
+    /// Absent in stores from before it was counted.
+    #[serde(default)]
+    pub replies: ReplyTally,
     /// Forecast confusion of every communicating vehicle at every instance frame.
     pub confusion: Confusion,
     pub rank_curve: RankCurve,

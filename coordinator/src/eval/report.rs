@@ -9,7 +9,7 @@
 //!   McNemar p of their split, say whether the paired Δ is more than chance.
 
 use super::planner::{PerPlanner, Planner};
-use super::record::{EpisodeRecord, InstanceRow, Planned, RankCurve, StageSeconds};
+use super::record::{EpisodeRecord, InstanceRow, Planned, RankCurve, ReplyTally, StageSeconds};
 use mate_agent::quality::{Confusion, QualityReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -161,9 +161,11 @@ const BREAKDOWN: [Planner; 4] = [
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Payload {
     pub query_bytes: usize,
+    /// An f32 reply's size, or in a compressed encoding the mean over the suite's replies.
     pub reply_bytes: usize,
-    /// f32 values in one reply (cost and entropy at every waypoint).
+    /// Values in one reply (cost and entropy at every waypoint).
     pub reply_values: usize,
+    pub reply_encoding: mate_planner::ReplyEncoding,
 }
 
 impl Payload {
@@ -191,6 +193,7 @@ impl Payload {
             query_bytes: encode(&query).len(),
             reply_bytes: encode(&reply).len(),
             reply_values: 2 * values,
+            reply_encoding: Default::default(),
         }
     }
 }
@@ -212,6 +215,9 @@ pub struct FamilyResult {
     /// What the suite's main thread spent (see [`SuiteSeconds`]).
     pub suite: SuiteSeconds,
     pub payload: Payload,
+    /// The episodes behind the tables, for comparisons paired across runs.
+    #[serde(skip)]
+    pub records: Vec<EpisodeRecord>,
 }
 
 /// The suite's own costs beside its episodes', in the run that wrote the tables.
@@ -228,6 +234,7 @@ pub struct SuiteSeconds {
 
 /// The tables' figures of `records`, one row per n_com of `sweep`.
 pub fn aggregate(family: &str, sweep: &[usize], records: &[EpisodeRecord]) -> FamilyResult {
+    let payload = Payload::of(80, mate_wire::defaults::WAYPOINTS);
     let mut rows: Vec<Row> = sweep.iter().map(|&n_com| Row::empty(n_com)).collect();
     let mut frames = vec![std::collections::BTreeSet::new(); sweep.len()];
     let mut egos: BTreeMap<u32, EgoRow> = BTreeMap::new();
@@ -235,7 +242,9 @@ pub fn aggregate(family: &str, sweep: &[usize], records: &[EpisodeRecord]) -> Fa
     let mut rank_curve = RankCurve::default();
     let mut seconds = StageSeconds::default();
     let mut forecast_samples = 0;
+    let mut replies = ReplyTally::default();
     for rec in records {
+        replies.merge(&rec.replies);
         confusion.merge(&rec.confusion);
         rank_curve.merge(&rec.rank_curve);
         seconds.add(&rec.seconds);
@@ -276,7 +285,13 @@ pub fn aggregate(family: &str, sweep: &[usize], records: &[EpisodeRecord]) -> Fa
         rank_curve,
         seconds,
         suite: SuiteSeconds::default(),
-        payload: Payload::of(80, mate_wire::defaults::WAYPOINTS),
+        payload: Payload {
+            reply_bytes: replies
+                .mean_bytes()
+                .map_or(payload.reply_bytes, |b| b.round() as usize),
+            ..payload
+        },
+        records: records.to_vec(),
     }
 }
 
@@ -488,7 +503,7 @@ impl FamilyResult {
             "n_com",
             "replies/ego",
             "B/reply",
-            "floats/reply",
+            "values/reply",
             "B/ego/frame",
             "log2 B/ego/frame",
             "egos/frame",
@@ -710,6 +725,7 @@ mod tests {
     fn record(instances: Vec<InstanceRow>) -> EpisodeRecord {
         EpisodeRecord {
             seed: 3,
+            replies: Default::default(),
             instances,
             confusion: Confusion::new(5),
             rank_curve: RankCurve::default(),

@@ -47,6 +47,18 @@ pub struct Header {
     /// absent in stores from before the flag, which fused without pose noise).
     #[serde(default = "yes")]
     pub pose_uncertainty: bool,
+    /// How the peers' replies were encoded (`--reply-encoding`); absent for f32, so stores
+    /// from before the flag, which are f32, still match.
+    #[serde(default = "f32_replies", skip_serializing_if = "is_f32")]
+    pub reply_encoding: mate_planner::ReplyEncoding,
+}
+
+fn f32_replies() -> mate_planner::ReplyEncoding {
+    mate_planner::ReplyEncoding::F32
+}
+
+fn is_f32(e: &mate_planner::ReplyEncoding) -> bool {
+    *e == mate_planner::ReplyEncoding::F32
 }
 
 fn first_format() -> u32 {
@@ -183,6 +195,7 @@ mod tests {
     fn record(seed: u64) -> EpisodeRecord {
         EpisodeRecord {
             seed,
+            replies: Default::default(),
             instances: Vec::new(),
             confusion: Confusion::new(5),
             rank_curve: RankCurve::default(),
@@ -205,6 +218,7 @@ mod tests {
             exclusion: Default::default(),
             oracle_cost: Default::default(),
             pose_uncertainty: true,
+            reply_encoding: Default::default(),
         }
     }
 

@@ -142,6 +142,14 @@ fn here_and_in_the_reference_run(sets: &[&str], planner: PlannerConfig) -> (Figu
     (ours, theirs)
 }
 
+/// The default planner with f32 replies.
+fn f32_replies() -> PlannerConfig {
+    PlannerConfig {
+        reply_encoding: mate_planner::ReplyEncoding::F32,
+        ..Default::default()
+    }
+}
+
 fn replies(instances: &Figures) -> u32 {
     instances.iter().map(|i| i.3).sum()
 }
@@ -168,14 +176,12 @@ fn a_lossy_late_link_drops_the_same_replies_here_as_in_the_reference_run() {
 
 #[test]
 fn a_send_budget_drops_the_same_replies_here_as_in_the_reference_run() {
-    // A reply is about 9.6 kB: at 40 kB/s a peer's second reply of a frame would wait 240 ms,
-    // past the 200 ms deadline (at n_com = 3 a peer answers at most two egos).
-    let (ours, theirs) = here_and_in_the_reference_run(
-        &["conditions.link.send_budget_bps=40000"],
-        PlannerConfig::default(),
-    );
+    // An f32 reply is about 9.6 kB: at 40 kB/s a peer's second reply of a frame would wait
+    // 240 ms, past the 200 ms deadline (at n_com = 3 a peer answers at most two egos).
+    let (ours, theirs) =
+        here_and_in_the_reference_run(&["conditions.link.send_budget_bps=40000"], f32_replies());
     assert_eq!(ours, theirs);
-    let (ideal, _) = here_and_in_the_reference_run(&[], PlannerConfig::default());
+    let (ideal, _) = here_and_in_the_reference_run(&[], f32_replies());
     assert!(replies(&ours) < replies(&ideal) && replies(&ours) > 0);
 }
 
@@ -197,6 +203,67 @@ fn noisy_poses_and_a_degraded_lidar_give_the_reference_run_figures_with_either_f
         assert_eq!(ours, theirs, "pose uncertainty {pose_uncertainty}");
         assert!(replies(&ours) > 0);
     }
+}
+
+/// Every reply decoded from a coarse encoding, as the ego's node decodes it; under a send
+/// budget that an f32 reply overruns and a compact one does not.
+#[test]
+fn compact_replies_give_the_reference_run_figures_and_fit_a_budget_f32_does_not() {
+    let coarse = PlannerConfig {
+        reply_encoding: "q3+zstd".parse().unwrap(),
+        ..Default::default()
+    };
+    let (ours, theirs) = here_and_in_the_reference_run(&[], coarse);
+    assert_eq!(ours, theirs);
+    let budget = ["conditions.link.send_budget_bps=40000"];
+    let (ours, theirs) = here_and_in_the_reference_run(&budget, coarse);
+    assert_eq!(ours, theirs);
+    let (f32_ours, _) = here_and_in_the_reference_run(&budget, f32_replies());
+    let (ideal, _) = here_and_in_the_reference_run(&[], coarse);
+    assert!(replies(&f32_ours) < replies(&ours));
+    assert_eq!(replies(&ours), replies(&ideal));
+}
+
+/// The cache keeps f32 replies, so a compact encoding replayed from an f32 run's entry equals
+/// that encoding computed from scratch, and the record counts its bytes.
+#[test]
+fn a_cache_written_with_f32_replies_replays_a_compact_encoding() {
+    let (sc, _) = four_cars(vec![1, 3]);
+    let f32_engine =
+        Engine::new(sc.clone(), vec![1, 3], model(), f32_replies(), ORACLE_COST).unwrap();
+    let compact = Engine::new(
+        sc.clone(),
+        vec![1, 3],
+        model(),
+        PlannerConfig {
+            reply_encoding: "q4+zstd".parse().unwrap(),
+            ..Default::default()
+        },
+        ORACLE_COST,
+    )
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("mate-cache-encoding-{}", std::process::id()));
+    let planner = &f32_engine.config().planner;
+    let key = crate::eval::cache::Key::new(&sc, "model", 3, planner, ORACLE_COST).unwrap();
+    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let seed = 7;
+    let mut writer = cache.writer(seed).unwrap();
+    let written = f32_engine
+        .run(seed, &mut |i| {
+            writer.add(i).unwrap();
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    writer.finish(&written.confusion).unwrap();
+    let mut entry = cache.reader(seed).unwrap().expect("the entry");
+    let replayed = compact.replay(seed, &mut entry, &|| false).unwrap();
+    let computed = compact.episode(seed).unwrap();
+    assert_eq!(replayed.instances, computed.instances);
+    assert_eq!(replayed.replies, computed.replies);
+    let (f32_bytes, compact_bytes) = (written.replies.mean_bytes(), computed.replies.mean_bytes());
+    assert_eq!(written.replies.replies, computed.replies.replies);
+    assert!(compact_bytes.unwrap() < f32_bytes.unwrap() / 4.0);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
