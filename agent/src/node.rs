@@ -82,6 +82,9 @@ pub struct NodeReport {
     /// The agent process's peak resident memory at the end of the run, kB.
     #[serde(default)]
     pub peak_rss_kb: u64,
+    /// CPU seconds the agent process used over the run, user and system, all threads.
+    #[serde(default)]
+    pub cpu_s: f64,
 }
 
 /// One finished exchange: the query and the raw replies that came back before the deadline.
@@ -283,6 +286,7 @@ pub async fn run_routed(
     report.times = vehicle.times;
     report.cell_declarations = ends.queryables.changes;
     report.peak_rss_kb = peak_rss_kb();
+    report.cpu_s = process_cpu_s();
     report.wire = wire_stats(&session, "client").await.unwrap_or_else(|e| {
         warn!(agent = id, "{e}");
         WireStats::default()
@@ -301,6 +305,20 @@ fn peak_rss_kb() -> u64 {
         .find_map(|l| l.strip_prefix("VmHWM:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
         .unwrap_or(0)
+}
+
+/// CPU seconds (user and system) this process has used, all threads; 0 off Linux.
+fn process_cpu_s() -> f64 {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: getrusage only writes the struct it is given.
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0 {
+            let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+            return s(u.ru_utime) + s(u.ru_stime);
+        }
+    }
+    0.0
 }
 
 /// Sends `q` to the peers and hands what came back by the deadline to the node's loop, so

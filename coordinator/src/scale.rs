@@ -39,12 +39,12 @@ pub fn fleet_sets(sc: &Scenario, n: usize) -> Result<Vec<Override>> {
 /// its CPU per frame and its memory.
 pub fn table(rows: &[ConfigSummary]) -> String {
     let mut out = String::from(
-        "| agents | instances | lost | round p50 / p99 ms | queries / agent / frame | replies / agent / frame | wire kB / agent / frame | CPU ms / agent-frame: forecast, maps, answer, fuse | peak RSS MB / agent (max) |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| agents | instances | lost | round p50 / p99 ms | queries / agent / frame | replies / agent / frame | wire kB / agent / frame | CPU ms / agent-frame | stage wall ms / agent-frame: forecast, maps, answer, fuse | peak RSS MB / agent (max) |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in rows {
         let a = &c.per_agent;
         out.push_str(&format!(
-            "| {} | {} | {} | {:.1} / {:.1} | {:.1} | {:.1} | {:.1} | {:.1}, {:.1}, {:.2}, {:.2} | {:.0} ({:.0}) |\n",
+            "| {} | {} | {} | {:.1} / {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1}, {:.1}, {:.2}, {:.2} | {:.0} ({:.0}) |\n",
             a.agents,
             c.instances,
             c.lost_instances,
@@ -53,6 +53,7 @@ pub fn table(rows: &[ConfigSummary]) -> String {
             a.queries,
             a.replies,
             a.wire_bytes / 1e3,
+            a.cpu_ms,
             a.forecast_ms,
             a.maps_ms,
             a.answer_ms,

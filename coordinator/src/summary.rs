@@ -120,7 +120,10 @@ pub struct PerAgent {
     pub replies: f64,
     /// Zenoh transport bytes, sent plus received.
     pub wire_bytes: f64,
-    /// CPU of the vehicle's stages, ms: input and forecaster, maps, answering, fusion.
+    /// CPU of the whole agent process (all threads, Zenoh's included), ms.
+    pub cpu_ms: f64,
+    /// Wall time of the vehicle's stages, ms: input and forecaster, maps, answering, fusion.
+    /// Equal to their CPU on an idle core; with more agents than cores they wait their turn.
     pub forecast_ms: f64,
     pub maps_ms: f64,
     pub answer_ms: f64,
@@ -147,6 +150,7 @@ impl PerAgent {
             queries: per_frame(sum(&|a| a.counters.queries_received as f64)),
             replies: per_frame(sum(&|a| a.counters.replies_received as f64)),
             wire_bytes: per_frame(sum(&|a| (a.wire.tx_bytes + a.wire.rx_bytes) as f64)),
+            cpu_ms: per_frame(1e3 * sum(&|a| a.cpu_s)),
             forecast_ms: per_frame(1e3 * sum(&|a| a.times.input + a.times.forecast)),
             maps_ms: per_frame(1e3 * sum(&|a| a.times.maps)),
             answer_ms: per_frame(1e3 * sum(&|a| a.times.answer)),
