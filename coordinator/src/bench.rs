@@ -252,7 +252,7 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, BenchError> {
     let Fleet { vcfg, set, model } = fleet(cfg.reply_encoding)?;
     let grid = vcfg.grid;
-    let (router, net) = mate_net::loopback_router().await?;
+    let (router, net) = mate_net::loopback_router(&[]).await?;
     let run = format!("bench{}", std::process::id());
     let observation = |i: usize| observation(grid, cfg.agents, i);
     // Spatial routing's keys (`mate_agent::routing`; these vehicles do not move, hence 1 m of

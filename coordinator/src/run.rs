@@ -116,7 +116,7 @@ async fn distributed(
 ) -> Result<Vec<ConfigSummary>> {
     // The router lives as long as this binding.
     let (net, _router) = if opts.net.connect.is_empty() {
-        let (router, reach) = mate_net::loopback_router()
+        let (router, reach) = mate_net::loopback_router(&opts.net.cfg)
             .await
             .context("the embedded router")?;
         let net = NetSettings {

@@ -106,12 +106,14 @@ pub fn free_loopback_endpoint() -> Result<String, NetError> {
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
-/// A router on a free loopback port (what `coordinator run` embeds, and the tests start), and
-/// the settings of a client session that reaches it. The router lives as long as its session.
-pub async fn loopback_router() -> Result<(zenoh::Session, NetSettings), NetError> {
+/// A router on a free loopback port with the `--cfg` settings `cfg` (what `coordinator run`
+/// embeds, and the tests start), and the settings of a client session that reaches it. The
+/// router lives as long as its session.
+pub async fn loopback_router(cfg: &[String]) -> Result<(zenoh::Session, NetSettings), NetError> {
     let endpoint = free_loopback_endpoint()?;
     let cfg = NetSettings {
         listen: vec![endpoint.clone()],
+        cfg: cfg.to_vec(),
         ..NetSettings::default()
     }
     .router_config()?;

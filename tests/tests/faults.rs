@@ -32,7 +32,7 @@ macro_rules! ztimeout {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let grid = BevGrid::default();
-    let (router, net) = mate_net::loopback_router().await.unwrap();
+    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
     let run = format!("faults{}", std::process::id());
     let cfg = VehicleConfig {
         grid,

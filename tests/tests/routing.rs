@@ -88,7 +88,7 @@ async fn ask(ego: &zenoh::Session, selector: String, from: Pose2) -> Vec<u32> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
-    let (router, net) = mate_net::loopback_router().await.unwrap();
+    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
     let run = format!("routing{}", std::process::id());
     let rule = SpatialRouting::new(60.0, 8.0, 30.0).unwrap();
     let spatial = Routing::Spatial(rule);
@@ -189,7 +189,7 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn flat_routing_reaches_every_peer() {
-    let (router, net) = mate_net::loopback_router().await.unwrap();
+    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
     let run = format!("flat{}", std::process::id());
     let ego_pose = Pose2::new(0.0, 0.0, 0.0);
     let mut peers = Vec::new();

@@ -142,6 +142,33 @@ fn here_and_in_the_reference_run(sets: &[&str], planner: PlannerConfig) -> (Figu
     (ours, theirs)
 }
 
+/// Episode `seed` run by `writer` into a fresh cache entry, and that entry replayed by
+/// `reader`; the cache directory (named after `name`) is removed.
+fn written_and_replayed(
+    sc: &Scenario,
+    writer: &Engine,
+    reader: &Engine,
+    seed: u64,
+    name: &str,
+) -> (EpisodeRecord, EpisodeRecord) {
+    let dir = std::env::temp_dir().join(format!("mate-cache-{name}-{}", std::process::id()));
+    let planner = &writer.config().planner;
+    let key = crate::eval::cache::Key::new(sc, "model", 3, planner, ORACLE_COST).unwrap();
+    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let mut entry_writer = cache.writer(seed).unwrap();
+    let written = writer
+        .run(seed, &mut |i| {
+            entry_writer.add(i).unwrap();
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    entry_writer.finish(&written.confusion).unwrap();
+    let mut entry = cache.reader(seed).unwrap().expect("the entry");
+    let replayed = reader.replay(seed, &mut entry, &|| false).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    (written, replayed)
+}
+
 /// The default planner with f32 replies.
 fn f32_replies() -> PlannerConfig {
     PlannerConfig {
@@ -242,28 +269,14 @@ fn a_cache_written_with_f32_replies_replays_a_compact_encoding() {
         ORACLE_COST,
     )
     .unwrap();
-    let dir = std::env::temp_dir().join(format!("mate-cache-encoding-{}", std::process::id()));
-    let planner = &f32_engine.config().planner;
-    let key = crate::eval::cache::Key::new(&sc, "model", 3, planner, ORACLE_COST).unwrap();
-    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
     let seed = 7;
-    let mut writer = cache.writer(seed).unwrap();
-    let written = f32_engine
-        .run(seed, &mut |i| {
-            writer.add(i).unwrap();
-            ControlFlow::Continue(())
-        })
-        .unwrap();
-    writer.finish(&written.confusion).unwrap();
-    let mut entry = cache.reader(seed).unwrap().expect("the entry");
-    let replayed = compact.replay(seed, &mut entry, &|| false).unwrap();
+    let (written, replayed) = written_and_replayed(&sc, &f32_engine, &compact, seed, "encoding");
     let computed = compact.episode(seed).unwrap();
     assert_eq!(replayed.instances, computed.instances);
     assert_eq!(replayed.replies, computed.replies);
     let (f32_bytes, compact_bytes) = (written.replies.mean_bytes(), computed.replies.mean_bytes());
     assert_eq!(written.replies.replies, computed.replies.replies);
     assert!(compact_bytes.unwrap() < f32_bytes.unwrap() / 4.0);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -326,23 +339,9 @@ fn under_pose_noise_a_cache_written_with_one_fusion_replays_the_other() {
         Engine::new(sc.clone(), vec![1, 3], model(), planner, ORACLE_COST).unwrap()
     };
     let (aware, plain) = (engine(true), engine(false));
-    let dir = std::env::temp_dir().join(format!("mate-cache-pose-{}", std::process::id()));
-    let key = crate::eval::cache::Key::new(&sc, "model", 3, &aware.config().planner, ORACLE_COST)
-        .unwrap();
-    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
     let seed = 7;
-    let mut writer = cache.writer(seed).unwrap();
-    let written = aware
-        .run(seed, &mut |i| {
-            writer.add(i).unwrap();
-            ControlFlow::Continue(())
-        })
-        .unwrap();
-    writer.finish(&written.confusion).unwrap();
-    let mut entry = cache.reader(seed).unwrap().expect("the entry");
-    let replayed = plain.replay(seed, &mut entry, &|| false).unwrap();
+    let (_, replayed) = written_and_replayed(&sc, &aware, &plain, seed, "pose");
     assert_eq!(replayed.instances, plain.episode(seed).unwrap().instances);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
