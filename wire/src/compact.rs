@@ -185,17 +185,6 @@ impl ReplyEncoding {
             entropy,
         })
     }
-
-    /// `r` as the ego receives it: decoded from its encoding.
-    pub fn round_trip(self, r: &ReplyMsg) -> ReplyMsg {
-        if self == Self::F32 {
-            return r.clone();
-        }
-        let values = r.cost.len();
-        // What this process encoded it decodes: only a mismatched shape could fail.
-        self.decode(&self.encode(r), values)
-            .unwrap_or_else(|_| r.clone())
-    }
 }
 
 /// The `bits` of [`ReplyEncoding::F32Zstd`]: f32 as they are.
