@@ -138,12 +138,20 @@ impl Scenario {
 
     /// Vehicles in total.
     pub fn agent_count(&self) -> usize {
-        self.groups.iter().map(|g| g.count).sum()
+        // Saturating: it may be asked of counts not validated yet.
+        self.groups
+            .iter()
+            .map(|g| g.count)
+            .fold(0, usize::saturating_add)
     }
 
     /// Vehicles allowed to communicate, i.e. the length of the communicating order.
     pub fn eligible_count(&self) -> usize {
-        self.groups.iter().map(Group::communicating).sum()
+        // Saturating, as `agent_count`: the n_com check runs before the counts are checked.
+        self.groups
+            .iter()
+            .map(Group::communicating)
+            .fold(0, usize::saturating_add)
     }
 }
 
@@ -206,6 +214,21 @@ groups:
         assert!(e.contains("groups[0].goal") && e.contains("square"), "{e}");
         let e = err("groups: [\n  - name: x\n    kind: car\n  bad indentation");
         assert!(e.starts_with("bad.yaml: line "), "{e}");
+    }
+
+    #[test]
+    fn counts_beyond_any_sum_are_an_error_not_an_overflow() {
+        // Issue #19's fuzzing (fuzz/README.md): the n_com check summed the groups' counts
+        // before each count was checked, and u64::MAX plus another group overflowed.
+        let huge = MINIMAL
+            .replace("\ngroups:\n", "")
+            .replace("name: cars", "name: more")
+            .replace("count: 3", "count: 18446744073709551615");
+        let e = err(&format!("{MINIMAL}{huge}"));
+        assert!(
+            e.contains("field `groups[1].count`: expected 1 to 10000 vehicles"),
+            "{e}"
+        );
     }
 
     #[test]

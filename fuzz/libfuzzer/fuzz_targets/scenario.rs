@@ -1,0 +1,6 @@
+#![no_main]
+//! `mate_fuzz` target `scenario` under libFuzzer.
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| {
+    let _ = mate_fuzz::Decoder::by_name("scenario").map(|d| d.check(data));
+});
