@@ -6,6 +6,7 @@
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
 //!   shared by the agent process, the coordinator's in-process reference run and its evaluation.
+//! - [`lie`]: lying peers (issue #19): which vehicles lie and what each lie sends.
 //! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryables, querier, liveliness).
 //! - [`routing`]: which grid cells an agent serves, so that the router delivers a query only
 //!   near its ego (spatial routing), or every query to every agent (flat).
@@ -18,6 +19,7 @@ pub mod bench;
 #[cfg(feature = "sim")]
 pub mod eval;
 pub mod forecaster;
+pub mod lie;
 pub mod node;
 pub mod quality;
 pub mod routing;

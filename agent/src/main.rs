@@ -28,7 +28,7 @@ enum Command {
     /// One agent of a distributed run (normally started by `coordinator run`): receives its
     /// observations, forecasts, answers peers in radio range, queries them, fuses, sends its
     /// ranking; prints one JSON report line on stdout when the sim-server ends the run.
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Score the forecaster (Rust inference path) on held-out episodes: mean class accuracy
     /// and mean IoU per future frame, as in the paper's table, then recall and IoU per class.
     /// Default episodes: 20 from seed 0; keep them outside the training and validation seeds of
@@ -52,6 +52,11 @@ struct RunArgs {
     /// Run name, the `<run>` in every key (`mate/<run>/agent/<id>/…`).
     #[arg(long)]
     run: String,
+    #[command(
+        flatten,
+        next_help_heading = "A flooding peer (coordinator bench-flood)"
+    )]
+    flood: mate_cli::FloodArgs,
     #[command(flatten)]
     model: ModelArgs,
     /// How long this agent waits for its peers' replies, ms.
@@ -61,6 +66,13 @@ struct RunArgs {
     planner: PlannerArgs,
     #[command(flatten, next_help_heading = "Zenoh")]
     net: NetArgs,
+    /// The run's number of liars (mate_agent::lie): this agent lies in the episodes whose
+    /// seed draws its slot among them; it still plans honestly.
+    #[arg(long, default_value_t = 0, requires = "lie")]
+    liars: usize,
+    /// What the liars send: free | random | inverted | replay.
+    #[arg(long, requires = "liars")]
+    lie: Option<mate_agent::lie::LieMode>,
 }
 
 #[cfg(feature = "sim")]
@@ -117,7 +129,7 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Run(a) => run_agent(a),
+        Command::Run(a) => run_agent(*a),
         #[cfg(feature = "sim")]
         Command::EvalForecast(a) => eval_forecast(a),
         #[cfg(feature = "sim")]
@@ -193,9 +205,16 @@ fn run_agent(a: RunArgs) -> Result<()> {
         cells: cfg.grid.cells(),
         reply_values: d.candidates() * d.waypoints_per_candidate(),
         scenario: sc.digest(),
+        query_limit: !a.flood.no_query_limit,
+        flood: a.flood.copies(a.id),
     };
     let routing = routing(&a.net, &sc)?;
-    let vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
+    let mut vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
+    let lies = a.lie.map(|mode| mate_agent::lie::Lies {
+        liars: a.liars,
+        mode,
+    });
+    vehicle.set_lies(lies, mate_agent::lie::Lies::pool(&sc));
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

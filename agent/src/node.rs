@@ -12,6 +12,13 @@
 //! open) and answered once the maps exist; queries for a frame that is over are dropped, which
 //! tells Zenoh this queryable is done. The ego's reply stream therefore ends when every live
 //! peer answered or declined, or at the query deadline.
+//!
+//! Identities come from the keys (`mate_wire::keys`, which a secure run's access control ties
+//! to the credentials): a query whose payload names another ego than its key, or a reply
+//! another peer, is an impostor's and dropped. An ego gets one answer per frame: a further
+//! query of the same ego for that frame or an earlier one is dropped unanswered, and at most
+//! one query per ego is held, so a peer that floods queries costs this vehicle a key lookup
+//! per extra query, not a reply.
 
 use crate::routing::{self, Incoming, Queryables, Routing};
 use crate::vehicle::{Answer, Received, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
@@ -19,6 +26,7 @@ use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, Query};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -40,6 +48,10 @@ pub enum NodeError {
     OtherScenario { ours: u64, theirs: u64 },
 }
 
+/// Queries held for a later frame, at most: one per ego of the largest fleet measured
+/// (`docs/scaling.md`) with room to spare, so that claimed ids cannot grow it without bound.
+const MAX_HELD: usize = 256;
+
 fn zerr(e: impl std::fmt::Display) -> NodeError {
     NodeError::Zenoh(e.to_string())
 }
@@ -57,6 +69,12 @@ pub struct NodeConfig {
     /// `mate_scenario::Scenario::digest` of this agent's scenario; an observation of another
     /// ends the agent with [`NodeError::OtherScenario`].
     pub scenario: u64,
+    /// Answer each ego once per frame and hold at most one of its queries (module docs);
+    /// false only to measure what the limit is worth (`coordinator bench-flood`).
+    pub query_limit: bool,
+    /// Copies of each of its own queries this agent sends: 1 for an honest agent; more makes it
+    /// the flooder of `coordinator bench-flood` (the copies' replies are dropped).
+    pub flood: u32,
 }
 
 /// What an agent reports when the run ends (one JSON line on stdout from `agent run`).
@@ -69,6 +87,17 @@ pub struct NodeReport {
     pub times: VehicleTimes,
     /// Payloads that failed to decode or validate, on any key.
     pub malformed: u64,
+    /// Queries and replies whose payload names another agent than the key they came on
+    /// (which, in a secure run, only that agent may use): dropped.
+    #[serde(default)]
+    pub impostors: u64,
+    /// Queries dropped because their ego was already answered for that frame, or already had
+    /// one held (module docs).
+    #[serde(default)]
+    pub rate_limited: u64,
+    /// Extra copies of its own queries this agent sent (`NodeConfig::flood`).
+    #[serde(default)]
+    pub flood_sent: u64,
     pub queries_timed_out: u64,
     /// Exchange round latencies (query sent → fused ranking), microseconds.
     pub latencies_us: Vec<u64>,
@@ -87,10 +116,11 @@ pub struct NodeReport {
     pub cpu_s: f64,
 }
 
-/// One finished exchange: the query and the raw replies that came back before the deadline.
+/// One finished exchange: the query and the raw replies that came back before the deadline,
+/// each with the key it came on.
 struct Exchange {
     query: Query,
-    replies: Vec<Vec<u8>>,
+    replies: Vec<(String, Vec<u8>)>,
     started: Instant,
     timed_out: bool,
 }
@@ -130,7 +160,7 @@ impl Endpoints {
         let asker = match routing {
             Routing::Flat => Asker::Flat(Arc::new(
                 session
-                    .declare_querier(keys::eval_all(run))
+                    .declare_querier(keys::eval_all(run, id))
                     .target(QueryTarget::All)
                     .consolidation(ConsolidationMode::None)
                     .timeout(deadline)
@@ -194,7 +224,8 @@ impl Asker {
                 deadline,
             } => {
                 // The cell of the pose the peers see in the query, so that theirs and ours agree.
-                let key = routing::query_key(routing, run, &q.pose.pose(), after_planning_frame);
+                let ego = (q.ego, &q.pose.pose());
+                let key = routing::query_key(routing, run, ego, after_planning_frame);
                 session
                     .get(key)
                     .target(QueryTarget::All)
@@ -213,6 +244,8 @@ struct Node {
     cfg: NodeConfig,
     /// Queries for a frame whose maps are still to come, with the key to reply on.
     pending: Vec<(Query, zenoh::query::Query, String)>,
+    /// The last frame each ego was answered for (or has a query held for).
+    answered: BTreeMap<u32, FrameId>,
     /// The last frame taken, and whether it was a planning frame (`Observation::forecast`).
     last_frame: Option<(FrameId, bool)>,
     report: NodeReport,
@@ -247,6 +280,7 @@ pub async fn run_routed(
         vehicle,
         cfg,
         pending: Vec::new(),
+        answered: BTreeMap::new(),
         last_frame: None,
     };
     let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<Exchange>();
@@ -264,6 +298,10 @@ pub async fn run_routed(
                 let Ok(sample) = sample else { break };
                 let bytes = sample.payload().to_bytes();
                 if let Some((q, paced)) = node.on_observation(&bytes, &mut ends.queryables).await? {
+                    for _ in 1..node.cfg.flood {
+                        spawn_flood(ends.asker.clone(), q, paced);
+                        node.report.flood_sent += 1;
+                    }
                     let asked = (ends.asker.clone(), q, paced);
                     spawn_exchange(asked, node.cfg.query_deadline, done_tx.clone());
                 }
@@ -321,6 +359,15 @@ fn process_cpu_s() -> f64 {
     0.0
 }
 
+/// Sends a copy of `q` to the peers and drops what comes back (a flooder's extra query).
+fn spawn_flood(asker: Asker, q: Query, after_planning_frame: bool) {
+    tokio::spawn(async move {
+        if let Ok(rx) = asker.ask(&q, after_planning_frame).await {
+            while rx.recv_async().await.is_ok() {}
+        }
+    });
+}
+
 /// Sends `q` to the peers and hands what came back by the deadline to the node's loop, so
 /// that the vehicle keeps answering its peers meanwhile.
 fn spawn_exchange(
@@ -335,7 +382,8 @@ fn spawn_exchange(
             Ok(rx) => {
                 while let Ok(reply) = rx.recv_async().await {
                     if let Ok(s) = reply.result() {
-                        replies.push(s.payload().to_bytes().into_owned());
+                        let key = s.key_expr().as_str().to_string();
+                        replies.push((key, s.payload().to_bytes().into_owned()));
                     }
                 }
             }
@@ -421,9 +469,24 @@ impl Node {
     async fn on_query(&mut self, incoming: Incoming, queryables: &Queryables) {
         let Incoming { cell, query: zq } = incoming;
         match zq.payload().map(|p| Query::decode(&p.to_bytes())) {
+            Some(Ok(q)) if keys::asker_of(zq.key_expr().as_str()) != Some(q.ego) => {
+                self.report.impostors += 1;
+                warn!(
+                    agent = self.id(),
+                    "dropped a query on {} that claims to be ego {}",
+                    zq.key_expr(),
+                    q.ego
+                );
+            }
+            Some(Ok(q))
+                if self.cfg.query_limit
+                    && self.answered.get(&q.ego).is_some_and(|last| q.at <= *last) =>
+            {
+                self.report.rate_limited += 1;
+            }
             Some(Ok(q)) => {
                 // `None`: the same query, come through another of our cells, answers there.
-                if let Some(key) = queryables.reply_key(cell, &q.pose.pose()) {
+                if let Some(key) = queryables.reply_key(cell, (q.ego, &q.pose.pose())) {
                     self.answer(q, zq, key).await;
                 }
             }
@@ -448,7 +511,17 @@ impl Node {
             Answer::Reply { bytes, after_ms } | Answer::Late { bytes, after_ms } => {
                 (bytes, after_ms)
             }
-            Answer::NotYet => return self.pending.push((q, zq, key)),
+            Answer::NotYet => {
+                let held =
+                    self.pending.len() >= MAX_HELD || self.pending.iter().any(|p| p.0.ego == q.ego);
+                if self.cfg.query_limit && held {
+                    self.report.rate_limited += 1;
+                } else {
+                    self.answered.insert(q.ego, q.at);
+                    self.pending.push((q, zq, key));
+                }
+                return;
+            }
             Answer::Lost
             | Answer::OverBudget
             | Answer::Own
@@ -456,6 +529,7 @@ impl Node {
             | Answer::OutOfRange
             | Answer::UnknownDictionary => return,
         };
+        self.answered.insert(q.ego, q.at);
         let id = self.id();
         let send = async move {
             if let Err(e) = zq.reply(&key, bytes).await {
@@ -472,12 +546,20 @@ impl Node {
         }
     }
 
-    /// Fuses an exchange's replies and publishes the plan.
+    /// Fuses an exchange's replies and publishes the plan. A reply's peer is the one its key
+    /// names; a payload that claims another is an impostor's.
     async fn on_exchange(&mut self, ex: Exchange, plans: &zenoh::pubsub::Publisher<'_>) {
         let mut replies = Vec::with_capacity(ex.replies.len());
-        for bytes in &ex.replies {
+        for (key, bytes) in &ex.replies {
             let encoding = self.vehicle.config().planner.reply_encoding;
             match Received::decode(encoding, bytes, self.cfg.reply_values) {
+                Ok(r) if keys::agent_id_of(key) != Some(r.reply.peer) => {
+                    self.report.impostors += 1;
+                    warn!(
+                        agent = self.id(),
+                        "dropped a reply on {key} that claims to be peer {}", r.reply.peer
+                    );
+                }
                 Ok(r) => replies.push(r),
                 Err(e) => {
                     self.report.malformed += 1;

@@ -174,20 +174,20 @@ pub fn reach(sc: &Scenario) -> f64 {
     top_speed * sc.timing.frame_dt + jitter + 1.0
 }
 
-/// The key an ego at `ego_pose` asks its peers on. `after_planning_frame`: the ego's previous
-/// frame was a planning frame of the same episode, so every peer that moves has served its
-/// cells of that frame (module docs); otherwise the ego asks every agent.
+/// The key ego `ego` at `ego_pose` asks its peers on. `after_planning_frame`: the ego's
+/// previous frame was a planning frame of the same episode, so every peer that moves has
+/// served its cells of that frame (module docs); otherwise the ego asks every agent.
 pub fn query_key(
     routing: &Routing,
     run: &str,
-    ego_pose: &Pose2,
+    (ego, ego_pose): (u32, &Pose2),
     after_planning_frame: bool,
 ) -> String {
     match routing {
         Routing::Spatial(s) if after_planning_frame => {
-            keys::eval_cell_query(run, s.cell_of(ego_pose))
+            keys::eval_cell_query(run, s.cell_of(ego_pose), ego)
         }
-        _ => keys::eval_all(run),
+        _ => keys::eval_all(run, ego),
     }
 }
 
@@ -267,15 +267,15 @@ impl Queryables {
         self.cells.keys().copied()
     }
 
-    /// Whether to answer a query that came through `cell` from an ego at `ego_pose`, and on
-    /// which key: the queryable's own. A query on a wildcard over cells comes through every
-    /// served cell it covers; only the ego's own cell answers it, so each peer answers once.
-    pub fn reply_key(&self, cell: Option<Cell>, ego_pose: &Pose2) -> Option<String> {
+    /// Whether to answer a query that came through `cell` from ego `ego` at `ego_pose`, and
+    /// on which key: the queryable's own, to that ego. A query on a wildcard over cells comes
+    /// through every served cell it covers; only the ego's own cell answers it, so each peer
+    /// answers once.
+    pub fn reply_key(&self, cell: Option<Cell>, (ego, ego_pose): (u32, &Pose2)) -> Option<String> {
         match (self.routing, cell) {
-            (Routing::Flat, _) | (_, None) => Some(keys::eval(&self.run, self.id)),
-            (Routing::Spatial(rule), Some(c)) => {
-                (rule.cell_of(ego_pose) == c).then(|| keys::eval_cell(&self.run, c, self.id))
-            }
+            (Routing::Flat, _) | (_, None) => Some(keys::eval_reply(&self.run, self.id, ego)),
+            (Routing::Spatial(rule), Some(c)) => (rule.cell_of(ego_pose) == c)
+                .then(|| keys::eval_cell_reply(&self.run, c, self.id, ego)),
         }
     }
 }

@@ -4,8 +4,12 @@
 //!
 //! Determinism: fusion sums in a fixed order (own map first, then the peers by ascending id),
 //! so the ranking does not depend on the order replies arrived in.
+//!
+//! A vehicle told to lie ([`Vehicle::set_lies`], [`crate::lie`]) still plans honestly; only its
+//! replies to other egos are lies, made from its honest reply before it is encoded.
 
 use crate::forecaster::{Forecaster, ForecasterError};
+use crate::lie::{self, LieKey, LieMode, Lies};
 use mate_planner::Forecast;
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
@@ -19,6 +23,7 @@ use mate_wire::compact::ReplyEncoding;
 use mate_wire::history::{History, input_channels};
 use mate_wire::message::{self, DecodeError, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -201,6 +206,10 @@ pub struct Vehicle {
     own_reply: Reply,
     /// The forecast the maps of the current frame were built from.
     forecast: Option<Forecast>,
+    /// Whether and how this vehicle lies, and the pool of slots liars are drawn from.
+    lies: Option<(Lies, usize)>,
+    /// A replaying liar's first reply (C, U) to each ego of the episode, by ego id.
+    first_replies: HashMap<u32, (Vec<f32>, Vec<f32>)>,
     pub counters: VehicleCounters,
     pub times: VehicleTimes,
 }
@@ -243,6 +252,8 @@ impl Vehicle {
             own,
             own_reply: Reply::new(0, 0),
             forecast: None,
+            lies: None,
+            first_replies: HashMap::new(),
             counters: VehicleCounters::default(),
             times: VehicleTimes::default(),
         })
@@ -250,6 +261,18 @@ impl Vehicle {
 
     pub fn id(&self) -> u32 {
         self.id
+    }
+
+    /// Makes the run's liars lie: this vehicle lies in the episodes whose seed draws its id
+    /// among the liars of `pool` slots ([`Lies::slots`]). None (the default) never lies.
+    pub fn set_lies(&mut self, lies: Option<Lies>, pool: usize) {
+        self.lies = lies.filter(|l| l.liars > 0).map(|l| (l, pool));
+    }
+
+    /// How this vehicle lies in the episode of `seed`, if it does.
+    fn lie_mode(&self, seed: u64) -> Option<LieMode> {
+        let (lies, pool) = self.lies?;
+        lies.is_liar(seed, pool, self.id).then_some(lies.mode)
     }
 
     pub fn current_frame(&self) -> Option<FrameId> {
@@ -294,6 +317,7 @@ impl Vehicle {
         self.counters.observations += 1;
         if self.episode != Some(obs.at.episode) || self.history.is_none() {
             self.episode = Some(obs.at.episode);
+            self.first_replies.clear();
             self.history = Some(History::new(
                 self.cfg.grid,
                 self.cfg.t_past,
@@ -377,6 +401,21 @@ impl Vehicle {
         let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
             return Answer::UnknownDictionary;
         };
+        let lying = self.lie_mode(cur.seed);
+        // A replaying liar keeps its first reply to each ego whatever the link does with it,
+        // as the evaluation does with the cached replies.
+        if lying == Some(LieMode::Replay) && !self.first_replies.contains_key(&q.ego) {
+            let mut first = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
+            self.responder.reply(
+                dict,
+                &q.pose.pose(),
+                &cur.pose,
+                &self.served,
+                &self.cfg.planner.exclusion,
+                &mut first,
+            );
+            self.first_replies.insert(q.ego, first.into_parts());
+        }
         let key = LinkKey {
             seed: cur.seed,
             frame: cur.at.frame,
@@ -410,8 +449,21 @@ impl Vehicle {
             &mut reply,
         );
         self.counters.answered += 1;
+        let (mut cost, mut entropy) = reply.into_parts();
+        if let Some(mode) = lying {
+            let key = LieKey {
+                seed: cur.seed,
+                frame: cur.at.frame,
+                liar: self.id,
+                ego: q.ego,
+            };
+            let first = self
+                .first_replies
+                .get(&q.ego)
+                .map(|(c, u)| (c.as_slice(), u.as_slice()));
+            lie::lie(mode, key, &mut cost, &mut entropy, first);
+        }
         self.times.answer += since(started);
-        let (cost, entropy) = reply.into_parts();
         let reply = ReplyMsg {
             peer: self.id,
             at: cur.at,
@@ -601,6 +653,90 @@ mod tests {
             forecast: true,
             plan,
         }
+    }
+
+    /// Frames 0..3 of two vehicles 15 m apart, the first querying: per frame, the second's
+    /// reply to it and the first's plan from that reply.
+    fn exchange(lies: Option<Lies>) -> Vec<(ReplyMsg, Vec<u16>)> {
+        let mut v = vehicles(2);
+        for veh in &mut v {
+            veh.set_lies(lies, 2);
+        }
+        let encoding = v[0].config().planner.reply_encoding;
+        let mut out = Vec::new();
+        for frame in 0..3 {
+            let q = v[0]
+                .on_observation(&obs(frame, frame as f64 * 4.0, true))
+                .unwrap()
+                .unwrap();
+            v[1].on_observation(&peer_obs(frame)).unwrap();
+            let Answer::Reply { bytes, .. } = v[1].answer(&q) else {
+                panic!("expected a reply");
+            };
+            let got = Received::decode(encoding, &bytes, 80 * 15).unwrap();
+            // The ego plans from the honest peer's reply, whatever it would send itself.
+            let honest = exchange_reply_of_honest(frame);
+            let plan = v[0].plan(&q, vec![honest], 0, false).unwrap();
+            out.push((got.reply, plan.ranking));
+        }
+        out
+    }
+
+    /// The second vehicle of [`exchange`] at `frame`: 15 m ahead of the first and 3 m to its
+    /// left, so the car it sees is beside the first's path, not cleared by the self-exclusion.
+    fn peer_obs(frame: u32) -> Observation {
+        let mut o = obs(frame, 15.0 + frame as f64 * 4.0, false);
+        o.pose = Pose2::new(15.0 + frame as f64 * 4.0, 3.0, 0.0).into();
+        o
+    }
+
+    /// The honest second vehicle's reply at `frame` of [`exchange`].
+    fn exchange_reply_of_honest(frame: u32) -> Received {
+        let mut v = vehicles(2);
+        let mut q = None;
+        for f in 0..=frame {
+            q = v[0].on_observation(&obs(f, f as f64 * 4.0, true)).unwrap();
+            v[1].on_observation(&peer_obs(f)).unwrap();
+        }
+        let Answer::Reply { bytes, .. } = v[1].answer(&q.unwrap()) else {
+            panic!("expected a reply");
+        };
+        Received::decode(v[0].config().planner.reply_encoding, &bytes, 80 * 15).unwrap()
+    }
+
+    #[test]
+    fn a_liar_sends_its_lie_and_still_plans_honestly() {
+        let honest = exchange(None);
+        let lies = |mode| Some(Lies { liars: 2, mode });
+        let free = exchange(lies(LieMode::Free));
+        assert!(
+            honest.iter().any(|(h, _)| h.cost.iter().any(|&c| c > 0.0)),
+            "the honest replies see the car"
+        );
+        for ((h, h_plan), (f, f_plan)) in honest.iter().zip(&free) {
+            assert!(f.cost.iter().all(|&c| c == 0.0) && f.entropy.iter().all(|&u| u == 0.0));
+            assert_eq!((f.at, f.peer, f.pose), (h.at, h.peer, h.pose));
+            // Both vehicles lie, yet the ego's own plan is the honest one.
+            assert_eq!(h_plan, f_plan);
+        }
+        let replay = exchange(lies(LieMode::Replay));
+        assert_eq!(replay[0].0, honest[0].0, "the first reply is honest");
+        assert_ne!(honest[2].0.cost, honest[0].0.cost, "the world moved");
+        for (r, h) in replay.iter().zip(&honest).skip(1) {
+            assert_eq!(
+                (&r.0.cost, &r.0.entropy),
+                (&honest[0].0.cost, &honest[0].0.entropy)
+            );
+            assert_eq!(r.0.at, h.0.at, "stamped as current");
+        }
+        // Nobody lies with 0 liars.
+        assert_eq!(
+            exchange(Some(Lies {
+                liars: 0,
+                mode: LieMode::Free
+            })),
+            honest
+        );
     }
 
     #[test]

@@ -147,6 +147,62 @@ pub struct NetArgs {
     /// Agents, spatial routing: side of a grid cell, metres. Default: half the radio range.
     #[arg(long, value_name = "METRES", value_parser = parse_positive_length)]
     pub routing_cell_m: Option<f64>,
+    /// This process's `user:password` file from a secure run's credentials directory
+    /// (`coordinator credentials`, or DIR/credentials of `coordinator run --secure`): the
+    /// router then admits it to its role only (mate_net::secure).
+    #[arg(long, value_name = "FILE")]
+    pub credentials: Option<PathBuf>,
+}
+
+/// A flooding peer, for `coordinator bench-flood`: `--flooders`, `--flood-factor` and
+/// `--no-query-limit` (mate_agent::node).
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct FloodArgs {
+    /// Misbehave, for measurement: the agents of slots 0..K flood their peers, sending each
+    /// of their queries --flood-factor times (the copies' replies are dropped). Distributed
+    /// runs only.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    pub flooders: u32,
+    /// Copies of each query a flooder sends.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub flood_factor: u32,
+    /// Agents answer every query, however many an ego sends per frame (the baseline that
+    /// shows what the per-ego limit is worth). Distributed runs only.
+    #[arg(long)]
+    pub no_query_limit: bool,
+}
+
+impl FloodArgs {
+    /// Whether any flag is set, i.e. the run is not the honest default.
+    pub fn any(&self) -> bool {
+        self.flooders > 0 || self.no_query_limit
+    }
+
+    /// Copies of each query agent `id` sends: `--flood-factor` for a flooder, else 1.
+    pub fn copies(&self, id: u32) -> u32 {
+        if id < self.flooders {
+            self.flood_factor
+        } else {
+            1
+        }
+    }
+
+    /// The flags that are set, for an agent.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if self.flooders > 0 {
+            args.extend([
+                "--flooders".to_string(),
+                self.flooders.to_string(),
+                "--flood-factor".to_string(),
+                self.flood_factor.to_string(),
+            ]);
+        }
+        if self.no_query_limit {
+            args.push("--no-query-limit".into());
+        }
+        args
+    }
 }
 
 /// `--routing`.
@@ -174,6 +230,7 @@ impl From<&NetSettings> for NetArgs {
             cfg: s.cfg.clone(),
             routing: None,
             routing_cell_m: None,
+            credentials: s.credential.clone(),
         }
     }
 }
@@ -184,6 +241,8 @@ impl NetArgs {
             connect: self.connect.clone(),
             listen: self.listen.clone(),
             cfg: self.cfg.clone(),
+            credential: self.credentials.clone(),
+            secure: None,
         }
     }
 
@@ -199,6 +258,9 @@ impl NetArgs {
                 out.push(name.to_string());
                 out.push(v.clone());
             }
+        }
+        if let Some(c) = &self.credentials {
+            out.extend(["--credentials".to_string(), c.display().to_string()]);
         }
         out.extend(self.routing_args());
         out
@@ -506,6 +568,28 @@ mod tests {
     }
 
     #[test]
+    fn flood_flags_round_trip_and_pick_the_flooders() {
+        #[derive(clap::Parser)]
+        struct Agent {
+            #[command(flatten)]
+            flood: FloodArgs,
+        }
+        let honest = Agent::try_parse_from(["x"]).unwrap().flood;
+        assert!(!honest.any() && honest.to_args().is_empty());
+        assert_eq!(honest.copies(0), 1);
+        let a = Agent::try_parse_from(["x", "--flooders", "2", "--flood-factor", "100"]).unwrap();
+        let again =
+            Agent::try_parse_from(std::iter::once("x".to_string()).chain(a.flood.to_args()))
+                .unwrap();
+        assert_eq!(
+            (again.flood.copies(1), again.flood.copies(2)),
+            (100, 1),
+            "slots 0..2 flood"
+        );
+        assert!(Agent::try_parse_from(["x", "--flood-factor", "0"]).is_err());
+    }
+
+    #[test]
     fn the_defaults_are_the_shipped_planner() {
         let cli = Cli::try_parse_from(["x"]).unwrap();
         assert_eq!(cli.planner.config(), PlannerConfig::default());
@@ -539,6 +623,8 @@ mod tests {
             "tcp/127.0.0.1:7447",
             "--cfg",
             "a/b:1",
+            "--credentials",
+            "run/credentials/agent-3.cred",
         ])
         .unwrap();
         let args: Vec<String> = std::iter::once("x".to_string())
@@ -564,6 +650,10 @@ mod tests {
         );
         assert_eq!(again.net.settings(), cli.net.settings());
         assert_eq!(again.net.settings().connect, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(
+            again.net.settings().credential,
+            Some(PathBuf::from("run/credentials/agent-3.cred"))
+        );
         // Off drops the box's flags' meaning but still round-trips.
         let off = Cli::try_parse_from(["x", "--exclusion", "off"]).unwrap();
         assert_eq!(off.planner.config().exclusion, SelfExclusion::Off);

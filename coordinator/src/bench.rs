@@ -252,7 +252,7 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, BenchError> {
     let Fleet { vcfg, set, model } = fleet(cfg.reply_encoding)?;
     let grid = vcfg.grid;
-    let (router, net) = mate_net::loopback_router(&[]).await?;
+    let (router, net) = mate_net::loopback_router(&Default::default()).await?;
     let run = format!("bench{}", std::process::id());
     let observation = |i: usize| observation(grid, cfg.agents, i);
     // Spatial routing's keys (`mate_agent::routing`; these vehicles do not move, hence 1 m of
@@ -272,6 +272,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         debug_assert!(rule.served(&observation(i).pose.pose()).contains(&ego_cell));
         let key = keys::eval_cell(&run, ego_cell, i as u32);
         let queryable = session.declare_queryable(&key).await.map_err(zerr)?;
+        let run = run.clone();
         tasks.push(tokio::spawn(async move {
             while let Ok(zq) = queryable.recv_async().await {
                 let Some(Ok(q)) = zq.payload().map(|p| Query::decode(&p.to_bytes())) else {
@@ -285,7 +286,8 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
                     Mode::Dense => dense_answer(&v, &q).map(|d| message::encode(&d)),
                 };
                 if let Some(payload) = payload {
-                    let _ = zq.reply(&key, payload).await;
+                    let to = keys::eval_cell_reply(&run, ego_cell, i as u32, q.ego);
+                    let _ = zq.reply(to, payload).await;
                 }
             }
         }));
@@ -297,7 +299,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         .ok_or_else(|| zerr("the ego does not plan"))?;
     let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
     let querier = session
-        .declare_querier(keys::eval_cell_query(&run, ego_cell))
+        .declare_querier(keys::eval_cell_query(&run, ego_cell, 0))
         .target(QueryTarget::All)
         .consolidation(ConsolidationMode::None)
         .timeout(cfg.query_deadline)

@@ -51,6 +51,9 @@ pub struct LaunchConfig {
     pub query_deadline_ms: u64,
     /// Extra arguments for every agent (the planner's, e.g. `--exclusion off`).
     pub agent_args: Vec<String>,
+    /// A secure run's credentials directory (`mate_net::secure`): each child gets its own
+    /// `--credentials` file from it.
+    pub credentials: Option<PathBuf>,
 }
 
 /// What came back: the sim-server's report, every agent report that arrived, and the agents
@@ -205,7 +208,24 @@ fn sim_args(cfg: &LaunchConfig, serve_out: &Path) -> Vec<String> {
         "--out".into(),
         serve_out.display().to_string(),
     ];
-    [args, mate_cli::set_args(&cfg.sets), cfg.net_args.clone()].concat()
+    [
+        args,
+        mate_cli::set_args(&cfg.sets),
+        cfg.net_args.clone(),
+        credential_args(cfg, mate_net::secure::SIM_SERVER),
+    ]
+    .concat()
+}
+
+/// `--credentials FILE` of `user` in a secure run, else nothing.
+fn credential_args(cfg: &LaunchConfig, user: &str) -> Vec<String> {
+    cfg.credentials
+        .iter()
+        .flat_map(|dir| {
+            let file = mate_net::secure::credential_file(dir, user);
+            ["--credentials".to_string(), file.display().to_string()]
+        })
+        .collect()
 }
 
 fn agent_args(cfg: &LaunchConfig, slot: usize) -> Vec<String> {
@@ -225,6 +245,7 @@ fn agent_args(cfg: &LaunchConfig, slot: usize) -> Vec<String> {
         args,
         mate_cli::set_args(&cfg.sets),
         cfg.net_args.clone(),
+        credential_args(cfg, &mate_net::secure::agent_user(slot as u32)),
         cfg.agent_args.clone(),
     ]
     .concat()

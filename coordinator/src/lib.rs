@@ -17,6 +17,7 @@
 
 pub mod bench;
 pub mod eval;
+pub mod flood;
 pub mod launch;
 pub mod reference;
 pub mod router;

@@ -52,6 +52,12 @@ enum Command {
     /// each stage and the peak memory of an agent process. Prints the table and writes
     /// OUT/scale.md and OUT/n<N>/summary.json.
     BenchScale(BenchScaleArgs),
+    /// What a peer that floods its neighbours with queries costs the others: one distributed
+    /// run without a flooder, then for each --factors F one where slot 0 sends each query F
+    /// times, with the agents' per-ego query limit and without. Only the other agents are
+    /// counted: exchanges that ran to the deadline, round p50/p99, queries answered and
+    /// dropped, CPU. Prints the table and writes OUT/flood.md and OUT/<case>/.
+    BenchFlood(BenchFloodArgs),
     /// A Zenoh router for a run on several hosts, so that none needs zenohd.
     ///
     /// The router `run` embeds (router mode, multicast scouting and gossip off), listening on
@@ -68,6 +74,22 @@ enum Command {
         /// Any other zenoh setting of the router, as KEY:VALUE with a JSON5 value; repeatable.
         #[arg(long, value_name = "KEY:VALUE")]
         cfg: Vec<String>,
+        /// Admit only the users of this credentials directory (`coordinator credentials`),
+        /// each to its role: the sim-server and agents then need `--credentials`.
+        #[arg(long, value_name = "DIR")]
+        secure: Option<PathBuf>,
+    },
+    /// Fresh credentials for a secure run on several hosts: DIR/dictionary.txt for
+    /// `coordinator router --secure DIR`, and one `user:password` file per process,
+    /// DIR/sim-server.cred and DIR/agent-K.cred for K in 0..AGENTS, for their `--credentials`
+    /// (directory mode 0700, files 0600; copy each file only to the host of its process).
+    Credentials {
+        /// Directory to write (created; existing credentials are replaced).
+        #[arg(value_name = "DIR")]
+        dir: PathBuf,
+        /// Agent slots to make credentials for: 0..AGENTS (the run's largest n_com).
+        #[arg(long, value_parser = mate_cli::parse_positive)]
+        agents: usize,
     },
 }
 
@@ -148,6 +170,30 @@ struct EvalArgs {
         conflicts_with = "sweep"
     )]
     compare_encodings: Vec<mate_planner::ReplyEncoding>,
+    /// Lying peers (agent/src/lie.rs): for each number of liars, e.g. `0,1,2,4`, and each
+    /// mode of --lie, make that many communicating vehicles lie and fuse with today's rule
+    /// (--fusion), the robust rule (--robust) and the ego's own map, paired on the same
+    /// instances at the largest n_com, replaying one exchange cache; writes
+    /// OUT/liars/<family>.md|csv (and the plain evaluation in OUT/liars/plain/).
+    #[arg(
+        long,
+        value_name = "K1,K2,...",
+        value_delimiter = ',',
+        conflicts_with_all = ["sweep", "compare_encodings"]
+    )]
+    compare_liars: Vec<usize>,
+    /// With --compare-liars: the lie modes, e.g. `free,inverted` (default: all four).
+    #[arg(
+        long = "lie",
+        value_name = "MODES",
+        value_delimiter = ',',
+        requires = "compare_liars"
+    )]
+    lie_modes: Vec<mate_agent::lie::LieMode>,
+    /// With --compare-liars: parameters of the robust rule `robust-waypoint-mean` to measure,
+    /// `gate=G,floor=F` (repeatable; default its own, planner/src/fusion.rs `RobustParams`).
+    #[arg(long, value_name = "gate=G,floor=F", requires = "compare_liars")]
+    robust: Vec<mate_planner::fusion::RobustParams>,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: each file's suite; --episodes N runs its first N seeds, --seed S starts at S, for tuning on seeds the tables never use)"
@@ -191,6 +237,17 @@ struct BenchScaleArgs {
     run: RunArgs,
 }
 
+#[derive(Debug, clap::Args)]
+struct BenchFloodArgs {
+    /// Copies of each query the flooder sends, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "10", value_parser = clap::value_parser!(u32).range(2..))]
+    factors: Vec<u32>,
+    /// Every option of `coordinator run`; --out is the table's directory (default
+    /// runs/flood-<family>); only the largest --n-com is run.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
 #[derive(Clone, Debug, clap::Args)]
 struct RunArgs {
     #[command(flatten)]
@@ -216,6 +273,14 @@ struct RunArgs {
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Authenticate every process to the embedded router and let each do only its role:
+    /// fresh user/password credentials per run in OUT/credentials (mode 0700/0600) and the
+    /// router's access control (the sim-server alone publishes observations and control,
+    /// agent K alone replies on its eval keys and publishes its plan).
+    #[arg(long, conflicts_with_all = ["connect", "in_process"])]
+    secure: bool,
+    #[command(flatten, next_help_heading = "A flooding peer (bench-flood)")]
+    flood: mate_cli::FloodArgs,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: 1 from the file's `seed`)"
@@ -228,6 +293,13 @@ struct RunArgs {
     net: NetArgs,
     #[command(flatten, next_help_heading = "Planner (passed to every agent)")]
     planner: PlannerArgs,
+    /// Make this many communicating vehicles lie to the others (agent/src/lie.rs says which
+    /// and how), with --lie; they still plan honestly. Distributed runs only.
+    #[arg(long, default_value_t = 0, requires = "lie")]
+    liars: usize,
+    /// What the liars send: free | random | inverted | replay.
+    #[arg(long, requires = "liars")]
+    lie: Option<mate_agent::lie::LieMode>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -277,10 +349,24 @@ async fn run(cli: Cli) -> Result<()> {
         Command::Explain(a) => unless_interrupted(explain_cmd(a)).await,
         Command::BenchExchange(a) => unless_interrupted(bench_cmd(a)).await,
         Command::BenchScale(a) => bench_scale_cmd(a).await,
-        Command::Router { listen, cfg } => {
+        Command::BenchFlood(a) => bench_flood_cmd(a).await,
+        Command::Credentials { dir, agents } => {
+            mate_net::secure::write_credentials(&dir, agents as u32)?;
+            println!(
+                "credentials for the sim-server and agents 0..{agents} in {}",
+                dir.display()
+            );
+            Ok(())
+        }
+        Command::Router {
+            listen,
+            cfg,
+            secure,
+        } => {
             let net = mate_net::NetSettings {
                 listen,
                 cfg,
+                secure,
                 ..Default::default()
             };
             let mut print = |line: &str| println!("{line}");
@@ -367,6 +453,30 @@ fn run_options(a: RunArgs) -> Result<RunOptions> {
             a.scenario.scenario.display()
         );
     }
+    let lies = a.lie.map(|mode| mate_agent::lie::Lies {
+        liars: a.liars,
+        mode,
+    });
+    if lies.is_some_and(|l| l.liars > 0) && a.in_process {
+        bail!(
+            "--liars: the in-process reference does not lie; lies travel on the wire of a \
+             distributed run, and `coordinator eval --compare-liars` measures them"
+        );
+    }
+    let flood_args = a.flood.to_args();
+    if a.flood.any() && a.in_process {
+        bail!("--flooders, --no-query-limit: the in-process reference has no queries to flood");
+    }
+    let lie_args = lies
+        .map(|l| {
+            vec![
+                "--liars".to_string(),
+                l.liars.to_string(),
+                "--lie".to_string(),
+                l.mode.to_string(),
+            ]
+        })
+        .unwrap_or_default();
     let bin_dir = match a.bin_dir {
         Some(d) => d,
         None => std::env::current_exe()?
@@ -388,10 +498,23 @@ fn run_options(a: RunArgs) -> Result<RunOptions> {
         scenario: sc,
         in_process: a.in_process,
         net: a.net.settings(),
-        agent_args: [a.planner.to_args(), a.net.routing_args()].concat(),
+        agent_args: [
+            a.planner.to_args(),
+            a.net.routing_args(),
+            lie_args,
+            flood_args,
+        ]
+        .concat(),
         bin_dir,
         frame_deadline_ms: a.frame_deadline_ms,
         query_deadline_ms: a.query_deadline_ms,
+        lies,
+        secure: a.secure,
+        flood: a.flood.any().then_some(summary::Flood {
+            flooders: a.flood.flooders,
+            factor: a.flood.flood_factor,
+            query_limit: !a.flood.no_query_limit,
+        }),
     })
 }
 
@@ -423,6 +546,56 @@ async fn bench_scale_cmd(a: BenchScaleArgs) -> Result<()> {
     std::fs::create_dir_all(&out)?;
     std::fs::write(out.join("scale.md"), &table)?;
     eprintln!("wrote {}", out.join("scale.md").display());
+    Ok(())
+}
+
+async fn bench_flood_cmd(a: BenchFloodArgs) -> Result<()> {
+    use mate_coordinator::flood::{FloodCase, FloodRow, table};
+    let sc = a.run.scenario.load()?;
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("flood-{}", sc.name)));
+    let n = a
+        .run
+        .n_com
+        .iter()
+        .chain(&sc.communication.n_com)
+        .copied()
+        .max()
+        .unwrap_or(0);
+    let mut rows = Vec::new();
+    for case in FloodCase::all(&a.factors) {
+        let mut run = a.run.clone();
+        (
+            run.flood.flooders,
+            run.flood.flood_factor,
+            run.flood.no_query_limit,
+        ) = case.run_flags();
+        run.n_com = vec![n];
+        let dir = out.join(case.name());
+        run.out = Some(dir.clone());
+        let opts = run_options(run)?;
+        eprintln!("bench-flood: {}", case.name());
+        let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
+        if summary.interrupted {
+            bail!("interrupted at {}", case.name());
+        }
+        let read = |name: String| -> Result<serde_json::Value> {
+            let path = dir.join(name);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            Ok(serde_json::from_str(&text)?)
+        };
+        let serve = serde_json::from_value(read(format!("serve-n{n}.json"))?)?;
+        let agents: Vec<_> = serde_json::from_value(read(format!("agents-n{n}.json"))?)?;
+        rows.push(FloodRow::of(case, &serve, &agents));
+    }
+    let table = table(&rows);
+    print!("{table}");
+    std::fs::write(out.join("flood.md"), &table)?;
+    eprintln!("wrote {}", out.join("flood.md").display());
     Ok(())
 }
 
@@ -495,6 +668,38 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
             "sweep took {:.0} s; tables in {}",
             started.elapsed().as_secs_f64(),
             a.out.join("conditions").display()
+        );
+        return Ok(());
+    }
+    if !a.compare_liars.is_empty() {
+        let spec = eval::liars::LiarSpec {
+            counts: a.compare_liars.clone(),
+            modes: if a.lie_modes.is_empty() {
+                mate_agent::lie::LieMode::ALL.to_vec()
+            } else {
+                a.lie_modes.clone()
+            },
+            robust: if a.robust.is_empty() {
+                vec![mate_planner::fusion::RobustParams::DEFAULT]
+            } else {
+                a.robust.clone()
+            },
+        };
+        let families = eval::liars::run(&opts, &spec, &interrupt::requested, &mut |l| {
+            eprintln!("{l}")
+        })?;
+        for f in &families {
+            println!(
+                "\n## {}: lying peers at n_com = {}\n\n{}",
+                f.family,
+                f.n_com,
+                eval::liars::table(f).markdown()
+            );
+        }
+        eprintln!(
+            "comparison took {:.0} s; tables in {}",
+            started.elapsed().as_secs_f64(),
+            a.out.join("liars").display()
         );
         return Ok(());
     }

@@ -25,7 +25,8 @@ pub struct RunOptions {
     pub episodes: usize,
     /// n_com values, each at most the scenario's vehicles that may communicate.
     pub sweep: Vec<usize>,
-    /// `summary.json` and one `serve-n<N>.json` per n_com.
+    /// `summary.json`, one `serve-n<N>.json` per n_com and, distributed, the agents' reports
+    /// `agents-n<N>.json`.
     pub out: PathBuf,
     pub model: PathBuf,
     pub vehicle: VehicleConfig,
@@ -39,6 +40,14 @@ pub struct RunOptions {
     pub bin_dir: PathBuf,
     pub frame_deadline_ms: u64,
     pub query_deadline_ms: u64,
+    /// The run's liars (`--liars K --lie MODE`), already in `agent_args`; recorded in the
+    /// summary.
+    pub lies: Option<mate_agent::lie::Lies>,
+    /// Authenticate every child and hold it to its role (`mate_net::secure`): fresh
+    /// credentials in `out/credentials`, and the embedded router's access control.
+    pub secure: bool,
+    /// The run's flooders (`--flooders`), already in `agent_args`; recorded in the summary.
+    pub flood: Option<crate::summary::Flood>,
 }
 
 /// Runs the sweep and writes `summary.json`. `stop` is polled: once it holds, the n_com in
@@ -72,9 +81,11 @@ pub async fn run(
             "distributed"
         }
         .into(),
-        planner: PlannerSettings::new(&opts.model, &opts.vehicle),
+        planner: PlannerSettings::new(&opts.model, &opts.vehicle).with_lies(opts.lies),
         configs,
         interrupted: stop(),
+        secure: opts.secure && !opts.in_process,
+        flood: opts.flood,
     };
     write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
@@ -114,9 +125,20 @@ async fn distributed(
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<ConfigSummary>> {
+    let credentials = if opts.secure {
+        let agents = opts.sweep.iter().copied().max().unwrap_or(0) as u32;
+        let dir = opts.out.join("credentials");
+        Some(mate_net::secure::write_credentials(&dir, agents)?)
+    } else {
+        None
+    };
     // The router lives as long as this binding.
     let (net, _router) = if opts.net.connect.is_empty() {
-        let (router, reach) = mate_net::loopback_router(&opts.net.cfg)
+        let router = NetSettings {
+            secure: credentials.clone(),
+            ..opts.net.clone()
+        };
+        let (router, reach) = mate_net::loopback_router(&router)
             .await
             .context("the embedded router")?;
         let net = NetSettings {
@@ -147,8 +169,10 @@ async fn distributed(
             frame_deadline_ms: opts.frame_deadline_ms,
             query_deadline_ms: opts.query_deadline_ms,
             agent_args: opts.agent_args.clone(),
+            credentials: credentials.clone(),
         };
         let outcome = launch::run(&cfg, stop, progress).await?;
+        write_json(&opts.out.join(format!("agents-n{n}.json")), &outcome.agents)?;
         let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
         if outcome.serve.interrupted {
             // Agents stopped by the same signal are not lost.

@@ -24,6 +24,22 @@ pub struct Summary {
     /// sweep's later n_com did not run.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
+    /// Every process authenticated and held to its role (`--secure`, mate_net::secure).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub secure: bool,
+    /// Agents that flooded their peers with queries (`--flooders`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flood: Option<Flood>,
+}
+
+/// `--flooders K --flood-factor F [--no-query-limit]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Flood {
+    /// Slots 0..flooders sent each query `factor` times.
+    pub flooders: u32,
+    pub factor: u32,
+    /// Whether the agents limited each ego to one answer per frame.
+    pub query_limit: bool,
 }
 
 /// The model and the planner settings of a run.
@@ -41,6 +57,10 @@ pub struct PlannerSettings {
     /// the flag, which are f32.
     #[serde(default = "f32_replies")]
     pub reply_encoding: mate_planner::ReplyEncoding,
+    /// How many agents lied and how (`--liars K --lie MODE`, mate_agent::lie); absent when
+    /// every agent was honest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lies: Option<mate_agent::lie::Lies>,
 }
 
 fn yes() -> bool {
@@ -61,6 +81,15 @@ impl PlannerSettings {
             cost: cfg.planner.cost,
             pose_uncertainty: cfg.planner.pose_uncertainty,
             reply_encoding: cfg.planner.reply_encoding,
+            lies: None,
+        }
+    }
+
+    /// The same, recording the run's liars (none when K = 0).
+    pub fn with_lies(self, lies: Option<mate_agent::lie::Lies>) -> Self {
+        Self {
+            lies: lies.filter(|l| l.liars > 0),
+            ..self
         }
     }
 }
@@ -101,6 +130,12 @@ pub struct ConfigSummary {
     pub lost_agents: Vec<u32>,
     /// Malformed payloads counted (and dropped) by the sim-server and the agents.
     pub malformed: u64,
+    /// Queries, replies and plans whose payload named another agent than their key: dropped.
+    #[serde(default)]
+    pub impostors: u64,
+    /// Queries the agents dropped because their ego was answered for that frame already.
+    #[serde(default)]
+    pub rate_limited: u64,
     /// Exchange round latency (query sent → fused ranking), ms; 0 in-process.
     pub latency_p50_ms: f64,
     pub latency_p99_ms: f64,
@@ -205,6 +240,8 @@ impl ConfigSummary {
             timed_out_queries: serve.timed_out_queries,
             lost_agents: serve.lost_agents.clone(),
             malformed: serve.malformed + agents.iter().map(|a| a.malformed).sum::<u64>(),
+            impostors: serve.impostor_plans + agents.iter().map(|a| a.impostors).sum::<u64>(),
+            rate_limited: agents.iter().map(|a| a.rate_limited).sum(),
             latency_p50_ms: quantile_ms(&serve.latencies_us, 0.5),
             latency_p99_ms: quantile_ms(&serve.latencies_us, 0.99),
             wall_s,
@@ -278,5 +315,37 @@ mod tests {
         assert_eq!(quantile_ms(&v, 0.5), 50.0);
         assert_eq!(quantile_ms(&v, 0.99), 99.0);
         assert_eq!(quantile_ms(&[], 0.5), 0.0);
+    }
+
+    #[test]
+    fn a_summary_records_its_liars_and_an_honest_one_says_nothing() {
+        use mate_agent::lie::{LieMode, Lies};
+        let cfg = VehicleConfig::from_scenario(
+            &mate_scenario::Scenario::from_str(
+                "groups: [{name: a, kind: car, count: 2, speed: [5, 6], start: {point: [0, 0]}, goal: {point: [30, 0]}}]",
+                "s.yaml",
+            )
+            .unwrap(),
+            Default::default(),
+        );
+        let honest = PlannerSettings::new(std::path::Path::new("m.onnx"), &cfg);
+        let json = serde_json::to_string(&honest.clone().with_lies(None)).unwrap();
+        assert!(!json.contains("lies"), "{json}");
+        let lies = Lies {
+            liars: 2,
+            mode: LieMode::Inverted,
+        };
+        let lying = honest.clone().with_lies(Some(lies));
+        let json = serde_json::to_string(&lying).unwrap();
+        assert!(
+            json.contains(r#""lies":{"liars":2,"mode":"inverted"}"#),
+            "{json}"
+        );
+        assert_eq!(
+            serde_json::from_str::<PlannerSettings>(&json).unwrap(),
+            lying
+        );
+        let none = Lies { liars: 0, ..lies };
+        assert_eq!(honest.clone().with_lies(Some(none)), honest);
     }
 }

@@ -11,8 +11,15 @@
 //! exchange got 0 replies as peers and every reply as clients, at the same cost per reply
 //! (1.007 × payload on the wire). A client goes through its router by definition, which is
 //! also what agents on several hosts need.
+//!
+//! A secure run ([`secure`]) adds user/password authentication on every link and the router's
+//! access control: [`NetSettings::credential`] for a client, [`NetSettings::secure`] for the
+//! router.
+
+pub mod secure;
 
 use serde_json::Value;
+use std::path::PathBuf;
 use std::time::Duration;
 use zenoh::Config;
 
@@ -34,6 +41,8 @@ pub enum NetError {
     Zenoh(String),
     #[error("admin space stats: {0}")]
     Stats(String),
+    #[error("credentials {}: {reason}", path.display())]
+    Credentials { path: PathBuf, reason: String },
 }
 
 /// Where a Zenoh session connects and listens, and any other setting.
@@ -45,6 +54,11 @@ pub struct NetSettings {
     pub listen: Vec<String>,
     /// Any other zenoh setting, as `KEY:VALUE` with a JSON5 value.
     pub cfg: Vec<String>,
+    /// A client's `user:password` file ([`secure::Credential`]), for a secure router.
+    pub credential: Option<PathBuf>,
+    /// A router's credentials directory ([`secure::write_credentials`]): it then admits only
+    /// the users of its dictionary, each to its role ([`secure::access_control`]).
+    pub secure: Option<PathBuf>,
 }
 
 impl NetSettings {
@@ -59,6 +73,19 @@ impl NetSettings {
     pub fn client_config(&self) -> Result<Config, NetError> {
         let mut c = Config::default();
         insert(&mut c, "mode", "\"client\"")?;
+        if let Some(path) = &self.credential {
+            let cred = secure::Credential::read(path)?;
+            insert(
+                &mut c,
+                "transport/auth/usrpwd/user",
+                &json_string(&cred.user),
+            )?;
+            insert(
+                &mut c,
+                "transport/auth/usrpwd/password",
+                &json_string(&cred.password),
+            )?;
+        }
         self.apply(&mut c)?;
         Ok(c)
     }
@@ -67,6 +94,17 @@ impl NetSettings {
     pub fn router_config(&self) -> Result<Config, NetError> {
         let mut c = Config::default();
         insert(&mut c, "mode", "\"router\"")?;
+        if let Some(dir) = &self.secure {
+            let slots = secure::agent_slots(dir)?;
+            let dictionary = dir.join(secure::DICTIONARY);
+            insert(
+                &mut c,
+                "transport/auth/usrpwd/dictionary_file",
+                &json_string(&dictionary.display().to_string()),
+            )?;
+            let acl = secure::access_control(&slots).to_string();
+            insert(&mut c, "access_control", &acl)?;
+        }
         self.apply(&mut c)?;
         Ok(c)
     }
@@ -85,6 +123,10 @@ impl NetSettings {
         }
         Ok(())
     }
+}
+
+fn json_string(s: &str) -> String {
+    serde_json::to_string(s).unwrap_or_default()
 }
 
 fn json_list(items: &[String]) -> String {
@@ -106,15 +148,18 @@ pub fn free_loopback_endpoint() -> Result<String, NetError> {
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
-/// A router on a free loopback port with the `--cfg` settings `cfg` (what `coordinator run`
-/// embeds, and the tests start), and the settings of a client session that reaches it. The
-/// router lives as long as its session.
-pub async fn loopback_router(cfg: &[String]) -> Result<(zenoh::Session, NetSettings), NetError> {
+/// A router on a free loopback port with the `--cfg` settings and the credentials directory
+/// of `router` (what `coordinator run` embeds, and the tests start), and the settings of a
+/// client session that reaches it. The router lives as long as its session.
+pub async fn loopback_router(
+    router: &NetSettings,
+) -> Result<(zenoh::Session, NetSettings), NetError> {
     let endpoint = free_loopback_endpoint()?;
     let cfg = NetSettings {
+        connect: Vec::new(),
         listen: vec![endpoint.clone()],
-        cfg: cfg.to_vec(),
-        ..NetSettings::default()
+        credential: None,
+        ..router.clone()
     }
     .router_config()?;
     let router = zenoh::open(cfg)

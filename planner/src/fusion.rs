@@ -13,6 +13,12 @@
 //!   contributors, F_i = Σ_k (Σ_a w C / Σ_a w). A threat that one peer sees at two waypoints
 //!   keeps its weight against the contributors that know that place, instead of being averaged
 //!   with every waypoint of every contributor as in `entropy-weighted-mean`. F ∈ [0, W].
+//! - `robust-waypoint-mean`: `waypoint-weighted-mean` made robust to lying peers
+//!   ([`RobustParams`]); the first reply must be the ego's own. A peer whose costs disagree
+//!   with the ego's where both know the waypoint (the mean of |C_peer − C_ego| weighted by
+//!   both confidences, 1 − U / ln 3) by more than the gate is left out, and at every waypoint
+//!   F_k ≥ floor · C_ego · (1 − U_ego / ln 3): no peer can cancel the ego's own confident
+//!   cost. With the ego alone it equals `waypoint-weighted-mean`.
 //!
 //! Unknown waypoints in the weighted means: a contributor reports U = ln 3 (and the unknown
 //! cost, 0.5) for a waypoint outside its raster. Such a contribution counts only where no
@@ -48,13 +54,73 @@ pub enum FusionRule {
     /// Per waypoint the entropy-weighted mean over contributors, summed over waypoints.
     #[default]
     WaypointWeightedMean,
+    /// `WaypointWeightedMean` with [`RobustParams::DEFAULT`]: peers inconsistent with the
+    /// ego's own map left out, the ego's confident cost a floor.
+    RobustWaypointMean,
+}
+
+/// What makes `robust-waypoint-mean` robust (module docs). Chosen on tuning seeds, never the
+/// suites (docs/experiments.md, "Robust fusion against lying peers").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobustParams {
+    /// A peer whose confidence-weighted mean |C_peer − C_ego| exceeds this is left out;
+    /// infinity keeps every peer.
+    pub gate: f32,
+    /// F_k ≥ floor · C_ego · (1 − U_ego / ln 3) at every waypoint; 0 is no floor.
+    pub floor: f32,
+}
+
+impl RobustParams {
+    pub const DEFAULT: RobustParams = RobustParams {
+        gate: 0.45,
+        floor: 1.0,
+    };
+    /// No gate and no floor: `waypoint-weighted-mean`.
+    pub const OFF: RobustParams = RobustParams {
+        gate: f32::INFINITY,
+        floor: 0.0,
+    };
+}
+
+impl Default for RobustParams {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl std::fmt::Display for RobustParams {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "gate={},floor={}", self.gate, self.floor)
+    }
+}
+
+impl FromStr for RobustParams {
+    type Err = Error;
+    /// `gate=G,floor=F`, either part optional (the default's value), `gate=inf` for none.
+    fn from_str(s: &str) -> Result<Self, Error> {
+        let bad = || {
+            Error::UnknownFusionRule(format!("robust parameters `{s}`: expected gate=G,floor=F"))
+        };
+        let mut p = Self::DEFAULT;
+        for part in s.split(',').filter(|p| !p.is_empty()) {
+            let (k, v) = part.split_once('=').ok_or_else(bad)?;
+            let v: f32 = v.parse().map_err(|_| bad())?;
+            match k {
+                "gate" if v >= 0.0 => p.gate = v,
+                "floor" if (0.0..=1.0).contains(&v) => p.floor = v,
+                _ => return Err(bad()),
+            }
+        }
+        Ok(p)
+    }
 }
 
 impl FusionRule {
-    pub const ALL: [FusionRule; 3] = [
+    pub const ALL: [FusionRule; 4] = [
         FusionRule::SumCostOverEntropy,
         FusionRule::EntropyWeightedMean,
         FusionRule::WaypointWeightedMean,
+        FusionRule::RobustWaypointMean,
     ];
 
     pub fn name(self) -> &'static str {
@@ -62,6 +128,7 @@ impl FusionRule {
             Self::SumCostOverEntropy => "sum-cost-over-entropy",
             Self::EntropyWeightedMean => "entropy-weighted-mean",
             Self::WaypointWeightedMean => "waypoint-weighted-mean",
+            Self::RobustWaypointMean => "robust-waypoint-mean",
         }
     }
 
@@ -73,6 +140,8 @@ impl FusionRule {
             // Both chosen on tuning seeds, never the suite (docs/experiments.md).
             Self::EntropyWeightedMean => 0.2,
             Self::WaypointWeightedMean => 0.2,
+            // Its F is that of the waypoint mean.
+            Self::RobustWaypointMean => 0.2,
         }
     }
 
@@ -82,6 +151,7 @@ impl FusionRule {
             Self::SumCostOverEntropy => 0.01,
             Self::EntropyWeightedMean => 0.01,
             Self::WaypointWeightedMean => 0.01,
+            Self::RobustWaypointMean => 0.01,
         }
     }
 }
@@ -109,6 +179,46 @@ pub fn fuse<R: Borrow<Reply>>(
     replies: &[R],
     out: &mut [f32],
 ) -> Result<(), Error> {
+    fuse_with(rule, RobustParams::DEFAULT, epsilon, replies, out)
+}
+
+/// Which replies `robust-waypoint-mean` with `params` fuses: the first (the ego's own) always,
+/// a peer when its confidence-weighted mean |C − C_ego| over the waypoints both know is at
+/// most the gate (also when they share no known waypoint: nothing contradicts it).
+pub fn consistent<R: Borrow<Reply>>(params: RobustParams, replies: &[R]) -> Vec<bool> {
+    let Some(ego) = replies.first().map(Borrow::borrow) else {
+        return Vec::new();
+    };
+    let conf = |u: f32| {
+        let u = u.clamp(0.0, MAX_ENTROPY);
+        (u < MAX_ENTROPY) as u32 as f32 * (1.0 - u * (1.0 / MAX_ENTROPY))
+    };
+    let mut keep = vec![true; replies.len()];
+    for (k, r) in keep.iter_mut().zip(replies).skip(1) {
+        let r = r.borrow();
+        if !params.gate.is_finite() || r.cost().len() != ego.cost().len() {
+            continue;
+        }
+        let (mut num, mut den) = (0f32, 0f32);
+        let ours = ego.cost().iter().zip(ego.entropy());
+        for ((&ce, &ue), (&c, &u)) in ours.zip(r.cost().iter().zip(r.entropy())) {
+            let m = conf(ue) * conf(u);
+            num += m * (c - ce).abs();
+            den += m;
+        }
+        *k = den <= 1e-6 || num <= params.gate * den;
+    }
+    keep
+}
+
+/// [`fuse`], with `robust-waypoint-mean`'s parameters given (other rules ignore them).
+pub fn fuse_with<R: Borrow<Reply>>(
+    rule: FusionRule,
+    robust: RobustParams,
+    epsilon: f32,
+    replies: &[R],
+    out: &mut [f32],
+) -> Result<(), Error> {
     let Some(first) = replies.first() else {
         return Err(Error::NoContributions);
     };
@@ -130,9 +240,32 @@ pub fn fuse<R: Borrow<Reply>>(
             bad.waypoints()
         )));
     }
+    if rule == FusionRule::RobustWaypointMean {
+        let keep = consistent(robust, replies);
+        let kept: Vec<&Reply> = replies
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(r, _)| r.borrow())
+            .collect();
+        let (num, den) = weighted_sums(epsilon, &kept, n * w);
+        let ego = first.borrow();
+        let floor = ego.cost().iter().zip(ego.entropy()).map(|(&c, &u)| {
+            let u = u.clamp(0.0, MAX_ENTROPY);
+            robust.floor * c * (1.0 - u * (1.0 / MAX_ENTROPY))
+        });
+        let mut per_waypoint: Vec<f32> = num.iter().zip(&den).map(|(a, d)| a / d).collect();
+        for (f, floor) in per_waypoint.iter_mut().zip(floor) {
+            *f = f.max(floor);
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = per_waypoint[i * w..(i + 1) * w].iter().sum();
+        }
+        return Ok(());
+    }
     // Accumulate per waypoint across replies (contiguous, vectorises), reduce per candidate last.
-    let mut num = vec![0f32; n * w];
     if rule == FusionRule::SumCostOverEntropy {
+        let mut num = vec![0f32; n * w];
         for r in replies {
             let (c, u) = (r.borrow().cost(), r.borrow().entropy());
             for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
@@ -144,12 +277,29 @@ pub fn fuse<R: Borrow<Reply>>(
         }
         return Ok(());
     }
-    // The weighted means: contributions that know the waypoint (U < ln 3) in num/den; unknown
-    // ones (outside the contributor's raster, U = ln 3) only as their cost sum and count, used
-    // where nobody knows the waypoint (module docs).
-    let mut den = vec![0f32; n * w];
-    let mut unknown_sum = vec![0f32; n * w];
-    let mut unknown_count = vec![0f32; n * w];
+    let (num, den) = weighted_sums(epsilon, replies, n * w);
+    for (i, o) in out.iter_mut().enumerate() {
+        let (a, d) = (&num[i * w..(i + 1) * w], &den[i * w..(i + 1) * w]);
+        *o = match rule {
+            FusionRule::WaypointWeightedMean => a.iter().zip(d).map(|(a, d)| a / d).sum(),
+            _ => a.iter().sum::<f32>() / d.iter().sum::<f32>(),
+        };
+    }
+    Ok(())
+}
+
+/// The weighted means' numerators and denominators per waypoint (`len` = N·W).
+fn weighted_sums<R: Borrow<Reply>>(
+    epsilon: f32,
+    replies: &[R],
+    len: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    // Contributions that know the waypoint (U < ln 3) in num/den; unknown ones (outside the
+    // contributor's raster, U = ln 3) only as their cost sum and count, used where nobody
+    // knows the waypoint (module docs).
+    let (mut num, mut den) = (vec![0f32; len], vec![0f32; len]);
+    let mut unknown_sum = vec![0f32; len];
+    let mut unknown_count = vec![0f32; len];
     for r in replies {
         let (c, u) = (r.borrow().cost(), r.borrow().entropy());
         // Branch-free, so the loop vectorises: `known` is 1 or 0.
@@ -165,19 +315,12 @@ pub fn fuse<R: Borrow<Reply>>(
             *uc += 1.0 - known;
         }
     }
-    for k in 0..n * w {
+    for k in 0..len {
         if den[k] == 0.0 {
             (num[k], den[k]) = (epsilon * unknown_sum[k], epsilon * unknown_count[k]);
         }
     }
-    for (i, o) in out.iter_mut().enumerate() {
-        let (a, d) = (&num[i * w..(i + 1) * w], &den[i * w..(i + 1) * w]);
-        *o = match rule {
-            FusionRule::WaypointWeightedMean => a.iter().zip(d).map(|(a, d)| a / d).sum(),
-            _ => a.iter().sum::<f32>() / d.iter().sum::<f32>(),
-        };
-    }
-    Ok(())
+    (num, den)
 }
 
 /// Eq. 7: candidate indices by ascending score. Stable: equal scores keep index order (−0 and
@@ -234,16 +377,28 @@ impl Plan {
     }
 }
 
-/// Fuses `replies` (the ego's own first or anywhere: the rules are symmetric) and ranks.
+/// Fuses `replies` (the ego's own first; only `robust-waypoint-mean` depends on it, the other
+/// rules are symmetric) and ranks.
 pub fn plan<R: Borrow<Reply>>(
     rule: FusionRule,
     epsilon: f32,
     tolerance: f32,
     replies: &[R],
 ) -> Result<Plan, Error> {
+    plan_with(rule, RobustParams::DEFAULT, epsilon, tolerance, replies)
+}
+
+/// [`plan`], with `robust-waypoint-mean`'s parameters given.
+pub fn plan_with<R: Borrow<Reply>>(
+    rule: FusionRule,
+    robust: RobustParams,
+    epsilon: f32,
+    tolerance: f32,
+    replies: &[R],
+) -> Result<Plan, Error> {
     let n = replies.first().map_or(0, |r| r.borrow().candidates());
     let mut scores = vec![0f32; n];
-    fuse(rule, epsilon, replies, &mut scores)?;
+    fuse_with(rule, robust, epsilon, replies, &mut scores)?;
     let ranking = rank_within(&scores, tolerance);
     Ok(Plan {
         rule,
@@ -332,6 +487,115 @@ mod tests {
                 (with_peers[0] - expected).abs() < 1e-6,
                 "{rule}: {with_peers:?}"
             );
+        }
+    }
+
+    #[test]
+    fn a_confident_free_liar_cannot_cancel_the_egos_confident_cost() {
+        // One candidate × two waypoints: the ego is sure waypoint 0 is lethal and waypoint 1
+        // free; a liar says both are free, and is sure.
+        let ego = reply(&[1.0, 0.0], &[0.0, 0.2], 2);
+        let liar = reply(&[0.0, 0.0], &[0.0, 0.0], 2);
+        let mut f = [0f32; 1];
+        fuse(
+            FusionRule::WaypointWeightedMean,
+            0.01,
+            &[&ego, &liar],
+            &mut f,
+        )
+        .unwrap();
+        assert!((f[0] - 0.5).abs() < 1e-6, "today's mean halves it: {f:?}");
+        // The floor alone keeps the lethal waypoint at its cost, whatever the liars.
+        let floor_only = RobustParams {
+            gate: f32::INFINITY,
+            floor: 1.0,
+        };
+        for liars in 1..4 {
+            let mut all = vec![&ego];
+            all.extend(std::iter::repeat_n(&liar, liars));
+            for params in [floor_only, RobustParams::DEFAULT] {
+                fuse_with(FusionRule::RobustWaypointMean, params, 0.01, &all, &mut f).unwrap();
+                assert!(f[0] >= 1.0, "{params}, {liars} liars: {f:?}");
+            }
+        }
+        // The gate leaves the liar out: it contradicts the ego where both know.
+        assert_eq!(
+            consistent(RobustParams::DEFAULT, &[&ego, &liar]),
+            vec![true, false]
+        );
+    }
+
+    #[test]
+    fn the_gate_drops_an_inverted_liar_and_keeps_an_honest_warning() {
+        // The ego knows waypoint 0 is clear and not waypoint 1 (off its raster); an honest peer
+        // agrees at 0 and warns at 1; an inverted liar claims 0 is lethal and 1 clear.
+        let unknown = CostParams::default().unknown_cost;
+        let ego = reply(&[0.0, unknown], &[0.1, MAX_ENTROPY], 2);
+        let honest = reply(&[0.0, 1.0], &[0.2, 0.0], 2);
+        let inverted = reply(&[1.0, 0.0], &[0.0, 0.0], 2);
+        let p = RobustParams::DEFAULT;
+        let all = [&ego, &honest, &inverted];
+        assert_eq!(consistent(p, &all), vec![true, true, false]);
+        let mut f = [0f32; 1];
+        fuse_with(FusionRule::RobustWaypointMean, p, 0.01, &all, &mut f).unwrap();
+        let mut honest_only = [0f32; 1];
+        fuse(
+            FusionRule::WaypointWeightedMean,
+            0.01,
+            &[&ego, &honest],
+            &mut honest_only,
+        )
+        .unwrap();
+        assert_eq!(f, honest_only);
+        assert!(f[0] >= 1.0, "the warning stands: {f:?}");
+        fuse(FusionRule::WaypointWeightedMean, 0.01, &all, &mut f).unwrap();
+        assert!(f[0] < 1.0, "today's mean lets the liar halve it: {f:?}");
+    }
+
+    #[test]
+    fn robust_fusion_of_the_ego_alone_is_the_waypoint_mean() {
+        let unknown = CostParams::default().unknown_cost;
+        let ego = reply(
+            &[0.3, 1.0, unknown, 0.0, 0.7, 0.2],
+            &[0.5, 0.0, MAX_ENTROPY, 1.0, 0.05, 0.9],
+            3,
+        );
+        let (mut a, mut b) = ([0f32; 2], [0f32; 2]);
+        fuse(FusionRule::WaypointWeightedMean, 0.01, &[&ego], &mut a).unwrap();
+        fuse(FusionRule::RobustWaypointMean, 0.01, &[&ego], &mut b).unwrap();
+        assert_eq!(a, b);
+        // Without gate and floor it is the waypoint mean with peers too.
+        let peer = reply(&[0.0, 0.0, 1.0, 0.5, 0.5, 0.5], &[0.0; 6], 3);
+        fuse(
+            FusionRule::WaypointWeightedMean,
+            0.01,
+            &[&ego, &peer],
+            &mut a,
+        )
+        .unwrap();
+        fuse_with(
+            FusionRule::RobustWaypointMean,
+            RobustParams::OFF,
+            0.01,
+            &[&ego, &peer],
+            &mut b,
+        )
+        .unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn robust_parameters_parse() {
+        let p: RobustParams = "gate=0.3,floor=0.5".parse().unwrap();
+        assert_eq!((p.gate, p.floor), (0.3, 0.5));
+        let p: RobustParams = "gate=inf".parse().unwrap();
+        assert_eq!(
+            (p.gate, p.floor),
+            (f32::INFINITY, RobustParams::DEFAULT.floor)
+        );
+        assert_eq!(p.to_string().parse::<RobustParams>().unwrap(), p);
+        for bad in ["gate", "gate=-1", "floor=2", "trust=1"] {
+            assert!(bad.parse::<RobustParams>().is_err(), "{bad}");
         }
     }
 

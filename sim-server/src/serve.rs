@@ -94,6 +94,10 @@ pub struct ServeReport {
     /// Slots whose liveliness token disappeared during the run.
     pub lost_agents: Vec<u32>,
     pub malformed: u64,
+    /// Plans whose payload names another agent than the key they came on (which, in a secure
+    /// run, only that agent may publish on): dropped.
+    #[serde(default)]
+    pub impostor_plans: u64,
     pub stale_plans: u64,
     /// Plans whose exchange ended by the query deadline.
     pub timed_out_queries: u64,
@@ -461,6 +465,15 @@ impl<'c> Server<'c> {
                 return None;
             }
         };
+        if keys::agent_id_of(s.key_expr().as_str()) != Some(plan.agent) {
+            report.impostor_plans += 1;
+            warn!(
+                "dropped a plan on {} that claims to be agent {}",
+                s.key_expr(),
+                plan.agent
+            );
+            return None;
+        }
         if plan.at != at || !expected.remove(&plan.agent) {
             warn!(
                 "ignored a plan of agent {} for {:?} at {at:?} (exchange {} µs, timed out: {})",

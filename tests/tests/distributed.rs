@@ -127,6 +127,32 @@ fn same_figures(
 }
 
 #[test]
+fn a_secure_run_gives_the_in_process_figures_with_private_credentials() {
+    let Some(model) = model() else { return };
+    let (secure_dir, ref_dir) = (scratch("secure-distributed"), scratch("secure-in-process"));
+    let secure = coordinator(&secure_dir, &model, &["--secure"]);
+    let reference = coordinator(&ref_dir, &model, &["--in-process"]);
+    let (sc, rc) = (
+        secure["configs"].as_array().unwrap(),
+        reference["configs"].as_array().unwrap(),
+    );
+    for (d, r) in sc.iter().zip(rc) {
+        same_figures((d, &secure_dir), (r, &ref_dir));
+    }
+    assert!(f(&sc[1], "replies") > 0.0, "{}", sc[1]);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let creds = secure_dir.join("credentials");
+        let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&creds), 0o700);
+        for user in ["sim-server", "agent-0", "agent-3"] {
+            assert_eq!(mode(&creds.join(format!("{user}.cred"))), 0o600, "{user}");
+        }
+    }
+}
+
+#[test]
 fn a_lossy_late_link_gives_the_in_process_figures_and_fewer_bytes() {
     let Some(model) = model() else { return };
     let link = [

@@ -32,7 +32,9 @@ macro_rules! ztimeout {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let grid = BevGrid::default();
-    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
+    let (router, net) = mate_net::loopback_router(&Default::default())
+        .await
+        .unwrap();
     let run = format!("faults{}", std::process::id());
     let cfg = VehicleConfig {
         grid,
@@ -60,6 +62,8 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         cells: grid.cells(),
         reply_values: 1200,
         scenario: 0,
+        query_limit: true,
+        flood: 1,
     };
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
@@ -105,7 +109,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         let run = run.clone();
         async move {
             let rx = s
-                .get(keys::eval_all(&run))
+                .get(keys::eval_all(&run, 0))
                 .payload(q)
                 .target(zenoh::query::QueryTarget::All)
                 .consolidation(zenoh::query::ConsolidationMode::None)

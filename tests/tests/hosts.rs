@@ -1,5 +1,6 @@
-//! Hosts for real: the several-hosts recipe of coordinator/README.md ("Agents on several
-//! hosts"), read from the README and run as written, with the router in one network namespace,
+//! Hosts for real: the several-hosts recipes of coordinator/README.md ("Agents on several
+//! hosts" and its secure variant, "A secure run"), read from the README and run as written
+//! (the secure one's credentials in a scratch directory), with the router in one network namespace,
 //! the sim-server in a second and the agents in a third, R linked to A and to B by veth pairs
 //! on addresses of their own, so that every byte between the sim-server and the agents crosses
 //! the router. Its figures and rankings must equal `coordinator run` of the same case on
@@ -24,11 +25,15 @@ const RUN_TIMEOUT: Duration = Duration::from_secs(600);
 /// The router's first line, the agents' exit after the sim-server's, any exit on SIGTERM.
 const SHORT: Duration = Duration::from_secs(30);
 
-/// The README's section and the placeholders of its recipe.
+/// The README's sections and the placeholders of their recipes.
 const README: &str = "coordinator/README.md";
 const SECTION: &str = "## Agents on several hosts";
+const SECURE_SECTION: &str = "### A secure run";
 const HOST_R: &str = "HOST_R";
 const SLOT: &str = "K";
+/// The secure recipe's credentials directory, and agent K's file in it.
+const CREDS: &str = "creds";
+const AGENT_CRED: &str = "agent-K.cred";
 
 // R–A on 10.213.1.0/30 and R–B on 10.213.2.0/30, inside the namespaces only.
 const R_TO_A: &str = "10.213.1.1";
@@ -64,27 +69,28 @@ impl Line {
     }
 }
 
-/// The three kinds of line of the recipe, by program.
+/// The three kinds of line of the recipe, by program, and the secure recipe's credentials.
 struct Recipe {
     router: Line,
     sim: Line,
     agent: Line,
+    credentials: Option<Line>,
 }
 
 impl Recipe {
-    /// The first code block of the section, its `#` lines left out.
-    fn from_readme() -> Self {
+    /// The first code block of the section `SECTION`, its `#` lines left out.
+    fn from_readme(section_name: &str) -> Self {
         let path = workspace().join(README);
         let text = std::fs::read_to_string(&path)
             .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
         let section = text
-            .split_once(SECTION)
+            .split_once(section_name)
             .map(|(_, rest)| rest)
-            .unwrap_or_else(|| panic!("{README}: no section {SECTION:?}"));
+            .unwrap_or_else(|| panic!("{README}: no section {section_name:?}"));
         let block = section
             .split("```")
             .nth(1)
-            .unwrap_or_else(|| panic!("{README}: no code block in {SECTION:?}"));
+            .unwrap_or_else(|| panic!("{README}: no code block in {section_name:?}"));
         let lines: Vec<Line> = block
             .lines()
             .map(str::trim)
@@ -114,12 +120,22 @@ impl Recipe {
             );
             found[0].clone()
         };
+        let credentials = lines
+            .iter()
+            .any(|l| l.args.first().is_some_and(|c| c == "credentials"))
+            .then(|| one("coordinator", "credentials"));
         let recipe = Self {
             router: one("coordinator", "router"),
             sim: one("sim-server", "serve"),
             agent: one("agent", "run"),
+            credentials,
         };
-        assert_eq!(lines.len(), 3, "{README}: unexpected lines in {lines:?}");
+        let expected = 3 + usize::from(recipe.credentials.is_some());
+        assert_eq!(
+            lines.len(),
+            expected,
+            "{README}: unexpected lines in {lines:?}"
+        );
         assert_eq!(
             recipe.sim.value("--run"),
             recipe.agent.value("--run"),
@@ -158,10 +174,11 @@ struct Hosts {
 }
 
 impl Hosts {
-    /// Creates the namespaces and their links, or says why it cannot.
-    fn create() -> Result<Self, String> {
+    /// Creates the namespaces and their links, named after `tag` so that tests running at
+    /// once do not collide, or says why it cannot.
+    fn create(tag: &str) -> Result<Self, String> {
         let pid = std::process::id();
-        let name = |h: &str| format!("mate-e2e-{pid}-{h}");
+        let name = |h: &str| format!("mate-e2e-{pid}-{tag}-{h}");
         let mut hosts = Self {
             router: name("r"),
             sim: name("a"),
@@ -345,12 +362,28 @@ fn run_recipe(hosts: &Hosts, recipe: &Recipe, model: &Path, dir: &Path) -> Hosts
     let serve_out = dir.join("serve.json");
     let (model_s, out_s) = (model.display().to_string(), serve_out.display().to_string());
     let mut procs = Processes::default();
+    // The secure recipe's `creds` directory, in the scratch directory.
+    let creds = dir.join(CREDS).display().to_string();
+    let in_scratch = |args: Vec<String>| -> Vec<String> {
+        args.into_iter()
+            .map(|a| match a.strip_prefix(CREDS) {
+                Some(rest) if rest.is_empty() || rest.starts_with('/') => format!("{creds}{rest}"),
+                _ => a,
+            })
+            .collect()
+    };
+    if let Some(line) = &recipe.credentials {
+        let args = in_scratch(line.args.clone());
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run_with_timeout(&bins.join(&line.program), &args, SHORT);
+        assert!(o.status.success(), "{line:?}: {:?}", o.status);
+    }
 
     let router = procs.start(
         "router".into(),
         &hosts.router,
         &bins.join(&recipe.router.program),
-        &recipe.router.args,
+        &in_scratch(recipe.router.args.clone()),
     );
     let (tx, rx) = mpsc::channel();
     let router_out = router.stdout.take();
@@ -373,19 +406,23 @@ fn run_recipe(hosts: &Hosts, recipe: &Recipe, model: &Path, dir: &Path) -> Hosts
         "sim-server".into(),
         &hosts.sim,
         &bins.join(&recipe.sim.program),
-        &recipe.sim.filled(HOST_R, R_TO_A, &[("--out", &out_s)]),
+        &in_scratch(recipe.sim.filled(HOST_R, R_TO_A, &[("--out", &out_s)])),
     );
     let sim_out = collect("sim-server".into(), sim.stdout.take());
 
     let mut agent_outs = Vec::new();
     for k in 0..recipe.n_com() {
         let k_s = k.to_string();
-        let args: Vec<String> = recipe
-            .agent
-            .filled(HOST_R, R_TO_B, &[("--model", &model_s)])
-            .into_iter()
-            .map(|a| if a == SLOT { k_s.clone() } else { a })
-            .collect();
+        let own_cred = format!("agent-{k}.cred");
+        let args: Vec<String> = in_scratch(
+            recipe
+                .agent
+                .filled(HOST_R, R_TO_B, &[("--model", &model_s)])
+                .into_iter()
+                .map(|a| if a == SLOT { k_s.clone() } else { a })
+                .map(|a| a.replace(AGENT_CRED, &own_cred))
+                .collect(),
+        );
         assert!(
             args.contains(&k_s),
             "{README}: the agent line has no --id {SLOT}"
@@ -474,11 +511,20 @@ fn loopback_run(recipe: &Recipe, model: &Path, dir: &Path) -> (ConfigSummary, Se
     (config, serve)
 }
 
+// One test, the recipes one after the other: run at once, their processes would compete for
+// the two cores and miss deadlines, which equality needs met.
 #[test]
-fn the_readme_recipe_on_three_network_namespaces_gives_the_loopback_figures() {
+fn the_readme_recipes_on_three_network_namespaces_give_the_loopback_figures() {
+    recipe_gives_the_loopback_figures(SECTION, "hosts");
+    recipe_gives_the_loopback_figures(SECURE_SECTION, "hosts-secure");
+}
+
+/// Runs the recipe of `section` over three namespaces and `coordinator run` of its case on
+/// loopback, in scratch directories named after `name`, and compares them.
+fn recipe_gives_the_loopback_figures(section: &str, name: &str) {
     let Some(model) = model() else { return };
-    let recipe = Recipe::from_readme();
-    let hosts = match Hosts::create() {
+    let recipe = Recipe::from_readme(section);
+    let hosts = match Hosts::create(name) {
         Ok(h) => h,
         Err(why) => {
             skip(
@@ -491,7 +537,7 @@ fn the_readme_recipe_on_three_network_namespaces_gives_the_loopback_figures() {
         }
     };
     let started = Instant::now();
-    let dirs: [PathBuf; 2] = [scratch("hosts"), scratch("hosts-loopback")];
+    let dirs: [PathBuf; 2] = [scratch(name), scratch(&format!("{name}-loopback"))];
     let run = run_recipe(&hosts, &recipe, &model, &dirs[0]);
     drop(hosts);
     eprintln!(
@@ -597,7 +643,7 @@ fn coordinator_router_says_when_it_listens_and_stops_on_sigterm() {
 #[test]
 fn an_agent_without_the_sim_servers_set_flags_refuses_to_run() {
     let Some(model) = model() else { return };
-    let recipe = Recipe::from_readme();
+    let recipe = Recipe::from_readme(SECTION);
     let endpoint = mate_net::free_loopback_endpoint().unwrap();
     let (router, line) = loopback_router(&endpoint);
     let mut processes = Processes(vec![("router".into(), router)]);

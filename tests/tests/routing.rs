@@ -41,7 +41,7 @@ async fn peer(net: &NetSettings, run: &str, id: u32, routing: Routing, pose: Pos
         while let Some(Incoming { cell, query }) = rx.recv().await {
             count.fetch_add(1, Ordering::Relaxed);
             let q = Query::decode(&query.payload().unwrap().to_bytes()).unwrap();
-            let key = qs.lock().await.reply_key(cell, &q.pose.pose());
+            let key = qs.lock().await.reply_key(cell, (q.ego, &q.pose.pose()));
             if let Some(key) = key {
                 query.reply(key, id.to_le_bytes().to_vec()).await.unwrap();
             }
@@ -88,7 +88,9 @@ async fn ask(ego: &zenoh::Session, selector: String, from: Pose2) -> Vec<u32> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
-    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
+    let (router, net) = mate_net::loopback_router(&Default::default())
+        .await
+        .unwrap();
     let run = format!("routing{}", std::process::id());
     let rule = SpatialRouting::new(60.0, 8.0, 30.0).unwrap();
     let spatial = Routing::Spatial(rule);
@@ -122,7 +124,7 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
     let ego = zenoh::open(net.client_config().unwrap()).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
 
-    let own_cell = routing::query_key(&spatial, &run, &ego_pose, true);
+    let own_cell = routing::query_key(&spatial, &run, (0, &ego_pose), true);
     let heard = ztimeout!(ask(&ego, own_cell.clone(), ego_pose));
     for id in &in_range {
         assert!(
@@ -156,7 +158,7 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
 
     // A query over every cell comes through each of a peer's cells, and is answered once,
     // from the ego's cell: the served peers exactly, without duplicates.
-    let everywhere = ztimeout!(ask(&ego, format!("mate/{run}/eval/*/*/*"), ego_pose));
+    let everywhere = ztimeout!(ask(&ego, format!("mate/{run}/eval/*/*/*/0"), ego_pose));
     let ego_cell = rule.cell_of(&ego_pose);
     let mut serving = Vec::new();
     for (i, p) in peers.iter().enumerate() {
@@ -173,8 +175,8 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
     assert!(reached(8) > 0, "the wildcard reaches the far ones too");
 
     // An episode's first planning frame asks flat: every agent serves that key too, once.
-    let first = routing::query_key(&spatial, &run, &ego_pose, false);
-    assert_eq!(first, keys::eval_all(&run));
+    let first = routing::query_key(&spatial, &run, (0, &ego_pose), false);
+    assert_eq!(first, keys::eval_all(&run, 0));
     assert_eq!(
         ztimeout!(ask(&ego, first, ego_pose)),
         (1..=8).collect::<Vec<u32>>()
@@ -189,7 +191,9 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn flat_routing_reaches_every_peer() {
-    let (router, net) = mate_net::loopback_router(&[]).await.unwrap();
+    let (router, net) = mate_net::loopback_router(&Default::default())
+        .await
+        .unwrap();
     let run = format!("flat{}", std::process::id());
     let ego_pose = Pose2::new(0.0, 0.0, 0.0);
     let mut peers = Vec::new();
@@ -199,8 +203,8 @@ async fn flat_routing_reaches_every_peer() {
     }
     let ego = zenoh::open(net.client_config().unwrap()).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let key = routing::query_key(&Routing::Flat, &run, &ego_pose, true);
-    assert_eq!(key, keys::eval_all(&run));
+    let key = routing::query_key(&Routing::Flat, &run, (0, &ego_pose), true);
+    assert_eq!(key, keys::eval_all(&run, 0));
     let heard: BTreeSet<u32> = ztimeout!(ask(&ego, key, ego_pose)).into_iter().collect();
     assert_eq!(heard, BTreeSet::from([1, 2, 3]));
     for p in peers {

@@ -19,7 +19,7 @@
 //! ([`crate::reference`]) and the distributed run produce the `mate` planner's rankings for one
 //! n_com; a test checks that this engine gives the same.
 
-use super::cache::{EntryReader, Item};
+use super::cache::{CachedInstance, EntryReader, Item};
 use super::planner::{PerExclusion, PerPlanner, Planner};
 use super::record::{EpisodeRecord, InstanceRow, RankCurve, ReplyTally, StageSeconds};
 use mate_agent::quality::Confusion;
@@ -612,6 +612,36 @@ impl Engine {
         }
     }
 
+    /// Reads episode `seed`'s cache entry as [`Engine::replay`] does and shows `visit` every
+    /// instance once the link has decided which replies arrived, with the sizes of the
+    /// communicating sets by n_com of the sweep: for comparisons that fuse the same exchanges
+    /// otherwise (`--compare-liars`, [`super::liars`]).
+    pub(super) fn replay_exchanges(
+        &self,
+        seed: u64,
+        entry: &mut EntryReader,
+        visit: &mut dyn FnMut(&CachedInstance, &[usize]) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        let gt = GroundTruth::generate(&self.scenario, seed)?;
+        let sizes: Vec<usize> = self
+            .sweep
+            .iter()
+            .map(|&n| gt.communicating(n).len())
+            .collect();
+        let mut budget = SendBudget::default();
+        loop {
+            let mut cached = match entry.next_item()? {
+                Item::Instance(i) => i,
+                Item::End(_) => return Ok(()),
+            };
+            if budget.frame != Some(cached.frame) {
+                budget = SendBudget::new(cached.frame);
+            }
+            self.apply_link(&mut cached.exchange, seed, &mut budget);
+            visit(&cached, &sizes)?;
+        }
+    }
+
     /// Which of the exchange's replies the link delivers by the deadline: the same draw as
     /// the runtime's ([`VehicleConfig::link_fate`]), keyed by the episode's seed, the frame and
     /// the two slots, and the same send-budget queue (`budget`: what each peer has sent this
@@ -659,7 +689,7 @@ impl Engine {
     /// exact poses or `--plain-pose-fusion`; otherwise a copy, because the exchange as
     /// answered is what the observers (the cache above all) keep: a run with another encoding
     /// or fusion replays it. Adds the arrived replies at `frame` and their bytes to `tally`.
-    fn as_received<'e>(
+    pub(super) fn as_received<'e>(
         &self,
         exchange: &'e Exchange,
         frame: usize,
@@ -784,4 +814,4 @@ impl Engine {
 }
 
 #[cfg(test)]
-mod tests;
+pub(super) mod tests;

@@ -8,6 +8,7 @@ pub mod cache;
 pub mod encodings;
 pub mod engine;
 pub mod explain;
+pub mod liars;
 pub mod picture;
 pub mod planner;
 pub mod plot;
@@ -247,35 +248,7 @@ pub fn evaluate(
     let model_hash = store::hash_file(&opts.model)?;
     let mut results = Vec::new();
     for path in &opts.scenarios {
-        let sc = mate_cli::load_with(path, &opts.sets)?;
-        let mut suite = sc.suite;
-        if let Some(first) = opts.first_seed {
-            suite.first_seed = first;
-        }
-        let mut seeds = suite.seeds();
-        if let Some(n) = opts.episodes {
-            seeds.truncate(n);
-        }
-        // The file's own suite was checked when it loaded; an override must not reach the
-        // seeds the forecaster was trained or validated on either.
-        if let Some(&last) = seeds.last()
-            && last >= mate_scenario::FIRST_TRAINING_SEED
-        {
-            anyhow::bail!(
-                "--first-seed: seeds up to {last} reach the forecaster's training and validation \
-                 seeds (from {}); pick a range below it",
-                mate_scenario::FIRST_TRAINING_SEED
-            );
-        }
-        let grid = sc.sensors.raster.grid();
-        let model = std::sync::Arc::new(mate_agent::Forecaster::load(
-            &opts.model,
-            grid,
-            sc.timing.t_past,
-            sc.timing.t_future,
-        )?);
-        let sweep = sc.communication.n_com.clone();
-        let engine = Engine::new(sc.clone(), sweep, model, opts.planner, opts.oracle_cost)?;
+        let (sc, seeds, engine) = family_engine(opts, path)?;
         let dir = opts.out.join(&sc.name);
         let header = store::Header {
             format: store::FORMAT,
@@ -323,6 +296,61 @@ pub fn evaluate(
         results.push(result);
     }
     Ok(results)
+}
+
+/// The family of scenario file `path` as `opts` evaluates it: the scenario, its seeds and
+/// its engine.
+fn family_engine(
+    opts: &EvalOptions,
+    path: &std::path::Path,
+) -> Result<(mate_scenario::Scenario, Vec<u64>, Engine)> {
+    let sc = mate_cli::load_with(path, &opts.sets)?;
+    let mut suite = sc.suite;
+    if let Some(first) = opts.first_seed {
+        suite.first_seed = first;
+    }
+    let mut seeds = suite.seeds();
+    if let Some(n) = opts.episodes {
+        seeds.truncate(n);
+    }
+    // The file's own suite was checked when it loaded; an override must not reach the
+    // seeds the forecaster was trained or validated on either.
+    if let Some(&last) = seeds.last()
+        && last >= mate_scenario::FIRST_TRAINING_SEED
+    {
+        anyhow::bail!(
+            "--first-seed: seeds up to {last} reach the forecaster's training and validation \
+             seeds (from {}); pick a range below it",
+            mate_scenario::FIRST_TRAINING_SEED
+        );
+    }
+    let grid = sc.sensors.raster.grid();
+    let model = std::sync::Arc::new(mate_agent::Forecaster::load(
+        &opts.model,
+        grid,
+        sc.timing.t_past,
+        sc.timing.t_future,
+    )?);
+    let sweep = sc.communication.n_com.clone();
+    let engine = Engine::new(sc.clone(), sweep, model, opts.planner, opts.oracle_cost)?;
+    Ok((sc, seeds, engine))
+}
+
+/// [`family_engine`] with its exchange cache, for comparisons that replay it
+/// ([`liars`]).
+fn engine_for(
+    opts: &EvalOptions,
+    path: &std::path::Path,
+    progress: &mut dyn FnMut(&str),
+) -> Result<(Engine, Vec<u64>, cache::Cache)> {
+    let (sc, seeds, engine) = family_engine(opts, path)?;
+    let root = opts
+        .cache
+        .as_ref()
+        .context("the comparison replays the exchange cache")?;
+    let model_hash = store::hash_file(&opts.model)?;
+    let cache = open_cache(root, &sc, &engine, &model_hash, progress)?;
+    Ok((engine, seeds, cache))
 }
 
 /// `root/<family>/cache/<digest of the key>`: this family's inputs have a directory of their own.

@@ -17,7 +17,7 @@ impl ForecastModel for Fixed {
     }
 }
 
-fn model() -> Arc<dyn ForecastModel> {
+pub(in crate::eval) fn model() -> Arc<dyn ForecastModel> {
     let grid = BevGrid::default();
     let cells = grid.cells();
     let mut labels = vec![Class::Null as u8; 5 * cells];
@@ -33,7 +33,7 @@ fn model() -> Arc<dyn ForecastModel> {
     Arc::new(Fixed(Forecast::from_labels(grid, &labels).unwrap()))
 }
 
-const FOUR_CARS: &str = "
+pub(in crate::eval) const FOUR_CARS: &str = "
 timing: {duration: 8}
 communication: {n_com: [1, 3]}
 groups:
@@ -49,7 +49,7 @@ fn per_planner_follows_the_order_of_all() {
     assert!(names.iter().all(|(p, &name)| names[p] == name));
 }
 
-fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
+pub(in crate::eval) fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
     let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
     let engine = Engine::new(
         sc.clone(),
