@@ -14,6 +14,7 @@ use mate_planner::Forecast;
 use mate_planner::distance::DistanceTransform;
 use mate_planner::fusion::plan;
 use mate_planner::pose::widen_entropy;
+use mate_planner::route::{Route, route_penalty};
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
     DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, PoseSigma, Reply, Responder,
@@ -187,6 +188,8 @@ struct Current {
     maps_ready: bool,
     /// Bytes of the replies sent this frame (the send budget's queue).
     sent_bytes: u64,
+    /// Where a closed-loop driver is going (its observation's).
+    route: Option<Route>,
 }
 
 /// One vehicle: its pose history, forecaster, maps and the exchange arithmetic.
@@ -335,15 +338,19 @@ impl Vehicle {
         let started = Instant::now();
         let prev = history.current_pose();
         history.push(pose, &obs.hits);
-        let speed = prev.map_or(0.0, |p| {
-            Self::speed_from_poses(&p, &pose, self.cfg.frame_dt)
-        });
+        let speed = match obs.speed {
+            Some(odometry) => odometry as f64,
+            None => prev.map_or(0.0, |p| {
+                Self::speed_from_poses(&p, &pose, self.cfg.frame_dt)
+            }),
+        };
         self.current = Some(Current {
             at: obs.at,
             seed: obs.seed,
             pose,
             maps_ready: false,
             sent_bytes: 0,
+            route: obs.route,
         });
         if !obs.forecast {
             self.times.input += since(started);
@@ -527,12 +534,16 @@ impl Vehicle {
             contributions.push(reply);
         }
         let p = &self.cfg.planner;
-        let fused = plan(
+        let mut fused = plan(
             p.rule,
             p.rule.default_epsilon(),
             p.tolerance,
             &contributions,
         )?;
+        let route = self.current.as_ref().filter(|c| c.at == query.at);
+        if let Some(route) = route.and_then(|c| c.route) {
+            fused = fused.toward(p.tolerance, &route_penalty(dict, &ego, &route));
+        }
         self.counters.plans += 1;
         self.times.fuse += since(started);
         Ok(PlanMsg {
@@ -652,6 +663,8 @@ mod tests {
             hits: vec![0; BevGrid::default().cells()],
             forecast: true,
             plan,
+            route: None,
+            speed: None,
         }
     }
 

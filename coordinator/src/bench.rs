@@ -181,6 +181,8 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
         hits: vec![0; grid.cells()],
         forecast: true,
         plan: i == 0,
+        route: None,
+        speed: None,
     }
 }
 

@@ -51,6 +51,8 @@ pub struct LaunchConfig {
     pub query_deadline_ms: u64,
     /// Extra arguments for every agent (the planner's, e.g. `--exclusion off`).
     pub agent_args: Vec<String>,
+    /// Extra arguments for the sim-server (`--closed-loop`).
+    pub sim_args: Vec<String>,
     /// A secure run's credentials directory (`mate_net::secure`): each child gets its own
     /// `--credentials` file from it.
     pub credentials: Option<PathBuf>,
@@ -212,6 +214,7 @@ fn sim_args(cfg: &LaunchConfig, serve_out: &Path) -> Vec<String> {
         args,
         mate_cli::set_args(&cfg.sets),
         cfg.net_args.clone(),
+        cfg.sim_args.clone(),
         credential_args(cfg, mate_net::secure::SIM_SERVER),
     ]
     .concat()

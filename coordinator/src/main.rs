@@ -182,6 +182,18 @@ struct EvalArgs {
         conflicts_with_all = ["sweep", "compare_encodings"]
     )]
     compare_liars: Vec<usize>,
+    /// Closed loop (src/eval/closed_loop.rs): every planner (mate, paper-eq6, ego-only,
+    /// perfect-forecast, keep-speed and the oracle) drives each suite episode at every n_com,
+    /// each communicating mobile vehicle executing the first frame of its top-1 plan; the
+    /// others `non-reactive`ly replay their ground truth or keep their routes `reactive`ly.
+    /// Resumable; writes OUT/closed-loop-<OTHERS>/<family>/ (drive.md|csv, paired.md|csv,
+    /// success_vs_ncom.png, at_fault_vs_ncom.png).
+    #[arg(
+        long,
+        value_name = "OTHERS",
+        conflicts_with_all = ["sweep", "compare_encodings", "compare_liars"]
+    )]
+    closed_loop: Option<mate_sim::drive::Others>,
     /// With --compare-liars: the lie modes, e.g. `free,inverted` (default: all four).
     #[arg(
         long = "lie",
@@ -279,6 +291,14 @@ struct RunArgs {
     /// agent K alone replies on its eval keys and publishes its plan).
     #[arg(long, conflicts_with_all = ["connect", "in_process"])]
     secure: bool,
+    /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1 plan,
+    /// then observes, forecasts, exchanges and plans again; the other vehicles
+    /// `non-reactive`ly replay their ground truth or keep their routes `reactive`ly (an
+    /// intelligent-driver speed law). Adds the drivers' table: collisions (any and at fault),
+    /// success, route completion, delay, time-to-collision, comfort
+    /// (sim-server/src/drive/mod.rs says how each is defined). Default: the paper's open loop.
+    #[arg(long, value_name = "OTHERS")]
+    closed_loop: Option<mate_sim::drive::Others>,
     #[command(flatten, next_help_heading = "A flooding peer (bench-flood)")]
     flood: mate_cli::FloodArgs,
     #[command(
@@ -510,6 +530,7 @@ fn run_options(a: RunArgs) -> Result<RunOptions> {
         query_deadline_ms: a.query_deadline_ms,
         lies,
         secure: a.secure,
+        closed_loop: a.closed_loop,
         flood: a.flood.any().then_some(summary::Flood {
             flooders: a.flood.flooders,
             factor: a.flood.flood_factor,
@@ -651,6 +672,28 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         sets: a.scenarios.sets.clone(),
     };
     let started = Instant::now();
+    if let Some(others) = a.closed_loop {
+        let families =
+            eval::closed_loop::evaluate(&opts, others, &interrupt::requested, &mut |l| {
+                eprintln!("{l}")
+            })?;
+        for f in &families {
+            println!(
+                "\n## {}: closed loop, the others {others} (seeds {}–{})\n\n{}\n{}",
+                f.family,
+                f.seeds[0],
+                f.seeds[1],
+                f.drive_table().markdown(),
+                f.paired_table().markdown()
+            );
+        }
+        eprintln!(
+            "closed loop took {:.0} s; tables in {}",
+            started.elapsed().as_secs_f64(),
+            a.out.join(format!("closed-loop-{others}")).display()
+        );
+        return Ok(());
+    }
     if !a.sweep.is_empty() {
         let sweep = eval::sweep::Joint::new(a.sweep.clone()).map_err(anyhow::Error::msg)?;
         let families = eval::sweep::run(&opts, &sweep, &interrupt::requested, &mut |l| {

@@ -6,8 +6,10 @@
 use mate_agent::vehicle::{Answer, ForecastModel, Received, Vehicle, VehicleConfig, VehicleError};
 use mate_planner::{DictionaryId, DictionarySet};
 use mate_scenario::Scenario;
-use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer, observation_message};
-use mate_sim::serve::ServeReport;
+use mate_sim::drive::Others;
+use mate_sim::episode::Episode;
+use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer};
+use mate_sim::serve::{DriveRecord, ServeReport};
 use mate_sim::{GenerateError, GroundTruth, Observation, Sensors};
 use mate_wire::message::{FrameId, Query};
 use std::sync::Arc;
@@ -43,16 +45,19 @@ pub fn run(
         episodes,
         seed,
         n_com,
+        closed_loop: None,
     };
     run_until(&run, vehicle_cfg, model, &|| false, progress)
 }
 
-/// What to run: `episodes` episodes of `scenario` from `seed`, `n_com` communicating.
+/// What to run: `episodes` episodes of `scenario` from `seed`, `n_com` communicating,
+/// open-loop or closed-loop (`mate_sim::drive`).
 pub struct Run<'a> {
     pub scenario: &'a Scenario,
     pub episodes: usize,
     pub seed: u64,
     pub n_com: usize,
+    pub closed_loop: Option<Others>,
 }
 
 /// [`run`], checking `stop` before every frame: once it holds, the frame is not started and
@@ -69,6 +74,7 @@ pub fn run_until(
         episodes,
         seed,
         n_com,
+        closed_loop,
     } = run;
     let started = Instant::now();
     let set = Arc::new(DictionarySet::new(Default::default())?);
@@ -87,9 +93,10 @@ pub fn run_until(
     for e in 0..episodes {
         let seed_e = seed.wrapping_add(e as u64);
         let gt = GroundTruth::generate(scenario, seed_e)?;
-        let comm = gt.communicating(n_com);
+        let mut episode = Episode::new(gt, n_com, closed_loop);
+        let comm = episode.comm.clone();
         let before = report.tally.instances;
-        for k in 0..gt.frames() {
+        for k in 0..episode.frames() {
             if stop() {
                 report.interrupted = true;
                 report.wall_s = started.elapsed().as_secs_f64();
@@ -100,9 +107,9 @@ pub fn run_until(
                 frame: k as u32,
             };
             let mut queries: Vec<(usize, Query)> = Vec::new();
-            for (slot, &vehicle) in comm.iter().enumerate() {
-                let msg =
-                    observation_message(&gt, &mut sensors, vehicle, at, &mut observations[slot]);
+            let mut plans = Vec::new();
+            for slot in 0..comm.len() {
+                let msg = episode.observation(&mut sensors, slot, at, &mut observations[slot]);
                 report.eligible += msg.plan as u64;
                 if let Some(q) = vehicles[slot].on_observation(&msg)? {
                     queries.push((slot, q));
@@ -127,7 +134,7 @@ pub fn run_until(
                 let plan = vehicles[slot].plan(&q, replies, 0, false)?;
                 let vehicle = comm[slot];
                 let score = scorer.score(
-                    &gt,
+                    episode.truth(),
                     vehicle,
                     k,
                     DictionaryId(plan.dictionary),
@@ -137,17 +144,30 @@ pub fn run_until(
                 report
                     .tally
                     .add(&score, plan.replies, plan.payload_bytes, plan.reply_bytes);
+                if let Some(&top) = plan.ranking.first() {
+                    plans.push((vehicle, dict, top as usize));
+                }
                 report.instances.push(InstanceRecord {
                     episode: at.episode,
                     frame: at.frame,
                     slot: slot as u32,
                     vehicle: vehicle as u32,
+                    dictionary: plan.dictionary,
                     ranking: plan.ranking,
                     replies: plan.replies,
                     payload_bytes: plan.payload_bytes,
                     score,
                 });
             }
+            episode.advance(&plans);
+        }
+        if let (Some(outcomes), Some(others)) = (episode.outcome(), closed_loop) {
+            report.drives.push(DriveRecord {
+                episode: e as u32,
+                seed: seed_e,
+                others,
+                outcomes,
+            });
         }
         progress(&format!(
             "n_com {n_com} (in-process): episode {}/{episodes} (seed {seed_e}): {} instances",

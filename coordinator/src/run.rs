@@ -48,6 +48,8 @@ pub struct RunOptions {
     pub secure: bool,
     /// The run's flooders (`--flooders`), already in `agent_args`; recorded in the summary.
     pub flood: Option<crate::summary::Flood>,
+    /// Closed loop (`mate_sim::drive`): how the vehicles that do not drive their plans behave.
+    pub closed_loop: Option<mate_sim::drive::Others>,
 }
 
 /// Runs the sweep and writes `summary.json`. `stop` is polled: once it holds, the n_com in
@@ -86,6 +88,7 @@ pub async fn run(
         interrupted: stop(),
         secure: opts.secure && !opts.in_process,
         flood: opts.flood,
+        closed_loop: opts.closed_loop,
     };
     write_json(&out.join("summary.json"), &summary)?;
     Ok(summary)
@@ -105,6 +108,7 @@ fn in_process(
             episodes: opts.episodes,
             seed: opts.seed,
             n_com: n,
+            closed_loop: opts.closed_loop,
         };
         let report = reference::run_until(&run, &opts.vehicle, model.clone(), stop, progress)?;
         write_json(&opts.out.join(format!("serve-n{n}.json")), &report)?;
@@ -169,6 +173,11 @@ async fn distributed(
             frame_deadline_ms: opts.frame_deadline_ms,
             query_deadline_ms: opts.query_deadline_ms,
             agent_args: opts.agent_args.clone(),
+            sim_args: opts
+                .closed_loop
+                .iter()
+                .flat_map(|o| ["--closed-loop".to_string(), o.to_string()])
+                .collect(),
             credentials: credentials.clone(),
         };
         let outcome = launch::run(&cfg, stop, progress).await?;

@@ -30,6 +30,9 @@ pub struct Summary {
     /// Agents that flooded their peers with queries (`--flooders`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flood: Option<Flood>,
+    /// Closed loop (`--closed-loop`): how the vehicles that do not drive their plans behaved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop: Option<mate_sim::drive::Others>,
 }
 
 /// `--flooders K --flood-factor F [--no-query-limit]`.
@@ -143,6 +146,9 @@ pub struct ConfigSummary {
     /// What one agent received, sent and spent per frame, over the agents (0 in-process).
     #[serde(default)]
     pub per_agent: PerAgent,
+    /// Closed loop: the drivers' outcomes over every episode (`mate_sim::drive::summary`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<mate_sim::drive::Summary>,
 }
 
 /// Per agent and perception frame, the mean over the run's agents: what the routing delivered
@@ -246,6 +252,14 @@ impl ConfigSummary {
             latency_p99_ms: quantile_ms(&serve.latencies_us, 0.99),
             wall_s,
             per_agent: PerAgent::of(agents),
+            drive: (!serve.drives.is_empty()).then(|| {
+                let outcomes: Vec<_> = serve
+                    .drives
+                    .iter()
+                    .flat_map(|d| d.outcomes.iter().cloned())
+                    .collect();
+                mate_sim::drive::summary(&outcomes)
+            }),
         }
     }
 }
@@ -300,6 +314,43 @@ pub fn table(s: &Summary) -> String {
             c.lost_instances,
             c.latency_p50_ms,
             c.latency_p99_ms,
+        ));
+    }
+    if let Some(others) = s.closed_loop {
+        out.push_str(&drive_table(s, others));
+    }
+    out
+}
+
+/// The closed loop's table: what the drivers' episodes came to, per n_com.
+fn drive_table(s: &Summary, others: mate_sim::drive::Others) -> String {
+    let mut out = format!(
+        "\nclosed loop, the others {others}: per driver and episode (the open-loop columns above \
+         are scored against the closed loop's prediction)\n\n"
+    );
+    out.push_str("| n_com | drivers | collided | at fault | success | route completion | mean delay s | TTC ≤ 1 s | hard brakes | mean max abs jerk m/s³ |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    for c in &s.configs {
+        let Some(d) = &c.drive else { continue };
+        let pct = |x: usize| {
+            if d.drivers == 0 {
+                0.0
+            } else {
+                100.0 * x as f64 / d.drivers as f64
+            }
+        };
+        out.push_str(&format!(
+            "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} | {:.1} % | {} | {:.1} |\n",
+            c.n_com,
+            d.drivers,
+            pct(d.collisions),
+            pct(d.at_fault_collisions),
+            pct(d.successes),
+            100.0 * d.mean_route_completion,
+            d.mean_delay_s.map_or("–".into(), |v| format!("{v:.1}")),
+            pct(d.ttc_below_1s),
+            d.hard_brakes,
+            d.mean_max_abs_jerk,
         ));
     }
     out

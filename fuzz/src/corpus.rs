@@ -113,6 +113,8 @@ pub fn seeds(decoder: Decoder) -> Vec<Vec<u8>> {
                     hits: (0..CELLS).map(|_| rng.random_bool(density) as u8).collect(),
                     forecast: true,
                     plan: i % 2 == 0,
+                    route: None,
+                    speed: None,
                 })
             })
             .collect(),

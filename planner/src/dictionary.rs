@@ -275,32 +275,22 @@ impl Dictionary {
             .filter_map(|i| maneuver(i, limits))
             .collect();
         let mut waypoints = Vec::with_capacity(CANDIDATES * WAYPOINTS);
-        let dt = HORIZON_S / (WAYPOINTS as f64 * params.substeps as f64);
+        let dt = substep(params.substeps);
+        let substeps = params.substeps as usize;
         for m in &maneuvers {
-            let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
-            let (mut v, mut w) = (params.initial_speed, 0.0f64);
-            for k in 0..WAYPOINTS {
-                for _ in 0..params.substeps {
-                    let v1 = (v + m.accel * dt).max(0.0);
-                    let lim = limits.yaw_rate_limit(v1);
-                    let step = limits.max_yaw_accel * dt;
-                    // Track the target within α_max; the clamp to ±ω_lim never binds when
-                    // the limits validate (see Limits::validate), it only guards rounding.
-                    let w1 = (w + (m.turn * lim - w).clamp(-step, step)).clamp(-lim, lim);
-                    let (vm, wm) = (0.5 * (v + v1), 0.5 * (w + w1));
-                    let thm = th + 0.5 * wm * dt;
-                    x += vm * thm.cos() * dt;
-                    y += vm * thm.sin() * dt;
-                    th += wm * dt;
-                    (v, w) = (v1, w1);
-                }
-                waypoints.push(Waypoint {
-                    time_s: waypoint_time(k),
-                    pose: Pose2::new(x, y, th),
-                    speed: v,
-                    yaw_rate: w,
-                });
-            }
+            integrate(
+                m,
+                limits,
+                params.initial_speed,
+                dt,
+                WAYPOINTS * substeps,
+                0.0,
+                |n, u| {
+                    if n % substeps == 0 {
+                        waypoints.push(u.waypoint(waypoint_time(n / substeps - 1)));
+                    }
+                },
+            );
         }
         let xy = waypoints
             .iter()
@@ -357,6 +347,27 @@ impl Dictionary {
         &self.waypoints[i * WAYPOINTS..(i + 1) * WAYPOINTS]
     }
 
+    /// Candidate `i` as a motion in continuous time, without the dictionary around it.
+    pub fn motion(&self, i: usize) -> CandidateMotion {
+        CandidateMotion {
+            maneuver: self.maneuvers[i],
+            initial_speed: self.params.initial_speed,
+            limits: self.params.limits,
+            substeps: self.params.substeps,
+        }
+    }
+
+    /// State of candidate `i` at `t` seconds after planning time, in the ego frame at planning
+    /// time (see [`CandidateMotion::state_at`]); at a waypoint's time it is that waypoint.
+    pub fn state_at(&self, i: usize, t: f64) -> Waypoint {
+        self.motion(i).state_at(t)
+    }
+
+    /// Pose of candidate `i` at `t` seconds after planning time, ego frame at planning time.
+    pub fn pose_at(&self, i: usize, t: f64) -> Pose2 {
+        self.motion(i).state_at(t).pose
+    }
+
     /// All N·W waypoints, candidate-major.
     pub fn all_waypoints(&self) -> &[Waypoint] {
         &self.waypoints
@@ -371,6 +382,125 @@ impl Dictionary {
     pub fn headings_f32(&self) -> &[[f32; 2]] {
         &self.heading
     }
+}
+
+/// One candidate of a [`Dictionary`] as a motion in continuous time: its manoeuvre and what
+/// the dictionary integrates it with. Small and `Copy`, so a vehicle can keep executing a plan
+/// after the dictionary it came from is gone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CandidateMotion {
+    pub maneuver: Maneuver,
+    /// Speed at planning time, m/s.
+    pub initial_speed: f64,
+    pub limits: Limits,
+    /// Integration steps per waypoint interval.
+    pub substeps: u32,
+}
+
+impl CandidateMotion {
+    /// State at `t` seconds after planning time, in the ego frame at planning time: the
+    /// dictionary's own integrator run for the whole substeps before `t`, then one partial
+    /// step to `t`. At a waypoint's time it reproduces the stored waypoint; before 0 it is the
+    /// start; past the horizon the manoeuvre simply goes on.
+    pub fn state_at(&self, t: f64) -> Waypoint {
+        let t = t.max(0.0);
+        let dt = substep(self.substeps);
+        let u = t / dt;
+        let near = u.round();
+        // A time on the substep grid (every waypoint's) takes exactly the dictionary's steps.
+        let (steps, rest) = if (u - near).abs() < 1e-9 {
+            (near as usize, 0.0)
+        } else {
+            let whole = u.floor();
+            (whole as usize, t - whole * dt)
+        };
+        let state = integrate(
+            &self.maneuver,
+            &self.limits,
+            self.initial_speed,
+            dt,
+            steps,
+            rest,
+            |_, _| {},
+        );
+        state.waypoint(t)
+    }
+
+    /// Pose at `t` seconds after planning time, ego frame at planning time.
+    pub fn pose_at(&self, t: f64) -> Pose2 {
+        self.state_at(t).pose
+    }
+}
+
+/// Length of one integration step, seconds.
+fn substep(substeps: u32) -> f64 {
+    HORIZON_S / (WAYPOINTS as f64 * substeps as f64)
+}
+
+/// The candidate's unicycle state, ego frame at planning time.
+#[derive(Clone, Copy, Debug)]
+struct Unicycle {
+    x: f64,
+    y: f64,
+    theta: f64,
+    v: f64,
+    w: f64,
+}
+
+impl Unicycle {
+    /// One midpoint step of `h` seconds.
+    fn step(&mut self, m: &Maneuver, limits: &Limits, h: f64) {
+        let v1 = (self.v + m.accel * h).max(0.0);
+        let lim = limits.yaw_rate_limit(v1);
+        let step = limits.max_yaw_accel * h;
+        // Track the target within α_max; the clamp to ±ω_lim never binds when the limits
+        // validate (see Limits::validate), it only guards rounding.
+        let w1 = (self.w + (m.turn * lim - self.w).clamp(-step, step)).clamp(-lim, lim);
+        let (vm, wm) = (0.5 * (self.v + v1), 0.5 * (self.w + w1));
+        let thm = self.theta + 0.5 * wm * h;
+        self.x += vm * thm.cos() * h;
+        self.y += vm * thm.sin() * h;
+        self.theta += wm * h;
+        (self.v, self.w) = (v1, w1);
+    }
+
+    fn waypoint(&self, time_s: f64) -> Waypoint {
+        Waypoint {
+            time_s,
+            pose: Pose2::new(self.x, self.y, self.theta),
+            speed: self.v,
+            yaw_rate: self.w,
+        }
+    }
+}
+
+/// The one integrator of every candidate: `steps` whole steps of `dt` from rest at the origin
+/// (speed `v0`, yaw rate 0), `visit` seeing the state after each (counted from 1), then one
+/// partial step of `rest` seconds when `rest` > 0.
+fn integrate(
+    m: &Maneuver,
+    limits: &Limits,
+    v0: f64,
+    dt: f64,
+    steps: usize,
+    rest: f64,
+    mut visit: impl FnMut(usize, &Unicycle),
+) -> Unicycle {
+    let mut u = Unicycle {
+        x: 0.0,
+        y: 0.0,
+        theta: 0.0,
+        v: v0,
+        w: 0.0,
+    };
+    for n in 1..=steps {
+        u.step(m, limits, dt);
+        visit(n, &u);
+    }
+    if rest > 0.0 {
+        u.step(m, limits, rest);
+    }
+    u
 }
 
 /// How a [`DictionarySet`] bins speeds.
@@ -640,6 +770,46 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn state_at_reproduces_every_waypoint_and_moves_between_them() {
+        for speed in [0.0, 4.2, 11.0, 19.9] {
+            let d = set().for_speed(speed);
+            let mut worst: f64 = 0.0;
+            for i in 0..d.candidates() {
+                let start = d.state_at(i, 0.0);
+                assert_eq!(start.pose, Pose2::default());
+                assert_eq!(start.speed, d.initial_speed());
+                for (k, w) in d.trajectory(i).iter().enumerate() {
+                    let s = d.state_at(i, waypoint_time(k));
+                    worst = worst
+                        .max(s.pose.distance(&w.pose))
+                        .max((s.pose.theta - w.pose.theta).abs())
+                        .max((s.speed - w.speed).abs())
+                        .max((s.yaw_rate - w.yaw_rate).abs());
+                }
+                // Off the substep grid: between its neighbours, close to both (a partial step).
+                let (a, b) = (d.waypoint(i, 3), d.waypoint(i, 4));
+                let mid = d.state_at(i, 0.5 * (a.time_s + b.time_s));
+                let gap = a.pose.distance(&b.pose);
+                assert!(
+                    mid.pose.distance(&a.pose) <= gap + 1e-9
+                        && mid.pose.distance(&b.pose) <= gap + 1e-9,
+                    "candidate {i}"
+                );
+                assert!(mid.speed >= a.speed.min(b.speed) - 1e-12);
+                assert!(mid.speed <= a.speed.max(b.speed) + 1e-12);
+                assert_eq!(d.pose_at(i, 1.3), d.motion(i).state_at(1.3).pose);
+            }
+            assert!(worst < 1e-9, "bin {}: {worst}", d.initial_speed());
+        }
+        // A partial step is continuous with the whole ones: just short of a grid time is
+        // almost the grid state.
+        let d = set().for_speed(7.0);
+        let w = d.waypoint(40, 5);
+        let near = d.state_at(40, w.time_s - 1e-7);
+        assert!(near.pose.distance(&w.pose) < 1e-5);
     }
 
     #[test]

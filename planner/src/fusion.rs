@@ -343,13 +343,27 @@ pub fn rank(scores: &[f32]) -> Vec<usize> {
 /// information; index order is the planner's prior for what to do when the costs do not tell.
 pub fn rank_within(scores: &[f32], tolerance: f32) -> Vec<usize> {
     let mut order = rank(scores);
-    if let Some(&best) = order.first() {
-        let (best, tolerance) = (scores[best], tolerance.max(0.0));
-        // Sorted ascending with NaN last, so the near ties are a prefix.
-        let tied = order.partition_point(|&i| scores[i] - best <= tolerance);
-        order[..tied].sort_unstable();
-    }
+    let tied = near_ties(scores, &order, tolerance);
+    order[..tied].sort_unstable();
     order
+}
+
+/// As [`rank_within`], but the near ties are taken by ascending `preference` (one per
+/// candidate; a closed-loop driver's [`crate::route::route_penalty`]), then in index order.
+pub fn rank_toward(scores: &[f32], tolerance: f32, preference: &[f32]) -> Vec<usize> {
+    let mut order = rank(scores);
+    let tied = near_ties(scores, &order, tolerance);
+    let key = |i: usize| preference.get(i).copied().unwrap_or(f32::INFINITY);
+    order[..tied].sort_unstable_by(|&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
+    order
+}
+
+/// How many of `order` (ascending, NaN last) are within `tolerance` of the best: a prefix.
+fn near_ties(scores: &[f32], order: &[usize], tolerance: f32) -> usize {
+    order.first().map_or(0, |&best| {
+        let (best, tolerance) = (scores[best], tolerance.max(0.0));
+        order.partition_point(|&i| scores[i] - best <= tolerance)
+    })
 }
 
 /// The `k` best candidates (fewer if there are fewer).
@@ -374,6 +388,12 @@ impl Plan {
 
     pub fn top_k(&self, k: usize) -> &[usize] {
         top_k(&self.ranking, k)
+    }
+
+    /// Re-ranks the near ties of `tolerance` by `preference` ([`rank_toward`]).
+    pub fn toward(mut self, tolerance: f32, preference: &[f32]) -> Self {
+        self.ranking = rank_toward(&self.scores, tolerance, preference);
+        self
     }
 }
 

@@ -13,6 +13,7 @@
 //! - [`exclusion`]: keeping the querying ego's own predicted occupancy out of its costs.
 //! - [`fusion`]: fusing replies (eq. 6 and an entropy-weighted mean), argsort and top-k (eq. 7).
 //! - [`pose`]: pose uncertainty as entropy of a peer's samples.
+//! - [`route`]: which near-tied candidates lead a closed-loop driver along its route.
 //! - [`config`]: [`PlannerConfig`], the cost, self-exclusion and fusion a vehicle plans with.
 //! - [`oracle`]: the same pipeline fed with ground-truth future occupancy.
 //! - [`error`]: the one error type.
@@ -28,6 +29,7 @@ pub mod forecast;
 pub mod fusion;
 pub mod oracle;
 pub mod pose;
+pub mod route;
 pub mod sampling;
 
 pub use config::PlannerConfig;

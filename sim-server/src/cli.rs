@@ -57,6 +57,12 @@ pub struct ServeArgs {
     /// Write the report (tallies, every instance's ranking and scores) here as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1
+    /// plan, and the other vehicles `non-reactive`ly replay their ground truth or keep their
+    /// routes `reactive`ly (an intelligent-driver speed law); the report then holds every
+    /// driver's outcome (src/drive/mod.rs). Default: the paper's open loop.
+    #[arg(long, value_name = "OTHERS")]
+    pub closed_loop: Option<mate_sim::drive::Others>,
     #[command(
         flatten,
         next_help_heading = "Episodes (default: 1 from the file's `seed`)"
@@ -173,6 +179,7 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
         frame_deadline: std::time::Duration::from_millis(a.frame_deadline_ms),
         startup_timeout: std::time::Duration::from_secs(a.startup_timeout_s),
         net: a.net.settings(),
+        closed_loop: a.closed_loop,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -10,9 +10,11 @@
 //! - [`lidar`], [`raster`], [`segmentation`]: the three egocentric views, combined per agent
 //!   and instant by [`sensors`].
 //! - [`collision`]: candidate-trajectory scoring against ground-truth footprints.
+//! - [`drive`]: closed-loop driving: drivers execute their plans, the others replay or react (IDM).
 //! - [`criticality`]: how often an ego meets a vehicle it cannot see but a peer can.
 //! - [`export`]: forecaster training tensors (.npy via [`npy`]), built with `mate_wire::history`.
 //! - [`render`]: a PNG of one frame, to check the simulator by eye.
+//! - [`episode`]: one episode as the lockstep loops step it, open- or closed-loop.
 //! - [`scoring`]: planning instances and their collision scores (top-1, top-10, random,
 //!   oracles, floor), shared by `serve` and the coordinator's in-process run.
 //! - `serve` (feature `net`, default): `sim-server serve`, lockstep frames over Zenoh.
@@ -21,6 +23,8 @@
 
 pub mod collision;
 pub mod criticality;
+pub mod drive;
+pub mod episode;
 pub mod export;
 pub mod footprint;
 pub mod groundtruth;

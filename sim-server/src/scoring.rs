@@ -66,6 +66,8 @@ pub fn observation_message(
         hits: obs.hits.clone(),
         forecast: in_planning_window(gt, frame),
         plan: is_instance(gt, slot_vehicle, frame),
+        route: None,
+        speed: None,
     }
 }
 
@@ -119,6 +121,31 @@ impl Scorer {
     }
 
     /// The cost the oracles plan with.
+    /// The oracle's plan for `agent` at `frame` with dictionary `id`: the same cost as
+    /// [`Scorer::truth`]'s oracle, from the true future of every other vehicle.
+    pub fn oracle_plan(
+        &self,
+        gt: &GroundTruth,
+        agent: usize,
+        frame: usize,
+        id: DictionaryId,
+    ) -> Result<mate_planner::Plan, ScoreError> {
+        let dict = self.set.get(id)?;
+        let labels = future_segmentation(gt, agent, frame);
+        let grid = gt.sensors.raster.grid();
+        Ok(oracle_plan(dict, grid, &labels, self.params, self.rule)?)
+    }
+
+    /// The oracles' rule and rank tolerance (the paper's Σ C / U, plain argsort).
+    pub fn oracle_rule(&self) -> FusionRule {
+        self.rule
+    }
+
+    /// The dictionary `id` of the set every agent holds.
+    pub fn dictionary(&self, id: DictionaryId) -> Result<&mate_planner::Dictionary, ScoreError> {
+        Ok(self.set.get(id)?)
+    }
+
     pub fn oracle_cost(&self) -> CostParams {
         self.params
     }
@@ -305,6 +332,9 @@ pub struct InstanceRecord {
     pub frame: u32,
     pub slot: u32,
     pub vehicle: u32,
+    /// The dictionary the ranking is of (`DictionaryId`).
+    #[serde(default)]
+    pub dictionary: u64,
     pub ranking: Vec<u16>,
     pub replies: u32,
     pub payload_bytes: u64,

@@ -6,8 +6,10 @@
 //! counted and dropped. Stopped by `shutdown`, it discards the frame in flight, tells the
 //! agents the run is over and returns what it scored so far, marked `interrupted`.
 
+use crate::drive::{Others, Outcome};
+use crate::episode::Episode;
 use crate::groundtruth::{GenerateError, GroundTruth};
-use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally, observation_message};
+use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally};
 use crate::sensors::{Observation, Sensors};
 use mate_net::{NetError, NetSettings};
 use mate_planner::DictionaryId;
@@ -77,6 +79,20 @@ pub struct ServeConfig {
     /// Longest wait for the agents' liveliness tokens at the start.
     pub startup_timeout: Duration,
     pub net: NetSettings,
+    /// Closed loop (`drive`): the drivers execute their plans, the others behave so; None is
+    /// the paper's open loop.
+    pub closed_loop: Option<Others>,
+}
+
+/// One closed-loop episode's outcome for every driver.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DriveRecord {
+    pub episode: u32,
+    pub seed: u64,
+    /// How the others behaved.
+    pub others: Others,
+    /// By driver (agent id ascending).
+    pub outcomes: Vec<Outcome>,
 }
 
 /// Everything one `serve` run measured.
@@ -108,6 +124,10 @@ pub struct ServeReport {
     /// Stopped before its last episode: the figures cover the frames scored until then.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
+    /// Closed loop: each finished episode's outcomes (the instances above are then scored
+    /// against the closed loop's prediction, `drive`'s module doc).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub drives: Vec<DriveRecord>,
 }
 
 /// Runs the episodes of one n_com against the agents of `cfg.run`.
@@ -253,12 +273,6 @@ impl Endpoints {
     }
 }
 
-/// One episode's ground truth and who sits in which slot (`comm[slot]` is the vehicle).
-struct Episode {
-    gt: GroundTruth,
-    comm: Vec<usize>,
-}
-
 /// What a run carries from frame to frame: who is alive, the sensors and the report.
 struct Server<'c> {
     cfg: &'c ServeConfig,
@@ -305,11 +319,8 @@ impl<'c> Server<'c> {
         let n = self.cfg.n_com;
         let seed = self.cfg.seed.wrapping_add(e as u64);
         let gt = GroundTruth::generate(&self.cfg.scenario, seed)?;
-        let episode = Episode {
-            comm: gt.communicating(n),
-            gt,
-        };
-        let frames = episode.gt.frames();
+        let mut episode = Episode::new(gt, n, self.cfg.closed_loop);
+        let frames = episode.frames();
         let episode_start = Instant::now();
         let before = self.report.tally.instances;
         for k in 0..frames {
@@ -321,6 +332,7 @@ impl<'c> Server<'c> {
             let scored = self
                 .collect_plans(endpoints, &episode, at, expected, progress, shutdown)
                 .await?;
+            self.drive(&mut episode, &scored)?;
             self.tally(scored);
             if k % 10 == 9 {
                 tracing::info!(
@@ -329,6 +341,16 @@ impl<'c> Server<'c> {
                     self.cfg.episodes,
                 );
             }
+        }
+        if let Some(outcomes) = episode.outcome()
+            && let Some(others) = self.cfg.closed_loop
+        {
+            self.report.drives.push(DriveRecord {
+                episode: e as u32,
+                seed,
+                others,
+                outcomes,
+            });
         }
         progress(&format!(
             "n_com {n}: episode {}/{} (seed {seed}): {} instances scored, {} lost so far, {:.1} s",
@@ -351,15 +373,10 @@ impl<'c> Server<'c> {
         at: FrameId,
     ) -> BTreeSet<u32> {
         let mut expected = BTreeSet::new();
-        for (slot, &vehicle) in episode.comm.iter().enumerate() {
+        for slot in 0..episode.comm.len() {
             let slot_id = slot as u32;
-            let mut msg = observation_message(
-                &episode.gt,
-                &mut self.sensors,
-                vehicle,
-                at,
-                &mut self.observations[slot],
-            );
+            let mut msg =
+                episode.observation(&mut self.sensors, slot, at, &mut self.observations[slot]);
             msg.scenario = self.digest;
             if !self.alive.contains(&slot_id) {
                 self.report.eligible += msg.plan as u64;
@@ -485,7 +502,7 @@ impl<'c> Server<'c> {
         let slot = plan.agent as usize;
         let vehicle = episode.comm[slot];
         let score = match self.scorer.score(
-            &episode.gt,
+            episode.truth(),
             vehicle,
             at.frame as usize,
             DictionaryId(plan.dictionary),
@@ -507,12 +524,38 @@ impl<'c> Server<'c> {
             frame: at.frame,
             slot: plan.agent,
             vehicle: vehicle as u32,
+            dictionary: plan.dictionary,
             ranking: plan.ranking,
             replies: plan.replies,
             payload_bytes: plan.payload_bytes,
             score,
         };
         Some((plan.reply_bytes, record))
+    }
+
+    /// Ends the frame: in a closed loop, each scored plan's vehicle drives its top-1 candidate
+    /// (a vehicle without one goes on with what it had).
+    fn drive(
+        &self,
+        episode: &mut Episode,
+        scored: &[(u64, InstanceRecord)],
+    ) -> Result<(), ServeError> {
+        if !episode.is_closed_loop() {
+            return Ok(());
+        }
+        let plans = scored
+            .iter()
+            .filter_map(|(_, r)| {
+                Some((
+                    r.vehicle as usize,
+                    DictionaryId(r.dictionary),
+                    *r.ranking.first()?,
+                ))
+            })
+            .map(|(v, id, top)| Ok((v, self.scorer.dictionary(id)?, top as usize)))
+            .collect::<Result<Vec<_>, ScoreError>>()?;
+        episode.advance(&plans);
+        Ok(())
     }
 
     /// Adds one frame's scored plans to the report.

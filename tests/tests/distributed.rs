@@ -127,6 +127,38 @@ fn same_figures(
 }
 
 #[test]
+fn a_closed_loop_run_drives_the_in_process_trajectories() {
+    let Some(model) = model() else { return };
+    let (dist_dir, ref_dir) = (scratch("closed-distributed"), scratch("closed-in-process"));
+    let closed = ["--closed-loop", "reactive"];
+    let dist = coordinator(&dist_dir, &model, &closed);
+    let reference = coordinator(&ref_dir, &model, &[&closed[..], &["--in-process"]].concat());
+    assert_eq!(dist["closed_loop"], "reactive", "{dist}");
+    let (dc, rc) = (
+        dist["configs"].as_array().unwrap(),
+        reference["configs"].as_array().unwrap(),
+    );
+    for (d, r) in dc.iter().zip(rc) {
+        let n = same_figures((d, &dist_dir), (r, &ref_dir));
+        assert_eq!(d["drive"], r["drive"], "n_com {n}: outcomes differ");
+        let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
+        let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
+        let drives = a["drives"].as_array().unwrap();
+        assert_eq!(drives.len(), 1, "one episode");
+        assert_eq!(
+            a["drives"], b["drives"],
+            "n_com {n}: drivers' outcomes differ"
+        );
+        let outcomes = drives[0]["outcomes"].as_array().unwrap();
+        assert!(!outcomes.is_empty());
+        for o in outcomes {
+            let completion = o["route_completion"].as_f64().unwrap();
+            assert!(completion > 0.0 && completion <= 1.0, "{o}");
+        }
+    }
+}
+
+#[test]
 fn a_secure_run_gives_the_in_process_figures_with_private_credentials() {
     let Some(model) = model() else { return };
     let (secure_dir, ref_dir) = (scratch("secure-distributed"), scratch("secure-in-process"));

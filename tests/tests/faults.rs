@@ -88,6 +88,8 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         hits: vec![0; hits],
         forecast: true,
         plan: false,
+        route: None,
+        speed: None,
     };
     let put = |key: String, bytes: Vec<u8>| {
         let s = &s;

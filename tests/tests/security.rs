@@ -365,6 +365,8 @@ async fn ego_plan(attack: bool) -> (PlanMsg, NodeReport) {
             hits: vec![0; grid.cells()],
             forecast: frame == 5,
             plan: frame == 5,
+            route: None,
+            speed: None,
         };
         sim.put(keys::obs(run, 0), message::encode(&o))
             .await
@@ -504,6 +506,7 @@ async fn serve_two(impostor: bool) -> mate_sim::serve::ServeReport {
         frame_deadline: Duration::from_secs(5),
         startup_timeout: Duration::from_secs(30),
         net: secure.settings(SIM_SERVER),
+        closed_loop: None,
     };
     let agents = [
         scripted_agent(&secure, run, 0, false).await,

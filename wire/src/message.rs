@@ -63,6 +63,32 @@ pub struct Observation {
     pub forecast: bool,
     /// This vehicle is a planning instance this frame: query, fuse, send a plan.
     pub plan: bool,
+    /// In a closed-loop run, where this vehicle is driving to (it then prefers candidates
+    /// that follow it, `mate_planner::route`); None in an open-loop run.
+    pub route: Option<Route>,
+    /// In a closed-loop run, the vehicle's own speed as its odometry measures it, m/s: the
+    /// plan it chooses is driven from this speed. None: the agent takes the distance between
+    /// its last two poses over the frame, as the open-loop figures always have.
+    pub speed: Option<f32>,
+}
+
+/// A closed-loop driver's route: the straight segment from `start` to `goal` (world metres)
+/// that its ground truth drives, and the speed it cruises at there, m/s.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Route {
+    pub start: [f64; 2],
+    pub goal: [f64; 2],
+    pub speed: f64,
+}
+
+impl Route {
+    pub fn is_finite(&self) -> bool {
+        self.start
+            .iter()
+            .chain(&self.goal)
+            .chain([&self.speed])
+            .all(|v| v.is_finite())
+    }
 }
 
 /// ego → peers, on `mate/<run>/agent/*/eval`: only who, when, where and which dictionary.
@@ -175,6 +201,18 @@ impl Observation {
         }
         if !(o.pose.is_finite() && o.length.is_finite() && o.width.is_finite()) {
             return Err(invalid("observation", "pose or footprint is not finite"));
+        }
+        if o.hits.iter().any(|&h| h > 1) {
+            return Err(invalid("observation", "a raster cell is neither 0 nor 1"));
+        }
+        if o.route.is_some_and(|r| !r.is_finite()) {
+            return Err(invalid("observation", "route is not finite"));
+        }
+        if o.speed.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
+            return Err(invalid(
+                "observation",
+                "speed is not finite and non-negative",
+            ));
         }
         Ok(o)
     }

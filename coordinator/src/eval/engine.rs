@@ -33,7 +33,7 @@ use mate_planner::{
     PlannerConfig, Reply, Responder, SelfExclusion,
 };
 use mate_scenario::{Fate, LinkKey, Scenario};
-use mate_sim::scoring::{InstanceTruth, Scorer, observation_message};
+use mate_sim::scoring::{InstanceTruth, Scorer};
 use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
 use mate_wire::Pose2;
@@ -58,25 +58,25 @@ pub struct Engine {
     /// n_com values, ascending.
     pub sweep: Vec<usize>,
     model: Arc<dyn ForecastModel>,
-    vehicle_cfg: VehicleConfig,
-    set: Arc<DictionarySet>,
-    scorer: Scorer,
+    pub(super) vehicle_cfg: VehicleConfig,
+    pub(super) set: Arc<DictionarySet>,
+    pub(super) scorer: Scorer,
 }
 
 /// One episode's world and vehicles, advanced a frame at a time (stage 1).
 pub struct Episode {
     pub seed: u64,
-    pub gt: GroundTruth,
-    /// The communicating vehicles of the largest n_com (agent ids), by slot.
-    pub comm: Vec<usize>,
+    /// The ground truth (or a closed loop's, `super::drive`) and the communicating vehicles
+    /// of the largest n_com by slot.
+    pub world: mate_sim::episode::Episode,
     /// Per n_com of the sweep: how many of `comm` communicate. The sets are nested prefixes,
     /// so slot s talks at n_com when s < size(n_com).
     sizes: Vec<usize>,
     vehicles: Vec<Vehicle>,
     /// By slot, rebuilt in place each frame (a fresh set per frame costs page faults).
     perfect: Vec<PerfectMaps>,
-    sensors: Sensors,
-    observations: Vec<Observation>,
+    pub(super) sensors: Sensors,
+    pub(super) observations: Vec<Observation>,
 }
 
 /// A vehicle's maps of a perfect forecast of what it sees now: the true future of itself and
@@ -127,13 +127,13 @@ pub(super) struct PeerReplies {
 
 /// What each peer has sent in one frame, bytes by slot: the send budget's queue.
 #[derive(Default)]
-struct SendBudget {
+pub(super) struct SendBudget {
     frame: Option<usize>,
     sent: std::collections::HashMap<usize, u64>,
 }
 
 impl SendBudget {
-    fn new(frame: usize) -> Self {
+    pub(super) fn new(frame: usize) -> Self {
         Self {
             frame: Some(frame),
             sent: Default::default(),
@@ -255,19 +255,28 @@ fn frame_id(k: usize) -> FrameId {
 }
 
 impl Episode {
+    /// What the sensors and the scorer see now.
+    pub fn gt(&self) -> &GroundTruth {
+        self.world.truth()
+    }
+
+    /// The communicating vehicles (agent ids), by slot.
+    pub fn comm(&self) -> &[usize] {
+        &self.world.comm
+    }
+
     /// Stage 1: every communicating vehicle observes frame `k`, forecasts and builds its maps
     /// when the scenario asks it to, and returns its query when it plans. Counts forecasts.
-    fn observe(
+    pub(super) fn observe(
         &mut self,
         k: usize,
         forecasts: &mut u64,
     ) -> Result<Vec<(usize, Query)>, EngineError> {
         let mut queries = Vec::new();
-        for (slot, &vehicle) in self.comm.iter().enumerate() {
-            let msg = observation_message(
-                &self.gt,
+        for slot in 0..self.world.comm.len() {
+            let msg = self.world.observation(
                 &mut self.sensors,
-                vehicle,
+                slot,
                 frame_id(k),
                 &mut self.observations[slot],
             );
@@ -280,7 +289,7 @@ impl Episode {
     }
 
     /// Every vehicle with both its maps and its perfect maps of frame `k`, by slot.
-    fn contributors(&self, k: usize) -> Vec<Option<Contributor<'_>>> {
+    pub(super) fn contributors(&self, k: usize) -> Vec<Option<Contributor<'_>>> {
         let at = frame_id(k);
         self.vehicles
             .iter()
@@ -296,7 +305,7 @@ impl Episode {
     fn add_confusion(&self, k: usize, queries: &[(usize, Query)], confusion: &mut Confusion) {
         for &(slot, _) in queries {
             if let Some(state) = self.vehicles[slot].frame_state() {
-                let labels = future_segmentation(&self.gt, self.comm[slot], k);
+                let labels = future_segmentation(self.gt(), self.comm()[slot], k);
                 confusion.add(state.forecast.data(), &labels);
             }
         }
@@ -351,14 +360,14 @@ impl Engine {
             seed,
             replies: Default::default(),
             instances: Vec::new(),
-            confusion: Confusion::new(episode.gt.t_future),
+            confusion: Confusion::new(episode.gt().t_future),
             rank_curve: RankCurve::default(),
             seconds: StageSeconds::default(),
         };
         let seconds = &mut record.seconds;
         let mut responder = Responder::new();
         let mut edt = DistanceTransform::new();
-        'frames: for k in 0..episode.gt.frames() {
+        'frames: for k in 0..episode.gt().frames() {
             let started = Instant::now();
             let queries = episode.observe(k, &mut seconds.agent_frames)?;
             seconds.forecast += since(started);
@@ -376,10 +385,10 @@ impl Engine {
                     continue;
                 };
                 let started = Instant::now();
-                let vehicle = episode.comm[slot];
+                let vehicle = episode.comm()[slot];
                 let id = DictionaryId(query.dictionary);
                 let visible = &episode.observations[slot].visible;
-                let truth = self.scorer.truth(&episode.gt, vehicle, k, id, visible)?;
+                let truth = self.scorer.truth(episode.gt(), vehicle, k, id, visible)?;
                 seconds.scoring += since(started);
                 seconds.instances += 1;
 
@@ -401,7 +410,7 @@ impl Engine {
                     (k, slot, vehicle),
                     &fused_from,
                     &truth,
-                    (&episode.sizes, &episode.gt),
+                    (&episode.sizes, episode.gt()),
                     &mut record.rank_curve,
                 )?;
                 seconds.fusion += since(started);
@@ -431,12 +440,28 @@ impl Engine {
 
     fn start(&self, seed: u64) -> Result<Episode, EngineError> {
         let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let comm = gt.communicating(self.sweep.last().copied().unwrap_or(0));
         let sizes = self
             .sweep
             .iter()
             .map(|&n| gt.communicating(n).len())
             .collect();
+        let largest = self.sweep.last().copied().unwrap_or(0);
+        self.start_with(
+            seed,
+            mate_sim::episode::Episode::new(gt, largest, None),
+            sizes,
+        )
+    }
+
+    /// An episode of `world`, whose communicating vehicles are the largest n_com's, nested as
+    /// `sizes` says (one per n_com of the sweep).
+    pub(super) fn start_with(
+        &self,
+        seed: u64,
+        world: mate_sim::episode::Episode,
+        sizes: Vec<usize>,
+    ) -> Result<Episode, EngineError> {
+        let comm = &world.comm;
         let vehicles = (0..comm.len() as u32)
             .map(|i| {
                 Vehicle::new(
@@ -462,15 +487,14 @@ impl Engine {
             perfect,
             sensors: Sensors::with_conditions(&self.scenario.sensors, &self.scenario.conditions),
             observations: vec![Observation::default(); comm.len()],
-            gt,
-            comm,
+            world,
             sizes,
             vehicles,
         })
     }
 
     /// Stage 2: the perfect-forecast maps of every vehicle with maps of frame `k`.
-    fn build_perfect_maps(
+    pub(super) fn build_perfect_maps(
         &self,
         episode: &mut Episode,
         k: usize,
@@ -482,7 +506,7 @@ impl Engine {
                 continue;
             }
             let visible = &episode.observations[slot].visible;
-            let labels = future_segmentation_of(&episode.gt, episode.comm[slot], k, &|j| {
+            let labels = future_segmentation_of(episode.gt(), episode.comm()[slot], k, &|j| {
                 visible.contains(&j)
             });
             let truth = Forecast::from_labels(self.vehicle_cfg.grid, &labels)?;
@@ -497,7 +521,7 @@ impl Engine {
     /// Stage 3: the ego at `slot` (`own`, at world pose `ego` as its query says) samples its own
     /// maps, and every other contributor in radio range answers in both self-exclusion modes
     /// and from its perfect maps.
-    fn exchange(
+    pub(super) fn exchange(
         &self,
         dict: &Dictionary,
         slot: usize,
@@ -650,7 +674,7 @@ impl Engine {
     /// answers, only whether it arrives. The egos before this one in slot order are in every
     /// run this ego is in (the communicating sets are prefixes), so the queue is the same at
     /// every n_com.
-    fn apply_link(&self, exchange: &mut Exchange, seed: u64, budget: &mut SendBudget) {
+    pub(super) fn apply_link(&self, exchange: &mut Exchange, seed: u64, budget: &mut SendBudget) {
         let cfg = &self.vehicle_cfg;
         let frame = budget.frame.unwrap_or_default();
         for p in &mut exchange.peers {
@@ -784,7 +808,7 @@ impl Engine {
     }
 
     /// Stage 4: every planner's fused plan at `n_com`, the ego hearing the first `heard` peers.
-    fn fuse(
+    pub(super) fn fuse(
         &self,
         exchange: &Exchange,
         n_com: usize,

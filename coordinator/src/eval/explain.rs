@@ -169,8 +169,8 @@ impl Decision {
     /// order.
     fn all(i: &Instance) -> Vec<Self> {
         let name = |slot: usize| {
-            let v = i.episode.comm[slot];
-            let group = &i.episode.gt.agents[v].group;
+            let v = i.episode.comm()[slot];
+            let group = &i.episode.gt().agents[v].group;
             if slot == i.slot {
                 format!("own map, {group} (vehicle {v})")
             } else {

@@ -5,10 +5,13 @@
 //! reads one instance's decisions off the same engine.
 
 pub mod cache;
+pub mod closed_loop;
+pub mod drive;
 pub mod encodings;
 pub mod engine;
 pub mod explain;
 pub mod liars;
+pub mod paths;
 pub mod picture;
 pub mod planner;
 pub mod plot;
@@ -74,63 +77,45 @@ pub fn run_suite(
     }
     let started = Instant::now();
     let mut seconds = report::SuiteSeconds::default();
-    let next = AtomicUsize::new(0);
     let mut shown = None;
-    let (tx, rx) = mpsc::channel();
-    std::thread::scope(|scope| -> Result<()> {
-        for _ in 0..threads.max(1).min(todo.len().max(1)) {
-            let tx = tx.clone();
-            let (next, todo) = (&next, &todo);
-            scope.spawn(move || {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&seed) = todo.get(i) else { break };
-                    let result = if Some(seed) == first {
-                        picture::episode_with_picture(engine, seed, stop)
-                            .map(|(r, p)| (r, p, false))
-                            .map_err(anyhow::Error::from)
-                    } else {
-                        cached_episode(engine, seed, cache, stop).map(|(r, c)| (r, None, c))
-                    };
-                    // An episode cut short by a stop is not a record.
-                    if stop() {
-                        break;
-                    }
-                    let failed = result.is_err();
-                    if tx.send((seed, result)).is_err() || failed {
-                        break;
-                    }
-                }
-            });
+    let mut done = 0;
+    let work = |seed: u64| -> Result<_> {
+        if Some(seed) == first {
+            let (r, p) = picture::episode_with_picture(engine, seed, stop)?;
+            Ok((r, p, false))
+        } else {
+            cached_episode(engine, seed, cache, stop).map(|(r, c)| (r, None, c))
         }
-        drop(tx);
-        let mut done = 0;
-        for (seed, result) in rx {
-            let (record, pic, replayed) =
-                result.with_context(|| format!("{name}: episode seed {seed}"))?;
-            if pic.is_some() {
-                shown = pic;
-            }
-            let t = Instant::now();
-            store.append(&record)?;
-            seconds.store += t.elapsed().as_secs_f64();
-            if replayed {
-                seconds.replayed += 1;
-            } else {
-                seconds.computed += 1;
-            }
-            done += 1;
-            let elapsed = started.elapsed().as_secs_f64();
-            let eta = elapsed / done as f64 * (todo.len() - done) as f64;
-            progress(&format!(
-                "{name}: episode {done}/{} (seed {seed}, {} instances{}) {elapsed:.0} s, ~{eta:.0} s left",
-                todo.len(),
-                record.instances.len(),
-                if replayed { ", from the cache" } else { "" }
-            ));
+    };
+    in_parallel(&todo, threads, stop, &work, &mut |(
+        record,
+        pic,
+        replayed,
+    )| {
+        if pic.is_some() {
+            shown = pic;
         }
+        let t = Instant::now();
+        store.append(&record)?;
+        seconds.store += t.elapsed().as_secs_f64();
+        if replayed {
+            seconds.replayed += 1;
+        } else {
+            seconds.computed += 1;
+        }
+        done += 1;
+        let elapsed = started.elapsed().as_secs_f64();
+        let eta = elapsed / done as f64 * (todo.len() - done) as f64;
+        progress(&format!(
+            "{name}: episode {done}/{} (seed {}, {} instances{}) {elapsed:.0} s, ~{eta:.0} s left",
+            todo.len(),
+            record.seed,
+            record.instances.len(),
+            if replayed { ", from the cache" } else { "" }
+        ));
         Ok(())
-    })?;
+    })
+    .with_context(|| format!("{name}: episode"))?;
     seconds.wall = started.elapsed().as_secs_f64();
     if stop() {
         return Err(Interrupted {
@@ -149,6 +134,44 @@ pub fn run_suite(
         records: store.records(seeds)?,
         picture: shown,
         seconds,
+    })
+}
+
+/// Runs `work` on every seed of `todo` on `threads` threads and hands each result to `done`
+/// on this thread as it arrives. A seed whose work fails or is cut short by `stop` ends the
+/// run: no later seed starts, and the error (naming the seed) is returned.
+fn in_parallel<T: Send>(
+    todo: &[u64],
+    threads: usize,
+    stop: &Stop,
+    work: &(dyn Fn(u64) -> Result<T> + Sync),
+    done: &mut dyn FnMut(T) -> Result<()>,
+) -> Result<()> {
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel();
+    std::thread::scope(|scope| -> Result<()> {
+        for _ in 0..threads.max(1).min(todo.len().max(1)) {
+            let tx = tx.clone();
+            let next = &next;
+            scope.spawn(move || {
+                while let Some(&seed) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let result = work(seed);
+                    // Work cut short by a stop is not a result.
+                    if stop() {
+                        break;
+                    }
+                    let failed = result.is_err();
+                    if tx.send((seed, result)).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for (seed, result) in rx {
+            done(result.with_context(|| format!("seed {seed}"))?)?;
+        }
+        Ok(())
     })
 }
 
@@ -250,22 +273,7 @@ pub fn evaluate(
     for path in &opts.scenarios {
         let (sc, seeds, engine) = family_engine(opts, path)?;
         let dir = opts.out.join(&sc.name);
-        let header = store::Header {
-            format: store::FORMAT,
-            family: sc.name.clone(),
-            scenario_hash: store::hash_file(path)?,
-            sets: opts.sets.iter().map(ToString::to_string).collect(),
-            model_hash: model_hash.clone(),
-            sweep: engine.sweep.clone(),
-            planners: engine.planners().to_vec(),
-            rule: engine.config().planner.rule,
-            tolerance: engine.config().planner.tolerance,
-            cost: engine.config().planner.cost,
-            exclusion: engine.config().planner.exclusion,
-            oracle_cost: engine.oracle_cost(),
-            pose_uncertainty: engine.config().planner.pose_uncertainty,
-            reply_encoding: engine.config().planner.reply_encoding,
-        };
+        let header = store_header(opts, path, &engine, &model_hash)?;
         let opened = Instant::now();
         let mut store = store::Store::open(&dir.join("episodes.jsonl"), &header)?;
         let opened = opened.elapsed().as_secs_f64();
@@ -296,6 +304,34 @@ pub fn evaluate(
         results.push(result);
     }
     Ok(results)
+}
+
+/// What the episodes of the family of `path` are computed with (the store refuses others).
+fn store_header(
+    opts: &EvalOptions,
+    path: &std::path::Path,
+    engine: &Engine,
+    model_hash: &str,
+) -> Result<store::Header> {
+    let planner = &engine.config().planner;
+    Ok(store::Header {
+        format: store::FORMAT,
+        family: engine.scenario.name.clone(),
+        scenario_hash: store::hash_file(path)?,
+        sets: opts.sets.iter().map(ToString::to_string).collect(),
+        model_hash: model_hash.to_string(),
+        sweep: engine.sweep.clone(),
+        planners: engine.planners().to_vec(),
+        rule: planner.rule,
+        tolerance: planner.tolerance,
+        cost: planner.cost,
+        exclusion: planner.exclusion,
+        oracle_cost: engine.oracle_cost(),
+        pose_uncertainty: planner.pose_uncertainty,
+        reply_encoding: planner.reply_encoding,
+        closed_loop: None,
+        drivers: Vec::new(),
+    })
 }
 
 /// The family of scenario file `path` as `opts` evaluates it: the scenario, its seeds and

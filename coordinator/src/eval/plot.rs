@@ -20,10 +20,10 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-const FONT: &str = "sans-serif";
+pub(super) const FONT: &str = "sans-serif";
 
 /// Registers the embedded font with plotters (once per process).
-fn fonts() -> Result<()> {
+pub(super) fn fonts() -> Result<()> {
     static DONE: OnceLock<bool> = OnceLock::new();
     let ok = *DONE.get_or_init(|| register_font(FONT, FontStyle::Normal, DEJAVU_SANS).is_ok());
     if ok {
@@ -33,7 +33,7 @@ fn fonts() -> Result<()> {
     }
 }
 
-fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
+pub(super) fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
     move |e| anyhow!("drawing {}: {e:?}", path.display())
 }
 
@@ -55,11 +55,11 @@ fn seeds_label(r: &FamilyResult) -> String {
 }
 
 /// One line of a plot: its legend, colour, whether dashed (the references), and points.
-struct Series {
-    name: String,
-    color: RGBColor,
-    dashed: bool,
-    points: Vec<(f64, f64)>,
+pub(super) struct Series {
+    pub name: String,
+    pub color: RGBColor,
+    pub dashed: bool,
+    pub points: Vec<(f64, f64)>,
 }
 
 /// Top-1 collision rate (%) of the planners shown, then of the references, over `rows`, each
@@ -111,7 +111,7 @@ pub fn collision_vs_ncom(r: &FamilyResult, path: &Path) -> Result<()> {
             seeds_label(r)
         ),
         x_desc: "n_com (communicating vehicles)".into(),
-        x_label: &|x| format!("{x:.0}"),
+        x_label: &n_com_label,
         x_labels: None,
         min_pad: 0.5,
     };
@@ -149,24 +149,34 @@ pub fn collision_vs_condition(
     chart.draw(&rows, path)
 }
 
-/// A chart of [`collision_series`] against some x.
-struct CollisionChart<'a> {
-    caption: String,
-    x_desc: String,
-    x_label: &'a dyn Fn(&f64) -> String,
+/// A chart of [`collision_series`] (or any series of rates in %) against some x.
+pub(super) struct CollisionChart<'a> {
+    pub caption: String,
+    pub x_desc: String,
+    pub x_label: &'a dyn Fn(&f64) -> String,
     /// How many x labels; None: one per whole unit of the range (n_com), 2 to 20.
-    x_labels: Option<usize>,
+    pub x_labels: Option<usize>,
     /// The least margin left and right of the points, in x units.
-    min_pad: f64,
+    pub min_pad: f64,
+}
+
+/// The n_com axis of [`CollisionChart`].
+pub(super) fn n_com_label(x: &f64) -> String {
+    format!("{x:.0}")
 }
 
 impl CollisionChart<'_> {
     fn draw(&self, rows: &[(f64, &Row)], path: &Path) -> Result<()> {
+        self.draw_series(&collision_series(rows), "top-1 collision rate (%)", path)
+    }
+
+    /// `series` (values in %) against x, the y axis described by `y_desc`.
+    pub(super) fn draw_series(&self, series: &[Series], y_desc: &str, path: &Path) -> Result<()> {
         fonts()?;
         let e = err(path);
-        let series = collision_series(rows);
-        let x_min = rows.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
-        let x_max = rows.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
+        let xs = || series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+        let x_min = xs().fold(f64::INFINITY, f64::min);
+        let x_max = xs().fold(f64::NEG_INFINITY, f64::max);
         let (x_min, x_max) = if x_min.is_finite() {
             (x_min, x_max)
         } else {
@@ -192,7 +202,7 @@ impl CollisionChart<'_> {
         chart
             .configure_mesh()
             .x_desc(self.x_desc.as_str())
-            .y_desc("top-1 collision rate (%)")
+            .y_desc(y_desc)
             .label_style((FONT, 16))
             .axis_desc_style((FONT, 18))
             .x_labels(
@@ -209,7 +219,7 @@ impl CollisionChart<'_> {
             color,
             dashed,
             points,
-        } in &series
+        } in series
         {
             let style = ShapeStyle::from(color).stroke_width(if *dashed { 2 } else { 3 });
             if *dashed {

@@ -1,5 +1,6 @@
 //! `DIR/<family>/episodes.jsonl`: a header line naming what the episodes were computed with,
-//! then one [`EpisodeRecord`] per line, appended and flushed as each episode finishes. A run
+//! then one [`EpisodeRecord`] per line (a closed-loop evaluation's store holds
+//! `super::closed_loop::DriveEpisode`s the same way), appended and flushed as each episode finishes. A run
 //! that dies loses at most the episodes in flight; a restart reads what is there (dropping a
 //! torn last line) and runs only the rest. A header that does not match the current model,
 //! scenario file, sweep or planner settings, or a line layout of another build ([`FORMAT`]), is
@@ -51,6 +52,22 @@ pub struct Header {
     /// from before the flag, which are f32, still match.
     #[serde(default = "f32_replies", skip_serializing_if = "is_f32")]
     pub reply_encoding: mate_planner::ReplyEncoding,
+    /// A closed-loop evaluation's: how the others behaved, and the planners that drove.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop: Option<mate_sim::drive::Others>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub drivers: Vec<super::drive::Driver>,
+}
+
+/// A line of a store: one episode's record, known by its seed.
+pub trait Record: Serialize + serde::de::DeserializeOwned + Clone {
+    fn seed(&self) -> u64;
+}
+
+impl Record for EpisodeRecord {
+    fn seed(&self) -> u64 {
+        self.seed
+    }
 }
 
 fn f32_replies() -> mate_planner::ReplyEncoding {
@@ -69,10 +86,10 @@ fn yes() -> bool {
     true
 }
 
-pub struct Store {
+pub struct Store<R = EpisodeRecord> {
     path: PathBuf,
     file: File,
-    records: BTreeMap<u64, EpisodeRecord>,
+    records: BTreeMap<u64, R>,
 }
 
 pub fn hash_file(path: &Path) -> Result<String> {
@@ -83,7 +100,7 @@ pub fn hash_file(path: &Path) -> Result<String> {
     ))
 }
 
-impl Store {
+impl<R: Record> Store<R> {
     /// Opens (or creates) `path` for `header`.
     pub fn open(path: &Path, header: &Header) -> Result<Self> {
         if let Some(dir) = path.parent() {
@@ -125,10 +142,10 @@ impl Store {
                     }
                 } else {
                     // A line cut short by a crash ends the usable part of the file.
-                    let Ok(rec) = serde_json::from_slice::<EpisodeRecord>(&line) else {
+                    let Ok(rec) = serde_json::from_slice::<R>(&line) else {
                         break;
                     };
-                    records.insert(rec.seed, rec);
+                    records.insert(rec.seed(), rec);
                 }
                 keep_bytes += line.len() as u64 + 1;
             }
@@ -161,19 +178,19 @@ impl Store {
         self.records.contains_key(&seed)
     }
 
-    pub fn append(&mut self, rec: &EpisodeRecord) -> Result<()> {
+    pub fn append(&mut self, rec: &R) -> Result<()> {
         let mut line = serde_json::to_vec(rec)?;
         line.push(b'\n');
         self.file
             .write_all(&line)
             .and_then(|_| self.file.sync_data())
             .with_context(|| format!("appending to {}", self.path.display()))?;
-        self.records.insert(rec.seed, rec.clone());
+        self.records.insert(rec.seed(), rec.clone());
         Ok(())
     }
 
     /// The records of `seeds`, in that order; every one must be present.
-    pub fn records(&self, seeds: &[u64]) -> Result<Vec<EpisodeRecord>> {
+    pub fn records(&self, seeds: &[u64]) -> Result<Vec<R>> {
         seeds
             .iter()
             .map(|s| {
@@ -219,6 +236,8 @@ mod tests {
             oracle_cost: Default::default(),
             pose_uncertainty: true,
             reply_encoding: Default::default(),
+            closed_loop: None,
+            drivers: Vec::new(),
         }
     }
 
@@ -243,11 +262,13 @@ mod tests {
             assert_eq!(s.records(&[5, 3]).unwrap()[0].seed, 5);
             assert!(s.records(&[6]).is_err());
         }
-        let s = Store::open(&path, &header(vec![1, 5])).unwrap();
+        let s: Store = Store::open(&path, &header(vec![1, 5])).unwrap();
         assert!(s.has(5), "the torn line was cut before appending");
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(text.lines().count(), 4);
-        let err = Store::open(&path, &header(vec![1, 10])).err().unwrap();
+        let err = Store::<EpisodeRecord>::open(&path, &header(vec![1, 10]))
+            .err()
+            .unwrap();
         assert!(
             format!("{err:#}").contains("another configuration"),
             "{err:#}"
@@ -262,7 +283,9 @@ mod tests {
             .remove("footprint_offset")
             .unwrap();
         std::fs::write(&path, format!("{older}\n{rest}")).unwrap();
-        let err = Store::open(&path, &header(vec![1, 5])).err().unwrap();
+        let err = Store::<EpisodeRecord>::open(&path, &header(vec![1, 5]))
+            .err()
+            .unwrap();
         assert!(
             format!("{err:#}").contains("another configuration"),
             "{err:#}"
@@ -275,7 +298,9 @@ mod tests {
             .remove("format")
             .unwrap();
         std::fs::write(&path, format!("{first_layout}\n{rest}")).unwrap();
-        let err = Store::open(&path, &header(vec![1, 5])).err().unwrap();
+        let err = Store::<EpisodeRecord>::open(&path, &header(vec![1, 5]))
+            .err()
+            .unwrap();
         assert!(format!("{err:#}").contains("layout of format 1"), "{err:#}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

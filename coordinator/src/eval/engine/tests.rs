@@ -409,3 +409,35 @@ fn an_explained_instance_shows_the_decisions_the_episode_scored() {
     };
     assert!(explain::decisions(&engine, seed, none).unwrap().is_empty());
 }
+
+#[test]
+fn driving_mate_here_drives_the_reference_run_and_every_planner_drives() {
+    use crate::eval::drive::Driver;
+    use mate_sim::drive::Others;
+    let (sc, engine) = four_cars(vec![1, 3]);
+    let seed = 7;
+    for others in Others::ALL {
+        let run = crate::reference::Run {
+            scenario: &sc,
+            episodes: 1,
+            seed,
+            n_com: 3,
+            closed_loop: Some(others),
+        };
+        let reference =
+            crate::reference::run_until(&run, &engine.vehicle_cfg, model(), &|| false, &mut |_| {})
+                .unwrap();
+        let ours = engine.drive(seed, 3, Driver::Mate, others).unwrap();
+        assert_eq!(reference.drives.len(), 1);
+        assert_eq!(ours.outcomes, reference.drives[0].outcomes, "{others}");
+        assert_eq!(ours.outcomes.len(), 3, "three mobile drivers");
+        for driver in Driver::ALL {
+            let run = engine.drive(seed, 3, driver, others).unwrap();
+            assert_eq!(run.outcomes.len(), 3, "{driver}");
+            for o in &run.outcomes {
+                assert!((0.0..=1.0).contains(&o.route_completion), "{driver}: {o:?}");
+                assert!(o.route_completion > 0.0, "{driver} drove: {o:?}");
+            }
+        }
+    }
+}

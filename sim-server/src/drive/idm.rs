@@ -1,0 +1,225 @@
+//! The reactive others' speed law: the intelligent-driver model (Treiber et al.) along the
+//! straight route of their ground truth.
+//!
+//! State: arc length s along the route and speed v. Desired speed v0(s) is the ground truth's
+//! speed when it passed s (at least 0.5 m/s, so nobody deadlocks on a profile knot);
+//! a = a_max · [1 − (v/v0)⁴ − (s*/gap)²] against the nearest leader, with
+//! s* = s0 + max(0, v·T + v·Δv / (2·√(a_max·b))), deceleration at most 8 m/s², v ≥ 0, and s
+//! clamped to the route's length (then the vehicle parks). Semi-implicit Euler per sim step.
+//! It waits at its start until its ground truth departs and leaves at the ground truth's speed,
+//! capped at the speed from which it could still stop comfortably s0 behind its leader (the
+//! ground truth jumps to speed at departure; starting from rest would put a reactive agent
+//! seconds behind its own ground truth); one that enters the episode driving starts at the
+//! ground truth's speed.
+//!
+//! The leader is the nearest other agent whose footprint, inflated by 0.3 m more than half
+//! this vehicle's width, meets the route ahead of the front bumper within max(30 m, 4 s · v);
+//! the gap is the route distance to it (exact: the box's entry along the route's centre line),
+//! its speed its velocity projected on the route, clamped at ≥ 0 (a vehicle across the path
+//! counts as stopped).
+
+use super::Route;
+use crate::footprint::Obb;
+use mate_wire::Pose2;
+
+/// Largest acceleration, m/s².
+const A_MAX: f64 = 1.5;
+/// Comfortable deceleration, m/s².
+const B_COMFORT: f64 = 2.0;
+/// Standstill gap, metres.
+const S0: f64 = 2.0;
+/// Time headway, seconds.
+const HEADWAY_S: f64 = 1.2;
+/// Hardest braking, m/s².
+const MAX_DECEL: f64 = 8.0;
+/// Desired speed once departed, at least, m/s.
+const MIN_DESIRED: f64 = 0.5;
+/// Lookahead: max(LOOKAHEAD_M, LOOKAHEAD_S · v).
+const LOOKAHEAD_M: f64 = 30.0;
+const LOOKAHEAD_S: f64 = 4.0;
+/// Lateral clearance added to half the vehicle's width when looking for a leader, metres.
+const LATERAL_MARGIN: f64 = 0.3;
+
+/// The nearest agent on the route ahead.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Leader {
+    /// Route distance from the front bumper, metres.
+    pub gap: f64,
+    /// Speed along the route, m/s, ≥ 0.
+    pub speed: f64,
+}
+
+/// What the IDM needs from one reactive agent's ground truth.
+#[derive(Clone, Debug)]
+pub(super) struct Profile {
+    /// Last step at which it waits at its start (it moves from this step to the next).
+    pub depart_step: usize,
+    /// Whether it is already moving at step 0 (entered the episode driving).
+    pub moving_at_start: bool,
+    /// Arc length along the route at every step, non-decreasing.
+    arc: Vec<f64>,
+    dt: f64,
+}
+
+impl Profile {
+    pub fn new(poses: &[Pose2], route: &Route, dt: f64) -> Self {
+        let mut arc = Vec::with_capacity(poses.len());
+        let mut top = 0.0f64;
+        for p in poses {
+            top = top.max(route.progress(p).clamp(0.0, route.length()));
+            arc.push(top);
+        }
+        let first_move = arc.windows(2).position(|w| w[1] > w[0] + 1e-9);
+        Self {
+            depart_step: first_move.unwrap_or(usize::MAX),
+            moving_at_start: first_move == Some(0),
+            arc,
+            dt,
+        }
+    }
+
+    /// v0(s): the ground truth's speed over the step in which it passed arc length `s`.
+    pub fn desired_speed(&self, s: f64) -> f64 {
+        let k = self.arc.partition_point(|&a| a <= s);
+        let speed = |k: usize| (self.arc[k] - self.arc[k - 1]) / self.dt;
+        let v = if k < self.arc.len() {
+            speed(k.max(1))
+        } else {
+            // Past the last sample: the last moving step's speed.
+            (1..self.arc.len())
+                .rev()
+                .map(speed)
+                .find(|&v| v > 0.0)
+                .unwrap_or(0.0)
+        };
+        v.max(MIN_DESIRED)
+    }
+}
+
+/// a(v, v0, leader), m/s², braking clamped at [`MAX_DECEL`].
+pub(super) fn acceleration(v: f64, v0: f64, leader: Option<Leader>) -> f64 {
+    let free = 1.0 - (v / v0).powi(4);
+    let interaction = leader.map_or(0.0, |l| {
+        let dynamic = v * HEADWAY_S + v * (v - l.speed) / (2.0 * (A_MAX * B_COMFORT).sqrt());
+        let s_star = S0 + dynamic.max(0.0);
+        (s_star / l.gap.max(1e-3)).powi(2)
+    });
+    (A_MAX * (free - interaction)).max(-MAX_DECEL)
+}
+
+/// The speed a vehicle leaves its start at: the ground truth's (`cruise`), but no faster than
+/// it could still stop from at the comfortable deceleration s0 behind the leader (or follow
+/// it, if the leader is moving): √(v_l² + 2·b·(gap − s0)).
+pub(super) fn departure_speed(cruise: f64, leader: Option<Leader>) -> f64 {
+    leader.map_or(cruise, |l| {
+        let room = (l.gap - S0).max(0.0);
+        cruise.min((l.speed * l.speed + 2.0 * B_COMFORT * room).sqrt())
+    })
+}
+
+/// The everyone-else view a leader search reads: each agent's footprint and velocity (world
+/// m/s) at the current step.
+pub(super) struct Traffic<'a> {
+    pub boxes: &'a [Obb],
+    pub velocities: &'a [(f64, f64)],
+}
+
+/// The nearest leader of agent `me`, a `length` × `width` vehicle at arc length `s` of `route`
+/// driving at `v`.
+pub(super) fn leader(
+    me: usize,
+    route: &Route,
+    s: f64,
+    v: f64,
+    (length, width): (f64, f64),
+    traffic: &Traffic,
+) -> Option<Leader> {
+    // The front bumper travels at most to the goal's front bumper: the route length minus s.
+    let reach = LOOKAHEAD_M.max(LOOKAHEAD_S * v).min(route.length() - s);
+    if reach < 0.0 {
+        return None;
+    }
+    let (dx, dy) = route.direction();
+    let bumper = route.point(s + length / 2.0);
+    let inflate = width / 2.0 + LATERAL_MARGIN;
+    let mut best: Option<Leader> = None;
+    for (j, b) in traffic.boxes.iter().enumerate() {
+        if j == me {
+            continue;
+        }
+        let grown = b.inflated(inflate);
+        // Centre-distance pre-filter: farther than the reach plus the box's radius, no contact.
+        if (b.cx - bumper.0).hypot(b.cy - bumper.1) > reach + grown.radius {
+            continue;
+        }
+        let Some(gap) = grown.ray_entry(bumper.0, bumper.1, dx, dy) else {
+            continue;
+        };
+        if gap > reach || best.is_some_and(|l| l.gap <= gap) {
+            continue;
+        }
+        let (vx, vy) = traffic.velocities[j];
+        best = Some(Leader {
+            gap,
+            speed: (vx * dx + vy * dy).max(0.0),
+        });
+    }
+    best
+}
+
+/// One semi-implicit Euler step of agent `me` (a `length` × `width` vehicle) taken from step
+/// `from`: its new (arc length, speed, departed). It waits at its start until its ground truth
+/// departs, then leaves at [`departure_speed`].
+#[allow(clippy::too_many_arguments)]
+pub(super) fn advance(
+    p: &Profile,
+    route: &Route,
+    me: usize,
+    dims: (f64, f64),
+    (s, v, departed): (f64, f64, bool),
+    from: usize,
+    traffic: &Traffic,
+    dt: f64,
+) -> (f64, f64, bool) {
+    let v = if departed {
+        v
+    } else if from < p.depart_step {
+        return (s, 0.0, false);
+    } else {
+        let cruise = p.desired_speed(s);
+        departure_speed(cruise, leader(me, route, s, cruise, dims, traffic))
+    };
+    let a = acceleration(
+        v,
+        p.desired_speed(s),
+        leader(me, route, s, v, dims, traffic),
+    );
+    let v1 = (v + a * dt).max(0.0);
+    ((s + v1 * dt).min(route.length()), v1, true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn free_road_tracks_the_desired_speed_and_a_close_stopped_leader_brakes_hard() {
+        assert!((acceleration(0.0, 10.0, None) - A_MAX).abs() < 1e-12);
+        assert!(acceleration(10.0, 10.0, None).abs() < 1e-12);
+        assert!(acceleration(12.0, 10.0, None) < 0.0);
+        let stopped = |gap| Some(Leader { gap, speed: 0.0 });
+        assert_eq!(acceleration(12.0, 12.0, stopped(5.0)), -MAX_DECEL);
+        // At standstill the leader at s0 balances the free-road term.
+        assert!(acceleration(0.0, 10.0, stopped(S0)).abs() < 1e-12);
+        // A faster leader never makes s* smaller than s0.
+        let fast = Some(Leader {
+            gap: 50.0,
+            speed: 30.0,
+        });
+        assert!(acceleration(10.0, 12.0, fast) > 0.0);
+        assert_eq!(departure_speed(10.0, None), 10.0);
+        assert_eq!(departure_speed(10.0, stopped(S0 + 4.0)), 4.0);
+        assert_eq!(departure_speed(10.0, stopped(1.0)), 0.0);
+        assert_eq!(departure_speed(10.0, fast), 10.0);
+    }
+}
