@@ -187,7 +187,8 @@ struct EvalArgs {
     /// each communicating mobile vehicle executing the first frame of its top-1 plan; the
     /// others `non-reactive`ly replay their ground truth or keep their routes `reactive`ly.
     /// Resumable; writes OUT/closed-loop-<OTHERS>/<family>/ (drive.md|csv, paired.md|csv,
-    /// success_vs_ncom.png, at_fault_vs_ncom.png).
+    /// success_vs_ncom.png, at_fault_vs_ncom.png, and paths.png: the first seed driven by mate
+    /// at the largest n_com).
     #[arg(
         long,
         value_name = "OTHERS",
