@@ -105,6 +105,15 @@ impl Episode {
         }
     }
 
+    /// Others that collided with one another ([`ClosedLoop::background_collisions`]); 0
+    /// open-loop.
+    pub fn background_collisions(&self) -> usize {
+        match &self.world {
+            World::Open(_) => 0,
+            World::Closed(c) => c.background_collisions(),
+        }
+    }
+
     /// Every driver's outcome, in driver order; None open-loop.
     pub fn outcome(&self) -> Option<Vec<Outcome>> {
         match &self.world {

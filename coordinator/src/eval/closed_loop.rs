@@ -55,6 +55,8 @@ pub struct DriveRow {
     pub n_com: usize,
     pub driver: Driver,
     pub summary: Summary,
+    /// Others that collided with one another, over all episodes.
+    pub background_collisions: usize,
 }
 
 /// `mate` and `other` on the same drivers (seed, vehicle): in how many only one of them
@@ -199,6 +201,12 @@ impl FamilyDrive {
                     n_com,
                     driver,
                     summary: summary(&list),
+                    background_collisions: records
+                        .iter()
+                        .flat_map(|r| &r.runs)
+                        .filter(|run| run.n_com == n_com && run.driver == driver)
+                        .map(|run| run.background_collisions)
+                        .sum(),
                 }
             })
             .collect();
@@ -274,6 +282,7 @@ impl FamilyDrive {
             "TTC ≤ 1 s %",
             "hard brakes / driver",
             "mean max |jerk| m/s³",
+            "others collided / episode",
         ]);
         for r in &self.rows {
             let s = &r.summary;
@@ -293,6 +302,10 @@ impl FamilyDrive {
                     format!("{:.2}", s.hard_brakes as f64 / s.drivers as f64)
                 },
                 format!("{:.1}", s.mean_max_abs_jerk),
+                format!(
+                    "{:.2}",
+                    r.background_collisions as f64 / self.episodes.max(1) as f64
+                ),
             ]);
         }
         t
@@ -452,6 +465,7 @@ mod tests {
             n_com: 2,
             driver,
             outcomes,
+            background_collisions: 0,
         }
     }
 

@@ -89,6 +89,9 @@ pub struct DriveRun {
     pub driver: Driver,
     /// By driver, agent id ascending.
     pub outcomes: Vec<Outcome>,
+    /// Others that collided with one another (`ClosedLoop::background_collisions`).
+    #[serde(default)]
+    pub background_collisions: usize,
 }
 
 impl Engine {
@@ -145,6 +148,7 @@ impl Engine {
             n_com,
             driver,
             outcomes: episode.world.outcome().unwrap_or_default(),
+            background_collisions: episode.world.background_collisions(),
         };
         Ok((run, episode.gt().clone()))
     }

@@ -12,11 +12,22 @@
 //! seconds behind its own ground truth); one that enters the episode driving starts at the
 //! ground truth's speed.
 //!
-//! The leader is the nearest other agent whose footprint, inflated by 0.3 m more than half
-//! this vehicle's width, meets the route ahead of the front bumper within max(30 m, 4 s · v);
+//! The leader is the nearest other agent that does not cross the route (below) whose
+//! footprint, inflated by 0.3 m more than half this vehicle's width, meets the route ahead of
+//! the front bumper within max(30 m, 4 s · v);
 //! the gap is the route distance to it (exact: the box's entry along the route's centre line),
 //! its speed its velocity projected on the route, clamped at ≥ 0 (a vehicle across the path
 //! counts as stopped).
+//!
+//! A vehicle that will cross the route is a leader too, before it is on it: where the two
+//! corridors (footprint width plus 0.3 m on each side, straight ahead along the route and
+//! along the other's velocity) overlap is a conflict zone, and whoever reaches it first at its
+//! present speed goes first (ties to the smaller id). The other waits: a stopped leader at the
+//! zone's entry, until the one going first has left it, or unless this vehicle would only
+//! arrive 0.5 s after that. Crossings within 15° of parallel are left to the footprint rule, as
+//! are vehicles slower than 0.3 m/s. Without it a crosser that enters late cannot be avoided:
+//! with no driver at all, 15 % of CrissCross's reactive vehicles collided with one another on
+//! tuning seeds (`cargo test --release -p mate-sim --test reactive`).
 
 use super::Route;
 use crate::footprint::Obb;
@@ -117,6 +128,13 @@ pub(super) fn departure_speed(cruise: f64, leader: Option<Leader>) -> f64 {
     })
 }
 
+/// Crossing angles closer to parallel than this are not conflicts, radians (15°).
+const MIN_CROSSING_SIN: f64 = 0.258_819;
+/// A vehicle slower than this does not claim a conflict zone, m/s.
+const MIN_CROSSER_SPEED: f64 = 0.3;
+/// A vehicle arriving this long after the one going first has left the zone need not wait.
+const CLEAR_AFTER_S: f64 = 0.5;
+
 /// The everyone-else view a leader search reads: each agent's footprint and velocity (world
 /// m/s) at the current step.
 pub(super) struct Traffic<'a> {
@@ -144,7 +162,7 @@ pub(super) fn leader(
     let inflate = width / 2.0 + LATERAL_MARGIN;
     let mut best: Option<Leader> = None;
     for (j, b) in traffic.boxes.iter().enumerate() {
-        if j == me {
+        if j == me || crosses(traffic.velocities[j], (dx, dy)).is_some() {
             continue;
         }
         let grown = b.inflated(inflate);
@@ -162,6 +180,87 @@ pub(super) fn leader(
         best = Some(Leader {
             gap,
             speed: (vx * dx + vy * dy).max(0.0),
+        });
+    }
+    let ahead = Ahead {
+        me,
+        bumper,
+        direction: (dx, dy),
+        v,
+        half_width: width / 2.0,
+        length,
+        reach,
+    };
+    match (best, yield_point(&ahead, traffic)) {
+        (Some(l), Some(y)) if y.gap < l.gap => Some(y),
+        (None, y) => y,
+        (l, _) => l,
+    }
+}
+
+/// The searching vehicle, as the conflict rule sees it.
+struct Ahead {
+    me: usize,
+    /// Front bumper, world metres, and the route's unit direction.
+    bumper: (f64, f64),
+    direction: (f64, f64),
+    v: f64,
+    half_width: f64,
+    length: f64,
+    reach: f64,
+}
+
+/// A vehicle moving at `velocity` crosses a route along `direction` (module doc): its speed
+/// and unit direction if so.
+fn crosses((vx, vy): (f64, f64), (dx, dy): (f64, f64)) -> Option<(f64, (f64, f64))> {
+    let v = vx.hypot(vy);
+    if v < MIN_CROSSER_SPEED {
+        return None;
+    }
+    let u = (vx / v, vy / v);
+    ((dx * u.1 - dy * u.0).abs() >= MIN_CROSSING_SIN).then_some((v, u))
+}
+
+/// The nearest conflict zone ahead whose other vehicle goes first (module doc): a stopped
+/// leader at its entry.
+fn yield_point(me: &Ahead, traffic: &Traffic) -> Option<Leader> {
+    let (dx, dy) = me.direction;
+    let mut best: Option<Leader> = None;
+    for (j, b) in traffic.boxes.iter().enumerate() {
+        let Some((vj, (ux, uy))) = crosses(traffic.velocities[j], me.direction) else {
+            continue;
+        };
+        if j == me.me {
+            continue;
+        }
+        let cross = dx * uy - dy * ux;
+        // Where the centre lines meet: a metres along the route from the bumper, b along the
+        // other's velocity from its centre.
+        let (rx, ry) = (b.cx - me.bumper.0, b.cy - me.bumper.1);
+        let a = (rx * uy - ry * ux) / cross;
+        let bj = (rx * dy - ry * dx) / cross;
+        let (sin, tan) = (
+            cross.abs(),
+            cross.abs() / (dx * ux + dy * uy).abs().max(1e-9),
+        );
+        // The zone along each centre line: the other's corridor, widened by one's own corners.
+        let mine = (b.hw + LATERAL_MARGIN) / sin + me.half_width / tan;
+        let theirs = (me.half_width + LATERAL_MARGIN) / sin + b.hw / tan;
+        let (a_in, a_out) = (a - mine, a + mine + me.length);
+        let (b_in, b_out) = (bj - theirs - b.hl, bj + theirs + b.hl);
+        if b_out <= 0.0 || a_out <= 0.0 || a_in > me.reach || a_in <= 0.0 {
+            // It has passed, the zone is behind, too far, or this vehicle is in it already.
+            continue;
+        }
+        let t_me = a_in / me.v.max(1e-3);
+        let (t_in, t_out) = (b_in / vj, b_out / vj);
+        let first = t_in < t_me || (t_in == t_me && j < me.me);
+        if !first || t_me > t_out + CLEAR_AFTER_S || best.is_some_and(|l| l.gap <= a_in) {
+            continue;
+        }
+        best = Some(Leader {
+            gap: a_in,
+            speed: 0.0,
         });
     }
     best

@@ -1,8 +1,9 @@
 //! Closed-loop driving: the communicating mobile vehicles ("drivers") drive the plans they
 //! choose, and the world answers. Everyone else replays its ground truth
 //! ([`Others::NonReactive`]: blind, it may hit a driver) or keeps the straight route of its
-//! ground truth with an intelligent-driver-model speed law ([`Others::Reactive`], nuPlan's
-//! reactive agents, here pedestrians too; the law is in `drive/idm.rs`). Static agents never
+//! ground truth with an intelligent-driver-model speed law that also yields at crossings
+//! ([`Others::Reactive`], nuPlan's reactive agents, here pedestrians too; the law is in
+//! `drive/idm.rs`). Static agents never
 //! move. Deterministic.
 //!
 //! One frame k → k + 1 is `frame_steps` sim steps. A driver drives from the frame its ground
@@ -386,6 +387,21 @@ impl ClosedLoop {
                 }
             })
             .collect()
+    }
+
+    /// How many agents that are not drivers have collided with another such agent so far:
+    /// zero when they replay their collision-free ground truth; for reactive others, how
+    /// often the speed law fails without any driver to blame.
+    pub fn background_collisions(&self) -> usize {
+        let background = |i: usize| !matches!(self.scene.roles[i], Role::Driver);
+        (0..self.world.bodies.len())
+            .filter(|&i| {
+                background(i)
+                    && self.world.bodies[i]
+                        .collision
+                        .is_some_and(|c| background(c.other))
+            })
+            .count()
     }
 
     /// Time-to-collision at this frame boundary of every driver executing a plan.

@@ -354,6 +354,39 @@ fn the_reactive_follower_stops_behind_a_stopped_car() {
     }
 }
 
+#[test]
+fn reactive_crossers_take_turns_at_a_crossing() {
+    // Ground truths that meet at the origin at the same time, at right angles and at 60°.
+    let steps = 151;
+    for angle in [90f64.to_radians(), 60f64.to_radians()] {
+        for (speed_a, speed_b) in [(10.0, 10.0), (10.0, 8.0), (12.0, 6.0)] {
+            let meet = 4.0;
+            let from = |speed: f64, theta: f64| {
+                let d = speed * meet;
+                Pose2::new(-d * theta.cos(), -d * theta.sin(), theta)
+            };
+            let a = car(0, constant(from(speed_a, 0.0), speed_a, 0.0, 80.0, steps));
+            let b = car(1, constant(from(speed_b, angle), speed_b, 0.0, 80.0, steps));
+            let gt = world(vec![a, b]);
+            let case = format!("{:.0}°, {speed_a} and {speed_b} m/s", angle.to_degrees());
+            // Blind, they collide.
+            let mut blind = ClosedLoop::new(&gt, &[0, 1], Others::NonReactive, 0.0);
+            run_to_end(&mut blind);
+            assert!(blind.outcome()[0].collision.is_some(), "{case}");
+            let mut cl = ClosedLoop::new(&gt, &[], Others::Reactive, 5.0);
+            run_to_end(&mut cl);
+            assert_eq!(cl.background_collisions(), 0, "{case}");
+            for agent in &cl.truth().agents {
+                assert!(
+                    agent.arrival.is_some(),
+                    "{case}: agent {} arrives",
+                    agent.id
+                );
+            }
+        }
+    }
+}
+
 /// Two drivers that never plan, replaying ground truths that collide.
 fn collide(a: Vec<Pose2>, b: Vec<Pose2>) -> [Outcome; 2] {
     let gt = world(vec![car(0, a), car(1, b)]);
