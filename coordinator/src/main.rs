@@ -83,6 +83,13 @@ enum Command {
     /// `coordinator router --secure DIR`, and one `user:password` file per process,
     /// DIR/sim-server.cred and DIR/agent-K.cred for K in 0..AGENTS, for their `--credentials`
     /// (directory mode 0700, files 0600; copy each file only to the host of its process).
+    /// What a recording of `--record` holds: every entity path with its rows, the frames on
+    /// its `sim_time` timeline and its size, read back with Rerun's decoder. Needs a
+    /// coordinator built with `--features record`.
+    Recording {
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+    },
     Credentials {
         /// Directory to write (created; existing credentials are replaced).
         #[arg(value_name = "DIR")]
@@ -195,6 +202,18 @@ struct EvalArgs {
         conflicts_with_all = ["sweep", "compare_encodings", "compare_liars"]
     )]
     closed_loop: Option<mate_sim::drive::Others>,
+    /// Instead of evaluating, record these seeds of every family for the Rerun viewer, e.g.
+    /// `0,7`: one OUT/<family>/recordings/<family>-seed-<S>.rrd each, the episode open-loop
+    /// with the world, each ego's lidar, forecast, cost and entropy maps, the exchange with
+    /// its bytes, the candidates by fused cost and the collisions (docs/record.md). Needs a
+    /// coordinator built with `--features record`.
+    #[arg(
+        long,
+        value_name = "SEEDS",
+        value_delimiter = ',',
+        conflicts_with_all = ["sweep", "compare_encodings", "compare_liars", "closed_loop"]
+    )]
+    record: Vec<u64>,
     /// With --compare-liars: the lie modes, e.g. `free,inverted` (default: all four).
     #[arg(
         long = "lie",
@@ -321,6 +340,13 @@ struct RunArgs {
     /// What the liars send: free | random | inverted | replay.
     #[arg(long, requires = "liars")]
     lie: Option<mate_agent::lie::LieMode>,
+    /// After the run, record each of its episodes for the Rerun viewer to
+    /// DIR/<family>-seed-<S>.rrd: the in-process engine runs the episode again at the run's
+    /// n_com and logs the world, each ego's lidar, forecast, cost and entropy maps, the
+    /// exchange with its bytes, the candidates by fused cost and the collisions
+    /// (docs/record.md). Open loop only. Needs a coordinator built with `--features record`.
+    #[arg(long, value_name = "DIR", conflicts_with = "closed_loop")]
+    record: Option<PathBuf>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -371,6 +397,7 @@ async fn run(cli: Cli) -> Result<()> {
         Command::BenchExchange(a) => unless_interrupted(bench_cmd(a)).await,
         Command::BenchScale(a) => bench_scale_cmd(a).await,
         Command::BenchFlood(a) => bench_flood_cmd(a).await,
+        Command::Recording { file } => recording_cmd(&file),
         Command::Credentials { dir, agents } => {
             mate_net::secure::write_credentials(&dir, agents as u32)?;
             println!(
@@ -621,7 +648,17 @@ async fn bench_flood_cmd(a: BenchFloodArgs) -> Result<()> {
     Ok(())
 }
 
+/// Why `--record` and `recording` fail in a default build.
+#[cfg(not(feature = "record"))]
+const WITHOUT_RECORD: &str = "this coordinator was built without recordings: build it with \
+     `cargo build --release -p mate-coordinator --features record` (docs/record.md)";
+
 async fn run_cmd(a: RunArgs) -> Result<()> {
+    let record = a.record.clone();
+    #[cfg(not(feature = "record"))]
+    if record.is_some() {
+        bail!("--record: {WITHOUT_RECORD}");
+    }
     let opts = run_options(a)?;
     let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
     print!("{}", summary::table(&summary));
@@ -634,7 +671,55 @@ async fn run_cmd(a: RunArgs) -> Result<()> {
         );
     }
     eprintln!("wrote {}", opts.out.join("summary.json").display());
+    if let Some(dir) = record
+        && !summary.interrupted
+    {
+        record_run(&opts, &dir)?;
+    }
     Ok(())
+}
+
+/// `run --record DIR`: the run's episodes again, in process, recorded.
+#[cfg(feature = "record")]
+fn record_run(opts: &RunOptions, dir: &Path) -> Result<()> {
+    // The recording shows the largest n_com only; fusing the others too would cost time.
+    let mut sc = opts.scenario.clone();
+    sc.communication.n_com = opts.sweep.iter().copied().max().into_iter().collect();
+    let engine = eval::scenario_engine(
+        &sc,
+        &opts.model,
+        opts.vehicle.planner,
+        mate_sim::scoring::ORACLE_COST,
+    )?;
+    let seeds: Vec<u64> = (opts.seed..opts.seed + opts.episodes as u64).collect();
+    eval::recording::record_seeds(&engine, &seeds, dir, &mut |l| eprintln!("{l}"))?;
+    Ok(())
+}
+
+#[cfg(not(feature = "record"))]
+fn record_run(_: &RunOptions, _: &Path) -> Result<()> {
+    bail!("--record: {WITHOUT_RECORD}")
+}
+
+#[cfg(feature = "record")]
+fn recording_cmd(file: &Path) -> Result<()> {
+    let c = eval::recording::read_recording(file)?;
+    println!(
+        "{}: {:.2} MB, {} frames on {}",
+        file.display(),
+        c.bytes as f64 / 1e6,
+        c.times,
+        eval::recording::TIMELINE
+    );
+    for (entity, rows) in &c.entities {
+        println!("{rows:>6}  {entity}");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "record"))]
+fn recording_cmd(_: &Path) -> Result<()> {
+    bail!("{WITHOUT_RECORD}")
 }
 
 /// `--oracle-safe-distance` and `--oracle-footprint-offset` over ORACLE_COST.
@@ -673,6 +758,15 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         sets: a.scenarios.sets.clone(),
     };
     let started = Instant::now();
+    if !a.record.is_empty() {
+        #[cfg(not(feature = "record"))]
+        bail!("--record: {WITHOUT_RECORD}");
+        #[cfg(feature = "record")]
+        {
+            eval::recording::record_families(&opts, &a.record, &mut |l| eprintln!("{l}"))?;
+            return Ok(());
+        }
+    }
     if let Some(others) = a.closed_loop {
         let families =
             eval::closed_loop::evaluate(&opts, others, &interrupt::requested, &mut |l| {

@@ -154,7 +154,7 @@ fn reply_msg(p: &PeerReplies, reply: &Reply, frame: usize) -> ReplyMsg {
 }
 
 /// The bytes `p`'s reply at `frame` takes on the wire, as the runtime encodes it.
-fn reply_wire_bytes(p: &PeerReplies, frame: usize, encoding: ReplyEncoding) -> u64 {
+pub(super) fn reply_wire_bytes(p: &PeerReplies, frame: usize, encoding: ReplyEncoding) -> u64 {
     encoding
         .encode(&reply_msg(p, &p.forecast.footprint, frame))
         .len() as u64

@@ -16,6 +16,8 @@ pub mod picture;
 pub mod planner;
 pub mod plot;
 pub mod record;
+#[cfg(feature = "record")]
+pub mod recording;
 pub mod report;
 pub mod store;
 pub mod sweep;
@@ -360,16 +362,25 @@ fn family_engine(
             mate_scenario::FIRST_TRAINING_SEED
         );
     }
-    let grid = sc.sensors.raster.grid();
+    let engine = scenario_engine(&sc, &opts.model, opts.planner, opts.oracle_cost)?;
+    Ok((sc, seeds, engine))
+}
+
+/// The engine of scenario `sc` over its own n_com sweep, with the forecaster at `model`.
+pub fn scenario_engine(
+    sc: &mate_scenario::Scenario,
+    model: &std::path::Path,
+    planner: mate_planner::PlannerConfig,
+    oracle_cost: mate_planner::CostParams,
+) -> Result<Engine> {
     let model = std::sync::Arc::new(mate_agent::Forecaster::load(
-        &opts.model,
-        grid,
+        model,
+        sc.sensors.raster.grid(),
         sc.timing.t_past,
         sc.timing.t_future,
     )?);
     let sweep = sc.communication.n_com.clone();
-    let engine = Engine::new(sc.clone(), sweep, model, opts.planner, opts.oracle_cost)?;
-    Ok((sc, seeds, engine))
+    Ok(Engine::new(sc.clone(), sweep, model, planner, oracle_cost)?)
 }
 
 /// [`family_engine`] with its exchange cache, for comparisons that replay it
