@@ -342,7 +342,7 @@ struct RunArgs {
     lie: Option<mate_agent::lie::LieMode>,
     /// After the run, record each of its episodes for the Rerun viewer to
     /// DIR/<family>-seed-<S>.rrd: the in-process engine runs the episode again at the run's
-    /// n_com and logs the world, each ego's lidar, forecast, cost and entropy maps, the
+    /// largest n_com and logs the world, each ego's lidar, forecast, cost and entropy maps, the
     /// exchange with its bytes, the candidates by fused cost and the collisions
     /// (docs/record.md). Open loop only. Needs a coordinator built with `--features record`.
     #[arg(long, value_name = "DIR", conflicts_with = "closed_loop")]
