@@ -10,7 +10,7 @@
 //! (`mate_planner::route`), and the world advances. The oracle plans on the closed loop's
 //! truth, which after the current frame is a prediction (`mate_sim::drive`'s module doc).
 
-use super::engine::{Engine, EngineError, Episode, SendBudget};
+use super::engine::{Engine, EngineError, Episode, SendBudget, Wanted};
 use super::planner::Planner;
 use super::record::ReplyTally;
 use mate_planner::distance::DistanceTransform;
@@ -128,7 +128,6 @@ impl Engine {
                 self.exchange_and_choose(
                     &mut episode,
                     k,
-                    n_com,
                     driver,
                     &mut responder,
                     &mut edt,
@@ -161,7 +160,6 @@ impl Engine {
         &self,
         episode: &mut Episode,
         k: usize,
-        n_com: usize,
         driver: Driver,
         responder: &mut Responder,
         edt: &mut DistanceTransform,
@@ -175,7 +173,10 @@ impl Engine {
         let Some(planner) = driver.planner() else {
             return Ok(Vec::new());
         };
-        self.build_perfect_maps(episode, k, edt)?;
+        let wanted = Wanted::For(planner);
+        if wanted.perfect() {
+            self.build_perfect_maps(episode, k, edt)?;
+        }
         let mut budget = SendBudget::new(k);
         let contributors = episode.contributors(k);
         let mut chosen = Vec::new();
@@ -186,14 +187,15 @@ impl Engine {
             let id = DictionaryId(query.dictionary);
             let dict = self.set.get(id)?;
             let pose = query.pose.pose();
-            let mut exchange = self.exchange(dict, slot, &pose, ego, &contributors, responder);
+            let mut exchange =
+                self.exchange(dict, slot, &pose, ego, &contributors, responder, wanted);
             self.apply_link(&mut exchange, episode.seed, &mut budget);
             let received = self.as_received(&exchange, k, tally)?;
-            let fused = self.fuse(&received, n_com, received.heard(episode.comm().len()))?;
+            let heard = received.heard(episode.comm().len());
             let (_, tolerance) = planner.fusion(&self.vehicle_cfg);
             let route = episode.world.route(slot);
-            let top = match &fused.plans[planner] {
-                Some(plan) => toward_route(plan.clone(), tolerance, dict, &pose, route),
+            let top = match self.fuse_one(&received, planner, heard)? {
+                Some(plan) => toward_route(plan, tolerance, dict, &pose, route),
                 // Keep speed fuses nothing: the dictionary's first candidate.
                 None => 0,
             };

@@ -20,7 +20,7 @@
 //! n_com; a test checks that this engine gives the same.
 
 use super::cache::{CachedInstance, EntryReader, Item};
-use super::planner::{PerExclusion, PerPlanner, Planner};
+use super::planner::{Exclusion, PerExclusion, PerPlanner, Planner};
 use super::record::{EpisodeRecord, InstanceRow, RankCurve, ReplyTally, StageSeconds};
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
@@ -90,10 +90,65 @@ struct PerfectMaps {
     own: Maps,
 }
 
-/// A vehicle with maps of the current frame: its forecast's and its perfect forecast's.
+/// A vehicle with maps of the current frame: its forecast's and, once
+/// [`Engine::build_perfect_maps`] has built them, its perfect forecast's.
 pub struct Contributor<'a> {
     pub maps: FrameState<'a>,
-    perfect: &'a PerfectMaps,
+    perfect: Option<&'a PerfectMaps>,
+}
+
+impl<'a> Contributor<'a> {
+    fn perfect(&self) -> &'a PerfectMaps {
+        self.perfect
+            .expect("the perfect maps are built before an exchange that wants them")
+    }
+}
+
+/// Which replies an exchange computes. The open-loop tables score every planner on one
+/// exchange; a closed-loop driver fuses one planner's replies, and computing the others costs
+/// it most of its time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Wanted {
+    All,
+    For(Planner),
+}
+
+impl Wanted {
+    fn wants(self, f: impl Fn(Planner) -> bool) -> bool {
+        match self {
+            Wanted::All => true,
+            Wanted::For(planner) => f(planner),
+        }
+    }
+
+    /// The perfect maps and the replies sampled from them.
+    pub(super) fn perfect(self) -> bool {
+        self.wants(|p| p == Planner::PerfectForecast)
+    }
+
+    /// The peers' replies. Their forecast replies with footprint self-exclusion are computed
+    /// whenever peers are: the link conditions charge their bytes, for every planner.
+    fn peers(self) -> bool {
+        self.wants(|p| !matches!(p, Planner::EgoOnly | Planner::KeepSpeed))
+    }
+
+    /// The ego's own forecast reply in self-exclusion `mode`.
+    fn own_forecast(self, mode: Exclusion) -> bool {
+        self.wants(|p| {
+            !matches!(p, Planner::PerfectForecast | Planner::KeepSpeed) && p.exclusion() == mode
+        })
+    }
+
+    /// The peers' forecast replies with self-exclusion off.
+    fn peers_without_exclusion(self) -> bool {
+        self.peers() && self.wants(|p| p.exclusion() == Exclusion::Off)
+    }
+}
+
+/// A reply an exchange did not compute ([`Wanted`]): no candidates, so a fusion that took it
+/// fails on its shape instead of ranking on it.
+fn not_computed() -> Reply {
+    Reply::new(0, 0)
 }
 
 /// Everything one ego's query gathers: its own map sampled, and the reply of every peer in
@@ -296,7 +351,8 @@ impl Episode {
             .zip(&self.perfect)
             .map(|(v, perfect)| {
                 let maps = v.maps_of_frame(at)?;
-                (perfect.at == Some(at)).then_some(Contributor { maps, perfect })
+                let perfect = (perfect.at == Some(at)).then_some(perfect);
+                Some(Contributor { maps, perfect })
             })
             .collect()
     }
@@ -401,6 +457,7 @@ impl Engine {
                     ego,
                     &contributors,
                     &mut responder,
+                    Wanted::All,
                 );
                 self.apply_link(&mut exchange, episode.seed, &mut budget);
                 let fused_from = self.as_received(&exchange, k, &mut record.replies)?;
@@ -520,7 +577,9 @@ impl Engine {
 
     /// Stage 3: the ego at `slot` (`own`, at world pose `ego` as its query says) samples its own
     /// maps, and every other contributor in radio range answers in both self-exclusion modes
-    /// and from its perfect maps.
+    /// and from its perfect maps: those of the replies that `wanted` says, the rest
+    /// [`not_computed`].
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn exchange(
         &self,
         dict: &Dictionary,
@@ -529,20 +588,31 @@ impl Engine {
         own: &Contributor,
         contributors: &[Option<Contributor>],
         responder: &mut Responder,
+        wanted: Wanted,
     ) -> Exchange {
         let cfg = &self.vehicle_cfg;
         let new_reply = || Reply::new(dict.candidates(), dict.waypoints_per_candidate());
-        let sampled = |maps: &Maps| {
+        let sampled = |wants: bool, maps: &Maps| {
+            if !wants {
+                return not_computed();
+            }
             let mut reply = new_reply();
             sample_reply(dict, ego, ego, maps, &mut reply);
             reply
         };
         let own_replies = PerExclusion {
-            footprint: sampled(own.maps.own),
-            off: sampled(own.maps.served),
+            footprint: sampled(wanted.own_forecast(Exclusion::Footprint), own.maps.own),
+            off: sampled(wanted.own_forecast(Exclusion::Off), own.maps.served),
         };
-        let own_perfect = sampled(&own.perfect.own);
-        let mut answer = |peer: &Pose2, maps: &Maps, exclusion: &SelfExclusion| {
+        let own_perfect = if wanted.perfect() {
+            sampled(true, &own.perfect().own)
+        } else {
+            not_computed()
+        };
+        let mut answer = |wants: bool, peer: &Pose2, maps: &Maps, exclusion: &SelfExclusion| {
+            if !wants {
+                return not_computed();
+            }
             let mut reply = new_reply();
             responder.reply(dict, ego, peer, maps, exclusion, &mut reply);
             reply
@@ -551,20 +621,26 @@ impl Engine {
         for (j, c) in contributors.iter().enumerate() {
             let Some(c) = c
                 .as_ref()
-                .filter(|c| j != slot && cfg.in_range(ego, &c.maps.pose))
+                .filter(|c| wanted.peers() && j != slot && cfg.in_range(ego, &c.maps.pose))
             else {
                 continue;
             };
             let peer = &c.maps.pose;
+            let off = wanted.peers_without_exclusion();
+            let perfect = if wanted.perfect() {
+                answer(true, peer, &c.perfect().served, &cfg.planner.exclusion)
+            } else {
+                not_computed()
+            };
             peers.push(PeerReplies {
                 slot: j,
                 pose: *peer,
                 arrived: true,
                 forecast: PerExclusion {
-                    footprint: answer(peer, c.maps.served, &cfg.planner.exclusion),
-                    off: answer(peer, c.maps.served, &SelfExclusion::Off),
+                    footprint: answer(true, peer, c.maps.served, &cfg.planner.exclusion),
+                    off: answer(off, peer, c.maps.served, &SelfExclusion::Off),
                 },
-                perfect: answer(peer, &c.perfect.served, &cfg.planner.exclusion),
+                perfect,
             });
         }
         Exchange {
@@ -738,6 +814,9 @@ impl Engine {
         for p in &mut exchange.peers {
             if encoding != ReplyEncoding::F32 {
                 let decoded = |reply: &Reply| -> Result<(Reply, u64), EngineError> {
+                    if reply.candidates() == 0 {
+                        return Ok((not_computed(), 0));
+                    }
                     let bytes = encoding.encode(&reply_msg(p, reply, frame));
                     // What this process encoded decodes; a failure would be a bug.
                     let back = encoding.decode(&bytes, n * w)?;
@@ -816,17 +895,7 @@ impl Engine {
     ) -> Result<Fused, mate_planner::Error> {
         let mut plans = PerPlanner::default();
         for planner in Planner::ALL {
-            let contributions = exchange.contributions(planner, heard);
-            if contributions.is_empty() {
-                continue;
-            }
-            let (rule, tolerance) = planner.fusion(&self.vehicle_cfg);
-            plans[planner] = Some(plan(
-                rule,
-                rule.default_epsilon(),
-                tolerance,
-                &contributions,
-            )?);
+            plans[planner] = self.fuse_one(exchange, planner, heard)?;
         }
         Ok(Fused {
             n_com,
@@ -834,6 +903,21 @@ impl Engine {
             replies: exchange.arrived(heard),
             plans,
         })
+    }
+
+    /// Stage 4 for one planner; None for keep speed, which fuses nothing.
+    pub(super) fn fuse_one(
+        &self,
+        exchange: &Exchange,
+        planner: Planner,
+        heard: usize,
+    ) -> Result<Option<Plan>, mate_planner::Error> {
+        let contributions = exchange.contributions(planner, heard);
+        if contributions.is_empty() {
+            return Ok(None);
+        }
+        let (rule, tolerance) = planner.fusion(&self.vehicle_cfg);
+        plan(rule, rule.default_epsilon(), tolerance, &contributions).map(Some)
     }
 }
 

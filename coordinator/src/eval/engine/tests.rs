@@ -441,3 +441,68 @@ fn driving_mate_here_drives_the_reference_run_and_every_planner_drives() {
         }
     }
 }
+
+#[test]
+fn an_exchange_of_one_planners_replies_fuses_to_that_planners_plan_from_every_reply() {
+    // What a closed-loop driver computes (`Wanted::For`) against what the tables score
+    // (`Wanted::All`): with compact replies, and with noisy poses, whose decoding and
+    // widening touch every reply.
+    let mut compared = 0;
+    for sets in [
+        vec![],
+        vec!["conditions.pose_noise.sigma_m=0.5".parse().unwrap()],
+    ] {
+        let (sc, _) = four_cars(vec![1, 3]);
+        let sc = sc.with_overrides("four.yaml", &sets).unwrap();
+        let engine = Engine::new(
+            sc,
+            vec![1, 3],
+            model(),
+            PlannerConfig::default(),
+            ORACLE_COST,
+        )
+        .unwrap();
+        let mut episode = engine.start(7).unwrap();
+        let (mut responder, mut edt) = (Responder::new(), DistanceTransform::new());
+        let mut tally = ReplyTally::default();
+        for k in 0..episode.gt().frames() {
+            let queries = episode.observe(k, &mut 0).unwrap();
+            engine
+                .build_perfect_maps(&mut episode, k, &mut edt)
+                .unwrap();
+            let contributors = episode.contributors(k);
+            for (slot, query) in queries {
+                let Some(ego) = &contributors[slot] else {
+                    continue;
+                };
+                let dict = engine.set.get(DictionaryId(query.dictionary)).unwrap();
+                let pose = query.pose.pose();
+                let mut received = |wanted| {
+                    let exchange = engine.exchange(
+                        dict,
+                        slot,
+                        &pose,
+                        ego,
+                        &contributors,
+                        &mut responder,
+                        wanted,
+                    );
+                    engine
+                        .as_received(&exchange, k, &mut tally)
+                        .unwrap()
+                        .into_owned()
+                };
+                let all = received(Wanted::All);
+                let heard = all.heard(episode.comm().len());
+                let fused = engine.fuse(&all, 3, heard).unwrap();
+                for planner in Planner::ALL {
+                    let one = received(Wanted::For(planner));
+                    let plan = engine.fuse_one(&one, planner, heard).unwrap();
+                    assert_eq!(plan, fused.plans[planner], "{planner:?} at frame {k}");
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert!(compared > 100, "{compared} plans compared");
+}
