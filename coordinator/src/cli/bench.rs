@@ -1,0 +1,180 @@
+//! `coordinator bench-exchange`, `bench-scale` and `bench-flood`: measurements over real Zenoh
+//! sessions and distributed runs.
+
+use super::run::{RunArgs, run_options};
+use anyhow::{Context, Result, bail};
+use mate_cli::interrupt;
+use mate_coordinator::bench::{self, BenchConfig};
+use mate_coordinator::run;
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Vehicles, the ego included.
+    #[arg(long, default_value_t = 15)]
+    agents: usize,
+    #[arg(long, default_value_t = 500, value_parser = mate_cli::parse_positive)]
+    rounds: usize,
+    /// Pause between rounds, ms (a real run has one round per 0.5 s frame).
+    #[arg(long, default_value_t = 20)]
+    interval_ms: u64,
+    /// Also write the figures here as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// The dense baseline: each peer answers with its whole cost, entropy and occupancy
+    /// maps (T⁺ × S × S) instead of the sampled reply, and the ego samples them itself
+    /// (same ranking, only the bytes differ).
+    #[arg(long, conflicts_with = "compare")]
+    dense: bool,
+    /// Run the sampled exchange, then the dense baseline, and print both tables and their
+    /// ratio (--json then holds {"sampled": …, "dense": …}).
+    #[arg(long)]
+    compare: bool,
+    /// How the peers encode their sampled replies (see `run --help`); the dense baseline is
+    /// f32 either way.
+    #[arg(long, default_value_t = mate_planner::ReplyEncoding::default())]
+    reply_encoding: mate_planner::ReplyEncoding,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BenchScaleArgs {
+    /// Fleet sizes, comma-separated, e.g. 10,25,50,100 for scenarios/city.yaml.
+    #[arg(long, value_delimiter = ',', required = true)]
+    agents: Vec<usize>,
+    /// Every option of `coordinator run`; --out is the table's directory (default
+    /// runs/scale-<family>), --n-com is set per fleet.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BenchFloodArgs {
+    /// Copies of each query the flooder sends, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "10", value_parser = clap::value_parser!(u32).range(2..))]
+    factors: Vec<u32>,
+    /// Every option of `coordinator run`; --out is the table's directory (default
+    /// runs/flood-<family>); only the largest --n-com is run.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+pub async fn bench_cmd(a: BenchArgs) -> Result<()> {
+    if a.agents < 2 {
+        bail!("--agents: expected at least 2 (an ego and a peer)");
+    }
+    let cfg = BenchConfig {
+        agents: a.agents,
+        rounds: a.rounds,
+        interval: Duration::from_millis(a.interval_ms),
+        query_deadline: Duration::from_secs(1),
+        reply_encoding: a.reply_encoding,
+    };
+    let text = if a.compare {
+        let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
+        print!("{}", bench::table(&sampled));
+        let dense = bench::run_mode(&cfg, bench::Mode::Dense).await?;
+        print!("\n{}", bench::table(&dense));
+        print!("\n{}", bench::comparison(&sampled, &dense));
+        #[derive(serde::Serialize)]
+        struct Both {
+            sampled: bench::BenchReport,
+            dense: bench::BenchReport,
+        }
+        serde_json::to_string_pretty(&Both { sampled, dense })?
+    } else {
+        let mode = if a.dense {
+            bench::Mode::Dense
+        } else {
+            bench::Mode::Sampled
+        };
+        let report = bench::run_mode(&cfg, mode).await?;
+        print!("{}", bench::table(&report));
+        serde_json::to_string_pretty(&report)?
+    };
+    if let Some(path) = a.json {
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+pub async fn bench_scale_cmd(a: BenchScaleArgs) -> Result<()> {
+    let sc = a.run.scenario.load()?;
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("scale-{}", sc.name)));
+    let mut rows = Vec::new();
+    for &n in &a.agents {
+        let mut run = a.run.clone();
+        run.scenario
+            .sets
+            .extend(mate_coordinator::scale::fleet_sets(&sc, n)?);
+        run.n_com = vec![n];
+        run.out = Some(out.join(format!("n{n}")));
+        let opts = run_options(run)?;
+        eprintln!("bench-scale: {n} agents");
+        let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
+        if summary.interrupted {
+            bail!("interrupted at {n} agents");
+        }
+        rows.extend(summary.configs);
+    }
+    let table = mate_coordinator::scale::table(&rows);
+    print!("{table}");
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("scale.md"), &table)?;
+    eprintln!("wrote {}", out.join("scale.md").display());
+    Ok(())
+}
+
+pub async fn bench_flood_cmd(a: BenchFloodArgs) -> Result<()> {
+    use mate_coordinator::flood::{FloodCase, FloodRow, table};
+    let sc = a.run.scenario.load()?;
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("flood-{}", sc.name)));
+    let n = a
+        .run
+        .n_com
+        .iter()
+        .chain(&sc.communication.n_com)
+        .copied()
+        .max()
+        .unwrap_or(0);
+    let mut rows = Vec::new();
+    for case in FloodCase::all(&a.factors) {
+        let mut run = a.run.clone();
+        (
+            run.flood.flooders,
+            run.flood.flood_factor,
+            run.flood.no_query_limit,
+        ) = case.run_flags();
+        run.n_com = vec![n];
+        let dir = out.join(case.name());
+        run.out = Some(dir.clone());
+        let opts = run_options(run)?;
+        eprintln!("bench-flood: {}", case.name());
+        let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
+        if summary.interrupted {
+            bail!("interrupted at {}", case.name());
+        }
+        let read = |name: String| -> Result<serde_json::Value> {
+            let path = dir.join(name);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            Ok(serde_json::from_str(&text)?)
+        };
+        let serve = serde_json::from_value(read(format!("serve-n{n}.json"))?)?;
+        let agents: Vec<_> = serde_json::from_value(read(format!("agents-n{n}.json"))?)?;
+        rows.push(FloodRow::of(case, &serve, &agents));
+    }
+    let table = table(&rows);
+    print!("{table}");
+    std::fs::write(out.join("flood.md"), &table)?;
+    eprintln!("wrote {}", out.join("flood.md").display());
+    Ok(())
+}

@@ -1,0 +1,194 @@
+//! `coordinator run`: one scenario over its n_com sweep, distributed or in process.
+
+use super::record;
+use anyhow::{Context, Result, bail};
+use mate_agent::vehicle::VehicleConfig;
+use mate_cli::interrupt;
+use mate_cli::{EpisodeArgs, ModelArgs, NetArgs, PlannerArgs, ScenarioArg};
+use mate_coordinator::run::{self, RunOptions};
+use mate_coordinator::summary;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub(super) scenario: ScenarioArg,
+    /// Comma-separated n_com sweep; defaults to the file's `communication.n_com`.
+    #[arg(long, value_delimiter = ',')]
+    pub(super) n_com: Vec<usize>,
+    /// Output directory for summary.json and the per-n_com reports (serve-n<N>.json).
+    #[arg(long)]
+    pub(super) out: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Run the same pipeline in this process, without child processes or Zenoh (the
+    /// reference the distributed run must match).
+    #[arg(long)]
+    in_process: bool,
+    /// The sim-server's wait for one frame's plans, ms.
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(1..))]
+    frame_deadline_ms: u64,
+    /// An ego's wait for its peers' replies, ms.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    query_deadline_ms: u64,
+    /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+    /// Authenticate every process to the embedded router and let each do only its role:
+    /// fresh user/password credentials per run in OUT/credentials (mode 0700/0600) and the
+    /// router's access control (the sim-server alone publishes observations and control,
+    /// agent K alone replies on its eval keys and publishes its plan).
+    #[arg(long, conflicts_with_all = ["connect", "in_process"])]
+    secure: bool,
+    /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1 plan,
+    /// then observes, forecasts, exchanges and plans again; the other vehicles
+    /// `non-reactive`ly replay their ground truth or keep their routes `reactive`ly (an
+    /// intelligent-driver speed law). Adds the drivers' table: collisions (any and at fault),
+    /// success, route completion, delay, time-to-collision, comfort
+    /// (sim-server/src/drive/mod.rs says how each is defined). Default: the paper's open loop.
+    #[arg(long, value_name = "OTHERS")]
+    closed_loop: Option<mate_sim::drive::Others>,
+    #[command(flatten, next_help_heading = "A flooding peer (bench-flood)")]
+    pub(super) flood: mate_cli::FloodArgs,
+    #[command(
+        flatten,
+        next_help_heading = "Episodes (default: 1 from the file's `seed`)"
+    )]
+    episodes: EpisodeArgs,
+    #[command(
+        flatten,
+        next_help_heading = "Zenoh (without --connect the coordinator embeds a router on a free loopback port; with it, e.g. a zenohd that agents on other hosts also reach, none)"
+    )]
+    net: NetArgs,
+    #[command(flatten, next_help_heading = "Planner (passed to every agent)")]
+    planner: PlannerArgs,
+    /// Make this many communicating vehicles lie to the others (agent/src/lie.rs says which
+    /// and how), with --lie; they still plan honestly. Distributed runs only.
+    #[arg(long, default_value_t = 0, requires = "lie")]
+    liars: usize,
+    /// What the liars send: free | random | inverted | replay.
+    #[arg(long, requires = "liars")]
+    lie: Option<mate_agent::lie::LieMode>,
+    /// After the run, record each of its episodes for the Rerun viewer to
+    /// DIR/<family>-seed-<S>.rrd: the in-process engine runs the episode again at the run's
+    /// largest n_com and logs the world, each ego's lidar, forecast, cost and entropy maps, the
+    /// exchange with its bytes, the candidates by fused cost and the collisions
+    /// (docs/record.md). Open loop only. Needs a coordinator built with `--features record`.
+    #[arg(long, value_name = "DIR", conflicts_with = "closed_loop")]
+    record: Option<PathBuf>,
+}
+
+/// `coordinator run`'s arguments, checked and resolved against the scenario file.
+pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
+    let sc = a.scenario.load()?;
+    let sweep = if a.n_com.is_empty() {
+        sc.communication.n_com.clone()
+    } else {
+        a.n_com.clone()
+    };
+    if sweep.is_empty() || sweep.contains(&0) {
+        bail!("--n-com: every value must be at least 1");
+    }
+    let eligible = sc.eligible_count();
+    if let Some(&n) = sweep.iter().find(|&&n| n > eligible) {
+        bail!(
+            "--n-com {n}: {} has {eligible} vehicles that may communicate, so at most {eligible}",
+            a.scenario.scenario.display()
+        );
+    }
+    let lies = a.lie.map(|mode| mate_agent::lie::Lies {
+        liars: a.liars,
+        mode,
+    });
+    if lies.is_some_and(|l| l.liars > 0) && a.in_process {
+        bail!(
+            "--liars: the in-process reference does not lie; lies travel on the wire of a \
+             distributed run, and `coordinator eval --compare-liars` measures them"
+        );
+    }
+    let flood_args = a.flood.to_args();
+    if a.flood.any() && a.in_process {
+        bail!("--flooders, --no-query-limit: the in-process reference has no queries to flood");
+    }
+    let lie_args = lies
+        .map(|l| {
+            vec![
+                "--liars".to_string(),
+                l.liars.to_string(),
+                "--lie".to_string(),
+                l.mode.to_string(),
+            ]
+        })
+        .unwrap_or_default();
+    let bin_dir = match a.bin_dir {
+        Some(d) => d,
+        None => std::env::current_exe()?
+            .parent()
+            .map(Path::to_path_buf)
+            .context("locating the coordinator's directory")?,
+    };
+    Ok(RunOptions {
+        scenario_file: a.scenario.scenario,
+        sets: a.scenario.sets,
+        seed: a.episodes.seed.unwrap_or(sc.seed),
+        episodes: a.episodes.episodes.unwrap_or(1),
+        sweep,
+        out: a
+            .out
+            .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name)),
+        model: a.model.model,
+        vehicle: VehicleConfig::from_scenario(&sc, a.planner.config()),
+        scenario: sc,
+        in_process: a.in_process,
+        net: a.net.settings(),
+        agent_args: [
+            a.planner.to_args(),
+            a.net.routing_args(),
+            lie_args,
+            flood_args,
+        ]
+        .concat(),
+        bin_dir,
+        frame_deadline_ms: a.frame_deadline_ms,
+        query_deadline_ms: a.query_deadline_ms,
+        lies,
+        secure: a.secure,
+        closed_loop: a.closed_loop,
+        flood: a.flood.any().then_some(summary::Flood {
+            flooders: a.flood.flooders,
+            factor: a.flood.flood_factor,
+            query_limit: !a.flood.no_query_limit,
+        }),
+    })
+}
+
+pub async fn run_cmd(a: RunArgs) -> Result<()> {
+    let record = a.record.clone();
+    #[cfg(not(feature = "record"))]
+    if record.is_some() {
+        bail!("--record: {}", record::WITHOUT_RECORD);
+    }
+    let opts = run_options(a)?;
+    let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
+    print!("{}", summary::table(&summary));
+    if summary.interrupted {
+        let last = summary.configs.last().map_or(0, |c| c.instances);
+        eprintln!(
+            "interrupted: summary.json holds {} n_com, the last with the {last} instances scored \
+             until then",
+            summary.configs.len()
+        );
+    }
+    eprintln!("wrote {}", opts.out.join("summary.json").display());
+    match record {
+        Some(dir) if summary.interrupted => {
+            eprintln!(
+                "--record: not recorded, the run was interrupted ({})",
+                dir.display()
+            )
+        }
+        Some(dir) => record::record_run(&opts, &dir)?,
+        None => {}
+    }
+    Ok(())
+}
