@@ -73,6 +73,56 @@ def report_reproduction(row, old):
           file=sys.stderr)
 
 
+def frame_loss(logits, labels, class_weights, time_weights):
+    """Cross-entropy over [batch, class, t, h, w] logits; with `time_weights`, frame t's cells
+    count w_t times (normalised as PyTorch normalises class weights). Without, PyTorch's own
+    weighted mean, so that the recorded runs reproduce."""
+    if time_weights is None:
+        return F.cross_entropy(logits, labels, weight=class_weights)
+    per_cell = F.cross_entropy(logits, labels, weight=class_weights, reduction="none")
+    w = class_weights[labels] * time_weights.view(1, -1, 1, 1)
+    return (per_cell * time_weights.view(1, -1, 1, 1)).sum() / w.sum()
+
+
+# Arguments that do not change what a run computes: a checkpoint resumes under other values.
+NOT_THE_RUN = {"out", "threads", "check_against", "stop_after", "checkpoint"}
+
+
+def save_checkpoint(args, net, opt, sched, epochs_done, history, best, spent):
+    """The whole training state after `epochs_done` epochs, written atomically."""
+    state = {
+        "args": {k: v for k, v in vars(args).items() if k not in NOT_THE_RUN},
+        "epochs_done": epochs_done,
+        "net": net.state_dict(),
+        "opt": opt.state_dict(),
+        "sched": sched.state_dict(),
+        "numpy_rng": np.random.get_state(),
+        "torch_rng": torch.get_rng_state(),
+        "history": history,
+        "best": best,
+        "seconds": spent,
+    }
+    tmp = args.checkpoint + ".tmp"
+    torch.save(state, tmp)
+    os.replace(tmp, args.checkpoint)
+
+
+def resume(args, net, opt, sched):
+    """Loads `args.checkpoint` into the run; refuses one written with other arguments."""
+    state = torch.load(args.checkpoint, weights_only=False)
+    ours = {k: v for k, v in vars(args).items() if k not in NOT_THE_RUN}
+    if state["args"] != ours:
+        differ = sorted(k for k in set(ours) | set(state["args"]) if ours.get(k) != state["args"].get(k))
+        sys.exit(f"--checkpoint {args.checkpoint}: written by a run with other arguments ({', '.join(differ)}); "
+                 "give another file to start afresh")
+    net.load_state_dict(state["net"])
+    opt.load_state_dict(state["opt"])
+    sched.load_state_dict(state["sched"])
+    np.random.set_state(state["numpy_rng"])
+    torch.set_rng_state(state["torch_rng"])
+    return state["epochs_done"], state["history"], state["best"], state["seconds"]
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sim-server", default="target/release/sim-server")
@@ -97,6 +147,13 @@ def main():
                         "validation metrics with this record's history, export nothing")
     p.add_argument("--stop-after", type=int, metavar="K",
                    help="with --check-against: stop after K epochs (the schedule still spans --epochs)")
+    p.add_argument("--time-weights", type=float, nargs="+", metavar="W",
+                   help="weight of each future frame t = 1..T+ in the loss, e.g. 1 1.5 2 2.5 3 for the "
+                        "late frames, where the errors are (default: none, every frame alike)")
+    p.add_argument("--checkpoint", metavar="FILE",
+                   help="after every epoch, save the whole training state here; a run given an existing "
+                        "checkpoint of the same arguments resumes after its last epoch, with the same "
+                        "result as a run that was never stopped")
     args = p.parse_args()
     if args.stop_after is not None and not args.check_against:
         p.error("--stop-after only with --check-against (a shortened run must not export a model)")
@@ -114,13 +171,21 @@ def main():
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
     weights = torch.tensor(args.class_weights)
+    if args.time_weights is not None and len(args.time_weights) != t_future:
+        p.error(f"--time-weights: expected {t_future} values, one per future frame")
+    time_weights = None if args.time_weights is None else torch.tensor(args.time_weights)
     started = time.time()
     history = []
     best = None
+    first_epoch = 0
+    if args.checkpoint and os.path.exists(args.checkpoint):
+        first_epoch, history, best, spent = resume(args, net, opt, sched)
+        started -= spent
+        print(f"resumed from {args.checkpoint} after epoch {first_epoch}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp:
         vx, vy = generate(args, args.val_seed, args.val_episodes, tmp)
         print(f"validation: {len(vx)} samples", file=sys.stderr)
-        for epoch in range(last_epoch):
+        for epoch in range(first_epoch, last_epoch):
             x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp)
             order = np.random.permutation(len(x))
             net.train()
@@ -131,7 +196,7 @@ def main():
                 yb = torch.from_numpy(y[idx].astype(np.int64))
                 logits = net(xb)
                 b, _, h, w = logits.shape
-                loss = F.cross_entropy(logits.view(b, t_future, fc.CLASSES, h, w).transpose(1, 2), yb, weight=weights)
+                loss = frame_loss(logits.view(b, t_future, fc.CLASSES, h, w).transpose(1, 2), yb, weights, time_weights)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -150,6 +215,8 @@ def main():
             score = acc.mean() + miou.mean()
             if best is None or score > best[0]:
                 best = (score, {k: v.clone() for k, v in net.state_dict().items()}, acc, miou, epoch + 1)
+            if args.checkpoint:
+                save_checkpoint(args, net, opt, sched, epoch + 1, history, best, time.time() - started)
 
     if recorded is not None:
         return
@@ -174,6 +241,7 @@ def main():
         "train_seeds": f"{args.train_seed} + epoch*1000 + family_index*100, {args.episodes_per_epoch} episodes each",
         "val_seeds": f"{args.val_seed} + family_index*100, {args.val_episodes} episodes each",
         "class_weights": args.class_weights,
+        "time_weights": args.time_weights,
         "validation": {"accuracy": acc.tolist(), "miou": miou.tolist(),
                        "accuracy_avg": float(acc.mean()), "miou_avg": float(miou.mean())},
         "history": history,
