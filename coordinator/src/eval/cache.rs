@@ -16,7 +16,8 @@
 //!
 //! [`Engine::replay`]: super::Engine::replay
 
-use super::engine::{Exchange, Instance, PeerReplies};
+use super::engine::Instance;
+use super::exchange::{Exchange, PeerReplies};
 use super::planner::PerExclusion;
 use anyhow::{Context, Result, bail};
 use mate_agent::quality::Confusion;

@@ -10,7 +10,8 @@
 //! (`mate_planner::route`), and the world advances. The oracle plans on the closed loop's
 //! truth, which after the current frame is a prediction (`mate_sim::drive`'s module doc).
 
-use super::engine::{Engine, EngineError, Episode, SendBudget, Wanted};
+use super::engine::{Engine, EngineError, Episode};
+use super::exchange::{SendBudget, Wanted};
 use super::planner::Planner;
 use super::record::ReplyTally;
 use mate_planner::distance::DistanceTransform;

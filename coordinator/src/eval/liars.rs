@@ -13,7 +13,7 @@
 //! (a test checks it).
 
 use super::cache::CachedInstance;
-use super::engine::{Exchange, PeerReplies};
+use super::exchange::{Exchange, PeerReplies};
 use super::planner::Planner;
 use super::record::ReplyTally;
 use super::report::{Table, change, mcnemar_p, p_value, pct};

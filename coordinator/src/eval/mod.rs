@@ -9,6 +9,7 @@ pub mod closed_loop;
 pub mod drive;
 pub mod encodings;
 pub mod engine;
+pub mod exchange;
 pub mod explain;
 pub mod liars;
 pub mod paths;

@@ -18,7 +18,8 @@
 //!   (open loop: the instance's collision).
 
 use super::EvalOptions;
-use super::engine::{Engine, Instance, reply_wire_bytes};
+use super::engine::{Engine, Instance};
+use super::exchange::reply_wire_bytes;
 use super::planner::Planner;
 use anyhow::{Context, Result};
 use mate_sim::GroundTruth;

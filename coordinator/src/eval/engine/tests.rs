@@ -3,8 +3,10 @@
 
 use super::*;
 use crate::eval::explain::{self, Decision, InstanceKey};
+use crate::eval::record::ReplyTally;
 use mate_agent::forecaster::ForecasterError;
 use mate_sim::scoring::ORACLE_COST;
+use mate_wire::Pose2;
 use mate_wire::{BevGrid, Class};
 
 /// A forecaster that always sees one car 8 m ahead and 2 m left: cheap and deterministic,
