@@ -32,14 +32,26 @@ pub struct Evaluation {
     pub quality: QualityReport,
 }
 
-/// Scores `model` on episodes `seed .. seed + episodes` of `scenario`, every mobile vehicle at
-/// every frame with a full future (the frames `sim-server export` would write). Checks `stop`
-/// before each episode and scores only the episodes that finished once it says so.
+/// Whose views are scored.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Views {
+    /// Every vehicle that moves.
+    #[default]
+    Mobile,
+    /// Only static agents: roadside units, parked vehicles.
+    Static,
+    /// Both.
+    All,
+}
+
+/// Scores `model` on episodes `seed .. seed + episodes` of `scenario`, every agent of `views`
+/// at every frame with a full future (the frames `sim-server export` would write). Checks
+/// `stop` before each episode and scores only the episodes that finished once it says so.
 pub fn evaluate(
     model: &Path,
     scenario: &Scenario,
-    episodes: usize,
-    seed: u64,
+    (episodes, seed): (usize, u64),
+    views: Views,
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Evaluation, EvalError> {
@@ -48,7 +60,10 @@ pub fn evaluate(
     let forecaster = Forecaster::load(model, grid, t_past, t_future)?;
     let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut confusion = Confusion::new(t_future);
-    let opts = ExportOptions::default();
+    let opts = ExportOptions {
+        include_static: views != Views::Mobile,
+        ..ExportOptions::default()
+    };
     let mut samples = 0;
     let mut done: usize = 0;
     for e in 0..episodes {
@@ -58,6 +73,9 @@ pub fn evaluate(
         let episode_seed = seed.wrapping_add(e as u64);
         let gt = GroundTruth::generate(scenario, episode_seed)?;
         visit_episode(&gt, &mut sensors, &opts, episode_seed, |sample| {
+            if views == Views::Static && !gt.agents[sample.agent].is_static {
+                return Ok(());
+            }
             let forecast = forecaster.predict(sample.input)?;
             confusion.add(forecast.data(), sample.target);
             samples += 1;

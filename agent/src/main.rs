@@ -86,6 +86,9 @@ struct EvalForecastArgs {
     /// Also write {"accuracy": [...], "miou": [...], "accuracy_avg", "miou_avg"} here.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    /// Whose views to score: static agents (a roadside unit) answer peers like any vehicle.
+    #[arg(long, value_enum, default_value_t)]
+    views: mate_agent::eval::Views,
     #[command(flatten, next_help_heading = "Episodes (default: 20 from seed 0)")]
     episodes: mate_cli::EpisodeArgs,
 }
@@ -159,9 +162,14 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
         a.episodes.seed.unwrap_or(0),
     );
     let stop = mate_cli::interrupt::requested;
-    let result = eval::evaluate(&a.model.model, &sc, episodes, seed, &stop, &mut |line| {
-        eprintln!("{line}")
-    })?;
+    let result = eval::evaluate(
+        &a.model.model,
+        &sc,
+        (episodes, seed),
+        a.views,
+        &stop,
+        &mut |line| eprintln!("{line}"),
+    )?;
     if result.interrupted {
         eprintln!(
             "interrupted: the table covers the {} episodes that finished",

@@ -101,6 +101,10 @@ pub struct ExportArgs {
     /// Also keep frames after a vehicle parked at its goal.
     #[arg(long)]
     pub include_arrived: bool,
+    /// Also keep the views of static agents (roadside units, parked vehicles), which answer
+    /// peers' queries like any contributor.
+    #[arg(long)]
+    pub include_static: bool,
     #[command(
         flatten,
         next_help_heading = "Episodes (per scenario: --episodes is required, --seed defaults to 0)"
@@ -246,6 +250,7 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
         stride: a.stride,
         max_per_episode: a.max_per_episode,
         include_arrived: a.include_arrived,
+        include_static: a.include_static,
     };
     let started = Instant::now();
     let stop = mate_cli::interrupt::requested;

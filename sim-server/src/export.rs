@@ -32,6 +32,10 @@ pub struct ExportOptions {
     pub max_per_episode: Option<usize>,
     /// Also keep frames after the vehicle parked at its goal.
     pub include_arrived: bool,
+    /// Also keep the views of static agents (a roadside unit, a parked truck). They contribute
+    /// to the exchange like any peer, so a forecaster that never saw their viewpoint answers
+    /// for them out of its training distribution.
+    pub include_static: bool,
 }
 
 impl Default for ExportOptions {
@@ -42,6 +46,7 @@ impl Default for ExportOptions {
             stride: 1,
             max_per_episode: None,
             include_arrived: false,
+            include_static: false,
         }
     }
 }
@@ -232,6 +237,7 @@ fn meta(
         "stride": opts.stride.max(1),
         "max_per_episode": opts.max_per_episode,
         "include_arrived": opts.include_arrived,
+        "include_static": opts.include_static,
         "scenarios": scenarios.iter().zip(per_scenario).map(|((file, sc), (_, count, episodes))| json!({
             "name": sc.name,
             "file": file,
@@ -313,7 +319,7 @@ fn choose_samples(
     let first = gt.t_past - 1;
     let mut chosen = Vec::new();
     for (v, a) in gt.agents.iter().enumerate() {
-        if a.is_static {
+        if a.is_static && !opts.include_static {
             continue;
         }
         for k in (first..frames.saturating_sub(gt.t_future)).step_by(stride) {
@@ -470,6 +476,34 @@ groups:
             assert!((ax - 4.0 * (t + 1) as f64).abs() < 0.3 && (ay - 6.0).abs() < 0.3);
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn static_agents_views_are_kept_only_when_asked() {
+        let with_unit = format!(
+            "{TWO_CARS}  - {{name: unit, kind: infrastructure, start: {{point: [0, 12]}}}}\n"
+        );
+        let sc = Scenario::from_str(&with_unit, "unit.yaml").unwrap();
+        let gt = GroundTruth::generate(&sc, 1).unwrap();
+        let unit = gt.agents.iter().position(|a| a.is_static).unwrap();
+        let moving = choose_samples(&gt, &ExportOptions::default(), 1, 1);
+        assert!(moving.iter().all(|&(v, _)| v != unit));
+        let all = choose_samples(
+            &gt,
+            &ExportOptions {
+                include_static: true,
+                ..Default::default()
+            },
+            1,
+            1,
+        );
+        let unit_frames = all.iter().filter(|&&(v, _)| v == unit).count();
+        assert_eq!(
+            unit_frames,
+            21 - 5 - 4,
+            "every frame with a full history and future"
+        );
+        assert_eq!(all.len(), moving.len() + unit_frames);
     }
 
     #[test]

@@ -1,14 +1,15 @@
 //! The shipped scenario families: ground truth collision-free and goal-reaching over many
 //! seeds, deterministic per seed and unchanged from the published figures' ground truth,
 //! nested communicating order, and communication-critical; the city's every suite seed
-//! generates, and a smaller `count` is a smaller city.
+//! generates, and a smaller `count` is a smaller city. The platoon, held out from training
+//! and tuning, is checked like the others.
 
 use mate_scenario::Scenario;
 use mate_sim::GroundTruth;
 use mate_sim::criticality::{Criticality, measure};
 use std::path::Path;
 
-const FAMILIES: [&str; 4] = ["crisscross", "red_light", "blind_corner", "city"];
+const FAMILIES: [&str; 5] = ["crisscross", "red_light", "blind_corner", "city", "platoon"];
 
 fn load(name: &str) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
