@@ -7,13 +7,15 @@ Output  : [B, T_FUTURE*3, S, S] logits, channel t*3 + c for future frame t+1 and
           the softmax over each cell's 3 classes: tract 0.23 ran an in-graph softmax over the
           class axis of the 5-D view in ~50 ms, five times the whole network.
 
-Two architectures (train.py --arch):
+Three architectures (train.py --arch):
 - "patch" (shipped): space-to-depth by 4 (a stride-4 4x4 convolution) to 24x24, a small U-Net
   at 24x24 and 12x12 with dilated convolutions, and depth-to-space by 4 back to 96x96 (each
   low-resolution cell predicts its 4x4 block). Every convolution then has 48 to 240 output
   channels: tract's matrix kernels run 16 output rows at a time and pack the im2col operand
   once per column panel, so layers with 15-16 output channels at full resolution (the U-Net's
   head) ran at ~16 G multiply-adds/s against ~60 for 240 (`agent bench-forecast --profile`).
+- "motion": the patch network with rectified differences of consecutive lidar frames as
+  extra stem input (what filled and what emptied between frames), computed in the graph.
 - "unet" (the earlier model): three stride-2 stages to 12x12, nearest upsampling back, and a
   full-resolution head that also sees the input.
 Both reach across the raster within the horizon (a car at 14 m/s moves 35 m = 70 cells in
@@ -76,13 +78,46 @@ class PatchForecaster(nn.Module):
         self.to_full = nn.PixelShuffle(patch)
 
     def forward(self, x):
+        return self.forward_from(x)
+
+    def forward_from(self, x):
         e1 = self.enc1(self.stem(x))
         e2 = self.enc2(e1)
         d1 = self.dec1(torch.cat([F.interpolate(e2, scale_factor=2.0, mode="nearest"), e1], 1))
         return self.to_full(self.out(d1))
 
 
-ARCHITECTURES = {"patch": PatchForecaster, "unet": UNetForecaster}
+class MotionPatchForecaster(PatchForecaster):
+    """The patch network given explicit motion: before the stem, the change between each pair
+    of consecutive aligned lidar frames, split into cells that filled (relu(h[k+1] - h[k]))
+    and cells that emptied (relu(h[k] - h[k+1])). Static structure cancels in an aligned pair,
+    so these channels hold only what moved: a car's leading edge fills, its trailing edge
+    empties. The stem rectifies only after summing over its 4x4 patch, so by itself it sees a
+    patch's net change, not each cell's. The differences are a fixed 1x1 convolution inside
+    the graph, so the input tensor (History) is unchanged. Measured: no better than "patch"
+    (models/README.md, "Motion input")."""
+
+    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4):
+        super().__init__(t_past, t_future, widths, patch)
+        c1 = widths[0]
+        pairs = t_past - 1
+        diff = torch.zeros(2 * pairs, 2 * t_past, 1, 1)
+        for k in range(pairs):
+            diff[k, 2 * (k + 1)], diff[k, 2 * k] = 1.0, -1.0  # filled
+            diff[pairs + k, 2 * k], diff[pairs + k, 2 * (k + 1)] = 1.0, -1.0  # emptied
+        self.register_buffer("diff", diff)
+        self.stem = nn.Sequential(
+            nn.Conv2d(2 * t_past + 2 * pairs, c1, patch, stride=patch, bias=False),
+            nn.BatchNorm2d(c1),
+            nn.ReLU(inplace=True),
+        )
+
+    def forward(self, x):
+        moved = F.relu(F.conv2d(x, self.diff))
+        return super().forward_from(torch.cat([x, moved], 1))
+
+
+ARCHITECTURES = {"patch": PatchForecaster, "motion": MotionPatchForecaster, "unet": UNetForecaster}
 
 
 def multiply_adds(net, size=96, t_past=5):

@@ -178,9 +178,11 @@ def main():
     history = []
     best = None
     first_epoch = 0
+    resumed_after = None
     if args.checkpoint and os.path.exists(args.checkpoint):
         first_epoch, history, best, spent = resume(args, net, opt, sched)
         started -= spent
+        resumed_after = first_epoch
         print(f"resumed from {args.checkpoint} after epoch {first_epoch}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp:
         vx, vy = generate(args, args.val_seed, args.val_episodes, tmp)
@@ -246,6 +248,9 @@ def main():
                        "accuracy_avg": float(acc.mean()), "miou_avg": float(miou.mean())},
         "history": history,
         "train_seconds": round(time.time() - started),
+        # Epochs up to this one ran in an earlier process (its --threads may differ: training
+        # on CPU reproduces exactly only at the same thread count).
+        "resumed_after_epoch": resumed_after,
     }
     with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
         json.dump(record, f, indent=2)
