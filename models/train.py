@@ -166,27 +166,30 @@ def main():
     torch.manual_seed(0)
     np.random.seed(0)
     torch.set_num_threads(args.threads)
-    net = fc.ARCHITECTURES[args.arch]()
-    t_future = net.t_future
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
     weights = torch.tensor(args.class_weights)
-    if args.time_weights is not None and len(args.time_weights) != t_future:
-        p.error(f"--time-weights: expected {t_future} values, one per future frame")
-    time_weights = None if args.time_weights is None else torch.tensor(args.time_weights)
     started = time.time()
-    history = []
-    best = None
-    first_epoch = 0
-    resumed_after = None
-    if args.checkpoint and os.path.exists(args.checkpoint):
-        first_epoch, history, best, spent = resume(args, net, opt, sched)
-        started -= spent
-        resumed_after = first_epoch
-        print(f"resumed from {args.checkpoint} after epoch {first_epoch}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp:
         vx, vy = generate(args, args.val_seed, args.val_episodes, tmp)
         print(f"validation: {len(vx)} samples", file=sys.stderr)
+        # The input's length follows the scenarios' timing.t_past, as the agent's History does
+        # (2 channels per past frame): one source for training and inference.
+        t_past = vx.shape[1] // 2
+        net = fc.ARCHITECTURES[args.arch](t_past=t_past)
+        t_future = net.t_future
+        opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
+        if args.time_weights is not None and len(args.time_weights) != t_future:
+            p.error(f"--time-weights: expected {t_future} values, one per future frame")
+        time_weights = None if args.time_weights is None else torch.tensor(args.time_weights)
+        history = []
+        best = None
+        first_epoch = 0
+        resumed_after = None
+        if args.checkpoint and os.path.exists(args.checkpoint):
+            first_epoch, history, best, spent = resume(args, net, opt, sched)
+            started -= spent
+            resumed_after = first_epoch
+            print(f"resumed from {args.checkpoint} after epoch {first_epoch}", file=sys.stderr)
         for epoch in range(first_epoch, last_epoch):
             x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp)
             order = np.random.permutation(len(x))
@@ -225,17 +228,17 @@ def main():
     _, state, acc, miou, best_epoch = best
     net.load_state_dict(state)
     net.eval()
-    dummy = torch.zeros(1, 2 * 5, 96, 96)
+    dummy = torch.zeros(1, 2 * t_past, 96, 96)
     torch.onnx.export(net, (dummy,), args.out, input_names=["bev_history"],
                       output_names=["occupancy_logits"], opset_version=17, dynamo=False)
     record = {
         "command": "python " + " ".join(sys.argv),
         "torch": torch.__version__,
-        "input": {"name": "bev_history", "shape": [1, 10, 96, 96]},
+        "input": {"name": "bev_history", "shape": [1, 2 * t_past, 96, 96]},
         "output": {"name": "occupancy_logits", "shape": [1, t_future * fc.CLASSES, 96, 96], "layout": "channel = t*3 + class", "classes": ["null", "ego", "allo"]},
         "arch": args.arch,
         "parameters": sum(p.numel() for p in net.parameters()),
-        "multiply_adds": fc.multiply_adds(net),
+        "multiply_adds": fc.multiply_adds(net, t_past=t_past),
         "families": args.families,
         "epochs": args.epochs,
         "best_epoch": best_epoch,
