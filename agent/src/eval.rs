@@ -2,6 +2,8 @@
 //! ground truth on freshly generated episodes of a scenario family. Use seeds the forecaster
 //! was not trained on: models/forecaster.json records the training and validation seeds.
 
+pub mod reference;
+
 use crate::forecaster::{Forecaster, ForecasterError};
 use crate::quality::{Confusion, QualityReport};
 use mate_scenario::Scenario;
@@ -21,6 +23,7 @@ pub enum EvalError {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Evaluation {
     pub scenario: String,
+    pub predictor: Predictor,
     pub seeds: [u64; 2],
     /// Episodes scored: all asked for, or those that finished before a stop.
     #[serde(skip)]
@@ -44,20 +47,55 @@ pub enum Views {
     All,
 }
 
-/// Scores `model` on episodes `seed .. seed + episodes` of `scenario`, every agent of `views`
-/// at every frame with a full future (the frames `sim-server export` would write). Checks
-/// `stop` before each episode and scores only the episodes that finished once it says so.
+/// What forecasts: the model, or a reference made from the ground truth (`reference`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Predictor {
+    /// The ONNX forecaster through the agent's own path (History → tract → softmax).
+    #[default]
+    Model,
+    /// The true future of the agents the lidar sees now, nothing of the others: what one view
+    /// could at best forecast.
+    SeenFuture,
+    /// The agents the lidar sees now driven on at their exact speed and yaw rate: what knowing
+    /// their motion, not their intent, gives.
+    ConstantVelocity,
+}
+
+/// Whose views are scored, and by what.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Scoring {
+    pub views: Views,
+    pub predictor: Predictor,
+}
+
+enum Scorer {
+    Model(Box<Forecaster>),
+    Reference(fn(&GroundTruth, usize, usize, &[usize]) -> Vec<u8>),
+}
+
+/// Scores `model` (or a reference, as `scoring` says) on episodes `seed .. seed + episodes` of
+/// `scenario`, every agent of `scoring.views` at every frame with a full future (the frames
+/// `sim-server export` would write). Checks `stop` before each episode and scores only the
+/// episodes that finished once it says so.
 pub fn evaluate(
     model: &Path,
     scenario: &Scenario,
     (episodes, seed): (usize, u64),
-    views: Views,
+    scoring: Scoring,
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Evaluation, EvalError> {
     let grid = scenario.sensors.raster.grid();
     let (t_past, t_future) = (scenario.timing.t_past, scenario.timing.t_future);
-    let forecaster = Forecaster::load(model, grid, t_past, t_future)?;
+    let views = scoring.views;
+    let scorer = match scoring.predictor {
+        Predictor::Model => {
+            Scorer::Model(Box::new(Forecaster::load(model, grid, t_past, t_future)?))
+        }
+        Predictor::SeenFuture => Scorer::Reference(reference::seen_future),
+        Predictor::ConstantVelocity => Scorer::Reference(reference::constant_velocity),
+    };
     let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut confusion = Confusion::new(t_future);
     let opts = ExportOptions {
@@ -76,8 +114,15 @@ pub fn evaluate(
             if views == Views::Static && !gt.agents[sample.agent].is_static {
                 return Ok(());
             }
-            let forecast = forecaster.predict(sample.input)?;
-            confusion.add(forecast.data(), sample.target);
+            match &scorer {
+                Scorer::Model(forecaster) => {
+                    confusion.add(forecaster.predict(sample.input)?.data(), sample.target)
+                }
+                Scorer::Reference(predict) => confusion.add_labels(
+                    &predict(&gt, sample.agent, sample.frame, sample.visible),
+                    sample.target,
+                ),
+            }
             samples += 1;
             Ok::<(), EvalError>(())
         })?;
@@ -90,6 +135,7 @@ pub fn evaluate(
     }
     Ok(Evaluation {
         scenario: scenario.name.clone(),
+        predictor: scoring.predictor,
         seeds: [seed, seed.wrapping_add(done.saturating_sub(1) as u64)],
         episodes: done,
         interrupted: done < episodes,
@@ -102,8 +148,16 @@ pub fn evaluate(
 pub fn table(eval: &Evaluation) -> String {
     let q = &eval.quality;
     let mut out = format!(
-        "forecast quality, {} seeds {}..={} ({} samples), %\n",
-        eval.scenario, eval.seeds[0], eval.seeds[1], eval.samples
+        "forecast quality{}, {} seeds {}..={} ({} samples), %\n",
+        match eval.predictor {
+            Predictor::Model => "",
+            Predictor::SeenFuture => " of the seen-future reference",
+            Predictor::ConstantVelocity => " of the constant-velocity reference",
+        },
+        eval.scenario,
+        eval.seeds[0],
+        eval.seeds[1],
+        eval.samples
     );
     out.push_str(&format!("{:<14}", ""));
     for t in 1..=q.accuracy.len() {
@@ -118,4 +172,56 @@ pub fn table(eval: &Evaluation) -> String {
         out.push_str(&format!("{:>7.1}\n", 100.0 * avg));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CROSSING: &str = "
+timing: {duration: 12}
+groups:
+  - {name: east, kind: car, speed: [8, 8], start: {point: [-25, 2]}, goal: {point: [25, 2]}}
+  - {name: west, kind: car, speed: [7, 9], speed_change_every: 1.0, start: {point: [25, -2]}, goal: {point: [-25, -2]}}
+  - {name: north, kind: car, speed: [6, 6], delay: [2, 2], start: {point: [4, -25]}, goal: {point: [4, 25]}}
+";
+
+    fn score(predictor: Predictor) -> Evaluation {
+        let sc = Scenario::from_str(CROSSING, "crossing.yaml").unwrap();
+        let scoring = Scoring {
+            views: Views::Mobile,
+            predictor,
+        };
+        evaluate(
+            Path::new("unused.onnx"),
+            &sc,
+            (2, 7),
+            scoring,
+            &|| false,
+            &mut |_| {},
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_seen_future_forecasts_what_is_seen_exactly_and_misses_only_the_unseen() {
+        let q = score(Predictor::SeenFuture).quality;
+        let (ego, allo) = (1, 2);
+        for t in 0..q.iou.len() {
+            assert_eq!(q.iou[t][ego], 1.0, "t = {}", t + 1);
+            // Nothing false is drawn, so allo IoU is allo recall.
+            assert!((q.iou[t][allo] - q.recall[t][allo]).abs() < 1e-12);
+            assert!(q.recall[t][allo] > 0.0);
+        }
+    }
+
+    #[test]
+    fn constant_velocity_drifts_from_the_truth_with_the_horizon() {
+        let cv = score(Predictor::ConstantVelocity).quality;
+        let seen = score(Predictor::SeenFuture).quality;
+        let last = cv.recall.len() - 1;
+        // The west car changes its speed every second, the north car starts after 2 s.
+        assert!(cv.recall[last][2] < seen.recall[last][2]);
+        assert!(cv.recall[0][2] >= cv.recall[last][2]);
+    }
 }

@@ -11,7 +11,8 @@
 //! - [`routing`]: which grid cells an agent serves, so that the router delivers a query only
 //!   near its ego (spatial routing), or every query to every agent (flat).
 //! - `eval` and `bench` (feature `sim`, default): `agent eval-forecast` and
-//!   `agent bench-forecast`, the forecaster scored and timed on CoBEV-Sim episodes. Without the
+//!   `agent bench-forecast`, the forecaster scored and timed on CoBEV-Sim episodes, and
+//!   `eval::reference`, forecasts made from the ground truth and scored beside it. Without the
 //!   feature the crate does not depend on the simulator.
 
 #[cfg(feature = "sim")]

@@ -89,6 +89,10 @@ struct EvalForecastArgs {
     /// Whose views to score: static agents (a roadside unit) answer peers like any vehicle.
     #[arg(long, value_enum, default_value_t)]
     views: mate_agent::eval::Views,
+    /// What forecasts: the model, or a reference made from the ground truth, scored on the
+    /// same samples to show what limits the model (no --model needed).
+    #[arg(long, value_enum, default_value_t)]
+    predictor: mate_agent::eval::Predictor,
     #[command(flatten, next_help_heading = "Episodes (default: 20 from seed 0)")]
     episodes: mate_cli::EpisodeArgs,
 }
@@ -166,7 +170,10 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
         &a.model.model,
         &sc,
         (episodes, seed),
-        a.views,
+        eval::Scoring {
+            views: a.views,
+            predictor: a.predictor,
+        },
         &stop,
         &mut |line| eprintln!("{line}"),
     )?;

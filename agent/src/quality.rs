@@ -84,6 +84,18 @@ impl Confusion {
         }
     }
 
+    /// Adds one forecast given as labels: `predicted` and `labels` both [T][cells].
+    pub fn add_labels(&mut self, predicted: &[u8], labels: &[u8]) {
+        let t_future = self.counts.len();
+        let cells = labels.len() / t_future;
+        for (t, counts) in self.counts.iter_mut().enumerate() {
+            let frame = t * cells..(t + 1) * cells;
+            for (&truth, &pred) in labels[frame.clone()].iter().zip(&predicted[frame]) {
+                counts[(truth as usize).min(CLASSES - 1)][(pred as usize).min(CLASSES - 1)] += 1;
+            }
+        }
+    }
+
     /// Adds another's counts (same T⁺).
     pub fn merge(&mut self, other: &Confusion) {
         for (a, b) in self.counts.iter_mut().zip(&other.counts) {

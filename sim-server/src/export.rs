@@ -267,6 +267,8 @@ pub struct Sample<'a> {
     pub input: &'a [f32],
     /// [T⁺, S, S] class labels.
     pub target: &'a [u8],
+    /// Ids of the other agents the vehicle's lidar returns from at `frame`, ascending.
+    pub visible: &'a [usize],
 }
 
 /// Visits one episode's chosen samples in (agent, frame) order, building each input with the
@@ -300,6 +302,7 @@ pub fn visit_episode<E>(
                     frame: k,
                     input: &input,
                     target: &target,
+                    visible: &obs.visible,
                 })?;
             }
         }
