@@ -46,6 +46,11 @@ def session(model, level="ORT_ENABLE_ALL"):
     return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
 
 
+def input_channels(model):
+    """Channels of the model's input: 2 per past frame (timing.t_past of its scenarios)."""
+    return session(model).get_inputs()[0].shape[1]
+
+
 def parity(args):
     if args.inputs:
         x = np.load(args.inputs, mmap_mode="r")
@@ -53,7 +58,7 @@ def parity(args):
         inputs = np.asarray(x[pick], dtype=np.float32)
     else:
         rng = np.random.default_rng(args.seed)
-        inputs = (rng.random((args.count, 10, 96, 96)) < 0.05).astype(np.float32)
+        inputs = (rng.random((args.count, input_channels(args.model), 96, 96)) < 0.05).astype(np.float32)
     s = session(args.model)
     name = s.get_inputs()[0].name
     outputs = np.concatenate([s.run(None, {name: inputs[i : i + 1]})[0] for i in range(len(inputs))])
@@ -77,11 +82,12 @@ def median_ms(s, x, runs):
 
 
 def bench(args):
+    channels = input_channels(args.model)
     if args.input:
-        x = np.fromfile(args.input, dtype="<f4").reshape(args.batch, 10, 96, 96)
+        x = np.fromfile(args.input, dtype="<f4").reshape(args.batch, channels, 96, 96)
     else:
         rng = np.random.default_rng(0)
-        x = (rng.random((args.batch, 10, 96, 96)) < 0.05).astype(np.float32)
+        x = (rng.random((args.batch, channels, 96, 96)) < 0.05).astype(np.float32)
     model = args.model if args.batch == 1 else with_batch(args.model, args.batch)
     # The default level (all) includes the NCHWc layout transform: direct convolution kernels
     # on channel-blocked tensors. "Extended" stops before it and runs im2col + GEMM, as tract does.

@@ -67,6 +67,8 @@ pub enum Predictor {
 pub struct Scoring {
     pub views: Views,
     pub predictor: Predictor,
+    /// The first frame scored (at least T⁻ − 1, the first with a full history).
+    pub from_frame: usize,
 }
 
 enum Scorer {
@@ -100,6 +102,7 @@ pub fn evaluate(
     let mut confusion = Confusion::new(t_future);
     let opts = ExportOptions {
         include_static: views != Views::Mobile,
+        first_frame: scoring.from_frame,
         ..ExportOptions::default()
     };
     let mut samples = 0;
@@ -191,6 +194,7 @@ groups:
         let scoring = Scoring {
             views: Views::Mobile,
             predictor,
+            from_frame: 0,
         };
         evaluate(
             Path::new("unused.onnx"),

@@ -93,6 +93,10 @@ struct EvalForecastArgs {
     /// same samples to show what limits the model (no --model needed).
     #[arg(long, value_enum, default_value_t)]
     predictor: mate_agent::eval::Predictor,
+    /// Score only frames K and later (the first with a full history is T⁻ − 1): models of
+    /// different timing.t_past then score the same samples.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    from_frame: usize,
     #[command(flatten, next_help_heading = "Episodes (default: 20 from seed 0)")]
     episodes: mate_cli::EpisodeArgs,
 }
@@ -173,6 +177,7 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
         eval::Scoring {
             views: a.views,
             predictor: a.predictor,
+            from_frame: a.from_frame,
         },
         &stop,
         &mut |line| eprintln!("{line}"),

@@ -251,6 +251,7 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
         max_per_episode: a.max_per_episode,
         include_arrived: a.include_arrived,
         include_static: a.include_static,
+        ..ExportOptions::default()
     };
     let started = Instant::now();
     let stop = mate_cli::interrupt::requested;

@@ -36,6 +36,9 @@ pub struct ExportOptions {
     /// to the exchange like any peer, so a forecaster that never saw their viewpoint answers
     /// for them out of its training distribution.
     pub include_static: bool,
+    /// No frame before this one (beside the first with a full history, T⁻ − 1): forecasters
+    /// of different T⁻ then see the same samples.
+    pub first_frame: usize,
 }
 
 impl Default for ExportOptions {
@@ -47,6 +50,7 @@ impl Default for ExportOptions {
             max_per_episode: None,
             include_arrived: false,
             include_static: false,
+            first_frame: 0,
         }
     }
 }
@@ -319,7 +323,7 @@ fn choose_samples(
     seed: u64,
 ) -> Vec<(usize, usize)> {
     let frames = gt.frames();
-    let first = gt.t_past - 1;
+    let first = (gt.t_past - 1).max(opts.first_frame);
     let mut chosen = Vec::new();
     for (v, a) in gt.agents.iter().enumerate() {
         if a.is_static && !opts.include_static {
@@ -507,6 +511,21 @@ groups:
             "every frame with a full history and future"
         );
         assert_eq!(all.len(), moving.len() + unit_frames);
+    }
+
+    #[test]
+    fn a_first_frame_past_the_history_drops_the_frames_before_it() {
+        let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
+        let gt = GroundTruth::generate(&sc, 1).unwrap();
+        let all = choose_samples(&gt, &ExportOptions::default(), 1, 1);
+        let late = ExportOptions {
+            first_frame: 7,
+            ..Default::default()
+        };
+        let from_7 = choose_samples(&gt, &late, 1, 1);
+        let expected: Vec<_> = all.iter().copied().filter(|&(_, k)| k >= 7).collect();
+        assert!(!from_7.is_empty() && from_7.len() < all.len());
+        assert_eq!(from_7, expected);
     }
 
     #[test]
