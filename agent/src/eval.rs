@@ -54,8 +54,8 @@ pub enum Predictor {
     /// The ONNX forecaster through the agent's own path (History → tract → softmax).
     #[default]
     Model,
-    /// The true future of the agents the lidar sees now, nothing of the others: what one view
-    /// could at best forecast.
+    /// The true future of the agents the lidar sees now, nothing of the others (the
+    /// evaluation's perfect forecast).
     SeenFuture,
     /// The agents the lidar sees now driven on at their exact speed and yaw rate: what knowing
     /// their motion, not their intent, gives.
@@ -102,6 +102,7 @@ pub fn evaluate(
     let mut confusion = Confusion::new(t_future);
     let opts = ExportOptions {
         include_static: views != Views::Mobile,
+        include_mobile: views != Views::Static,
         first_frame: scoring.from_frame,
         ..ExportOptions::default()
     };
@@ -114,9 +115,6 @@ pub fn evaluate(
         let episode_seed = seed.wrapping_add(e as u64);
         let gt = GroundTruth::generate(scenario, episode_seed)?;
         visit_episode(&gt, &mut sensors, &opts, episode_seed, |sample| {
-            if views == Views::Static && !gt.agents[sample.agent].is_static {
-                return Ok(());
-            }
             match &scorer {
                 Scorer::Model(forecaster) => {
                     confusion.add(forecaster.predict(sample.input)?.data(), sample.target)

@@ -107,6 +107,10 @@ struct BenchForecastArgs {
     /// Scenario file (YAML) whose first sample is the input.
     #[arg(value_name = "SCENARIO", default_value = "scenarios/crisscross.yaml")]
     scenario: std::path::PathBuf,
+    /// Replace one field of the scenario, e.g. `--set timing.t_past=8` for a model of a
+    /// longer history (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<mate_scenario::Override>,
     #[command(flatten)]
     model: ModelArgs,
     #[arg(long, default_value_t = 200, value_parser = mate_cli::parse_positive)]
@@ -145,7 +149,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::EvalForecast(a) => eval_forecast(a),
         #[cfg(feature = "sim")]
         Command::BenchForecast(a) => {
-            let sc = Scenario::load(&a.scenario)?;
+            let sc = mate_cli::load_with(&a.scenario, &a.sets)?;
             let opts = mate_agent::bench::BenchOptions {
                 model: a.model.model,
                 runs: a.runs,
@@ -182,6 +186,18 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
         &stop,
         &mut |line| eprintln!("{line}"),
     )?;
+    if result.samples == 0 && !result.interrupted {
+        anyhow::bail!(
+            "{}: no sample to score in seeds {}..={}: no {} view has a full history and future \
+             from frame {} (check --views and --from-frame)",
+            a.scenario.scenario.display(),
+            result.seeds[0],
+            result.seeds[1],
+            clap::ValueEnum::to_possible_value(&a.views)
+                .map_or_else(String::new, |v| v.get_name().to_string()),
+            a.from_frame.max(sc.timing.t_past - 1)
+        );
+    }
     if result.interrupted {
         eprintln!(
             "interrupted: the table covers the {} episodes that finished",

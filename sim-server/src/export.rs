@@ -36,6 +36,8 @@ pub struct ExportOptions {
     /// to the exchange like any peer, so a forecaster that never saw their viewpoint answers
     /// for them out of its training distribution.
     pub include_static: bool,
+    /// Keep the views of mobile vehicles (off: static agents' views alone, for scoring them).
+    pub include_mobile: bool,
     /// No frame before this one (beside the first with a full history, T⁻ − 1): forecasters
     /// of different T⁻ then see the same samples.
     pub first_frame: usize,
@@ -50,6 +52,7 @@ impl Default for ExportOptions {
             max_per_episode: None,
             include_arrived: false,
             include_static: false,
+            include_mobile: true,
             first_frame: 0,
         }
     }
@@ -326,7 +329,12 @@ fn choose_samples(
     let first = (gt.t_past - 1).max(opts.first_frame);
     let mut chosen = Vec::new();
     for (v, a) in gt.agents.iter().enumerate() {
-        if a.is_static && !opts.include_static {
+        let wanted = if a.is_static {
+            opts.include_static
+        } else {
+            opts.include_mobile
+        };
+        if !wanted {
             continue;
         }
         for k in (first..frames.saturating_sub(gt.t_future)).step_by(stride) {
@@ -511,6 +519,17 @@ groups:
             "every frame with a full history and future"
         );
         assert_eq!(all.len(), moving.len() + unit_frames);
+        let only_unit = choose_samples(
+            &gt,
+            &ExportOptions {
+                include_static: true,
+                include_mobile: false,
+                ..Default::default()
+            },
+            1,
+            1,
+        );
+        assert!(only_unit.len() == unit_frames && only_unit.iter().all(|&(v, _)| v == unit));
     }
 
     #[test]
