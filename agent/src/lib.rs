@@ -1,12 +1,12 @@
 //! `mate-agent`: one MATE vehicle as a process. The mathematics lives in `mate-planner`; this
-//! crate adds the learned perception and the exchange over Zenoh.
+//! crate adds the learned perception and the exchange over Zenoh; the exchange's rules are
+//! `mate-exchange`'s.
 //!
 //! # Layout
 //! - [`forecaster`]: the ONNX occupancy forecaster Φ (paper eq. 1), run with tract.
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
 //!   shared by the agent process, the coordinator's in-process reference run and its evaluation.
-//! - [`lie`]: lying peers (issue #19): which vehicles lie and what each lie sends.
 //! - [`node`]: `agent run`, that vehicle as a Zenoh session (queryables, querier, liveliness).
 //! - [`routing`]: which grid cells an agent serves, so that the router delivers a query only
 //!   near its ego (spatial routing), or every query to every agent (flat).
@@ -20,7 +20,6 @@ pub mod bench;
 #[cfg(feature = "sim")]
 pub mod eval;
 pub mod forecaster;
-pub mod lie;
 pub mod node;
 pub mod quality;
 pub mod routing;

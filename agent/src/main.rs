@@ -66,13 +66,13 @@ struct RunArgs {
     planner: PlannerArgs,
     #[command(flatten, next_help_heading = "Zenoh")]
     net: NetArgs,
-    /// The run's number of liars (mate_agent::lie): this agent lies in the episodes whose
+    /// The run's number of liars (mate_exchange::lie): this agent lies in the episodes whose
     /// seed draws its slot among them; it still plans honestly.
     #[arg(long, default_value_t = 0, requires = "lie")]
     liars: usize,
     /// What the liars send: free | random | inverted | replay.
     #[arg(long, requires = "liars")]
-    lie: Option<mate_agent::lie::LieMode>,
+    lie: Option<mate_exchange::lie::LieMode>,
 }
 
 #[cfg(feature = "sim")]
@@ -246,11 +246,11 @@ fn run_agent(a: RunArgs) -> Result<()> {
     };
     let routing = routing(&a.net, &sc)?;
     let mut vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
-    let lies = a.lie.map(|mode| mate_agent::lie::Lies {
+    let lies = a.lie.map(|mode| mate_exchange::lie::Lies {
         liars: a.liars,
         mode,
     });
-    vehicle.set_lies(lies, mate_agent::lie::Lies::pool(&sc));
+    vehicle.set_lies(lies, mate_exchange::lie::Lies::pool(&sc));
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -21,7 +21,7 @@
 //! per extra query, not a reply.
 
 use crate::routing::{self, Incoming, Queryables, Routing};
-use crate::vehicle::{Answer, Received, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
+use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
 use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, Query};
@@ -550,9 +550,9 @@ impl Node {
     /// names; a payload that claims another is an impostor's.
     async fn on_exchange(&mut self, ex: Exchange, plans: &zenoh::pubsub::Publisher<'_>) {
         let mut replies = Vec::with_capacity(ex.replies.len());
+        let receipt = self.vehicle.config().receipt();
         for (key, bytes) in &ex.replies {
-            let encoding = self.vehicle.config().planner.reply_encoding;
-            match Received::decode(encoding, bytes, self.cfg.reply_values) {
+            match receipt.decode(bytes, self.cfg.reply_values) {
                 Ok(r) if keys::agent_id_of(key) != Some(r.reply.peer) => {
                     self.report.impostors += 1;
                     warn!(
@@ -568,10 +568,11 @@ impl Node {
             }
         }
         self.report.queries_timed_out += ex.timed_out as u64;
-        let latency = ex.started.elapsed().as_micros() as u64;
-        match self.vehicle.plan(&ex.query, replies, latency, ex.timed_out) {
+        match self.vehicle.plan(&ex.query, replies) {
             Ok(mut plan) => {
+                // Query sent → ranking ready: the exchange's wait and the fusion.
                 plan.latency_us = ex.started.elapsed().as_micros() as u64;
+                plan.timed_out = ex.timed_out;
                 self.report.latencies_us.push(plan.latency_us);
                 if let Err(e) = plans.put(message::encode(&plan)).await {
                     warn!(agent = plan.agent, "plan not sent: {e}");

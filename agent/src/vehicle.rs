@@ -5,26 +5,30 @@
 //! Determinism: fusion sums in a fixed order (own map first, then the peers by ascending id),
 //! so the ranking does not depend on the order replies arrived in.
 //!
-//! A vehicle told to lie ([`Vehicle::set_lies`], [`crate::lie`]) still plans honestly; only its
-//! replies to other egos are lies, made from its honest reply before it is encoded.
+//! The exchange's rules (who answers, what arrives, how replies are taken in and fused) are
+//! `mate_exchange`'s; this module holds a vehicle's state and calls them, as the evaluation
+//! does. Transport (latency, timeouts, Zenoh) is the node's: it stamps a plan's latency.
+//!
+//! A vehicle told to lie ([`Vehicle::set_lies`], [`mate_exchange::lie`]) still plans honestly;
+//! only its replies to other egos are lies, made from its honest reply before it is encoded.
 
 use crate::forecaster::{Forecaster, ForecasterError};
-use crate::lie::{self, LieKey, LieMode, Lies};
+use mate_exchange::delivery::{self, Delivery, SendQueue};
+use mate_exchange::lie::{self, FirstReplies, LieKey, LieMode, Lies};
+use mate_exchange::receipt::{self, Asked};
+use mate_exchange::{FusionSpec, Receipt, Received};
 use mate_planner::Forecast;
 use mate_planner::distance::DistanceTransform;
-use mate_planner::fusion::plan;
-use mate_planner::pose::widen_entropy;
-use mate_planner::route::{Route, route_penalty};
+use mate_planner::route::Route;
 use mate_planner::sampling::sample_reply;
 use mate_planner::{
-    DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, PoseSigma, Reply, Responder,
+    Dictionary, DictionaryId, DictionarySet, Maps, Occupancy, PlannerConfig, PoseSigma, Reply,
+    Responder,
 };
-use mate_scenario::{Fate, LinkConditions, LinkKey};
-use mate_wire::compact::ReplyEncoding;
+use mate_scenario::{LinkConditions, LinkKey};
 use mate_wire::history::{History, input_channels};
-use mate_wire::message::{self, DecodeError, FrameId, Observation, PlanMsg, Query, ReplyMsg};
+use mate_wire::message::{self, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -100,28 +104,6 @@ pub enum Answer {
     UnknownDictionary,
 }
 
-/// A peer's reply as the ego received it: decoded from the run's encoding, and its size.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Received {
-    pub reply: ReplyMsg,
-    /// Payload bytes as it arrived.
-    pub bytes: u64,
-}
-
-impl Received {
-    /// Decodes and validates a reply of `encoding` with `values` (N·W) values of C and of U.
-    pub fn decode(
-        encoding: ReplyEncoding,
-        bytes: &[u8],
-        values: usize,
-    ) -> Result<Self, DecodeError> {
-        Ok(Self {
-            reply: encoding.decode(bytes, values)?,
-            bytes: bytes.len() as u64,
-        })
-    }
-}
-
 /// Counters of one vehicle, reported at the end of a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct VehicleCounters {
@@ -186,8 +168,8 @@ struct Current {
     seed: u64,
     pose: Pose2,
     maps_ready: bool,
-    /// Bytes of the replies sent this frame (the send budget's queue).
-    sent_bytes: u64,
+    /// The replies sent this frame (the send budget's queue).
+    sent: SendQueue,
     /// Where a closed-loop driver is going (its observation's).
     route: Option<Route>,
 }
@@ -211,8 +193,8 @@ pub struct Vehicle {
     forecast: Option<Forecast>,
     /// Whether and how this vehicle lies, and the pool of slots liars are drawn from.
     lies: Option<(Lies, usize)>,
-    /// A replaying liar's first reply (C, U) to each ego of the episode, by ego id.
-    first_replies: HashMap<u32, (Vec<f32>, Vec<f32>)>,
+    /// A replaying liar's first reply (C, U) to each ego of the episode.
+    first_replies: FirstReplies<(Vec<f32>, Vec<f32>)>,
     pub counters: VehicleCounters,
     pub times: VehicleTimes,
 }
@@ -256,7 +238,7 @@ impl Vehicle {
             own_reply: Reply::new(0, 0),
             forecast: None,
             lies: None,
-            first_replies: HashMap::new(),
+            first_replies: FirstReplies::default(),
             counters: VehicleCounters::default(),
             times: VehicleTimes::default(),
         })
@@ -349,7 +331,7 @@ impl Vehicle {
             seed: obs.seed,
             pose,
             maps_ready: false,
-            sent_bytes: 0,
+            sent: SendQueue::default(),
             route: obs.route,
         });
         if !obs.forecast {
@@ -405,23 +387,23 @@ impl Vehicle {
             self.counters.ignored_out_of_range += 1;
             return Answer::OutOfRange;
         }
-        let Ok(dict) = self.set.get(DictionaryId(q.dictionary)) else {
+        // A handle of its own: the reply below borrows the vehicle mutably.
+        let set = self.set.clone();
+        let Ok(dict) = set.get(DictionaryId(q.dictionary)) else {
             return Answer::UnknownDictionary;
         };
         let lying = self.lie_mode(cur.seed);
         // A replaying liar keeps its first reply to each ego whatever the link does with it,
         // as the evaluation does with the cached replies.
-        if lying == Some(LieMode::Replay) && !self.first_replies.contains_key(&q.ego) {
-            let mut first = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
-            self.responder.reply(
-                dict,
-                &q.pose.pose(),
-                &cur.pose,
-                &self.served,
-                &self.cfg.planner.exclusion,
-                &mut first,
-            );
-            self.first_replies.insert(q.ego, first.into_parts());
+        if lying == Some(LieMode::Replay) {
+            self.first_replies.remember(q.ego, || {
+                let mut first = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
+                let ego = q.pose.pose();
+                let (maps, exclusion) = (&self.served, &self.cfg.planner.exclusion);
+                self.responder
+                    .reply(dict, &ego, &cur.pose, maps, exclusion, &mut first);
+                first.into_parts()
+            });
         }
         let key = LinkKey {
             seed: cur.seed,
@@ -429,22 +411,38 @@ impl Vehicle {
             ego: q.ego,
             peer: self.id,
         };
-        let (mut after_ms, late) = match self.cfg.link_fate(key, &q.pose.pose(), &cur.pose) {
-            Fate::Lost => {
+        let link = &self.cfg.link;
+        let fate = delivery::fate(link, self.cfg.radio_range, key, &q.pose.pose(), &cur.pose);
+        let delivery = cur.sent.deliver(link, fate);
+        let after_ms = match delivery {
+            Delivery::Lost => {
                 self.counters.link_lost += 1;
                 return Answer::Lost;
             }
-            Fate::Delayed {
-                round_trip_ms,
-                late,
-            } => (round_trip_ms, late),
+            Delivery::OverBudget => {
+                self.counters.link_over_budget += 1;
+                return Answer::OverBudget;
+            }
+            Delivery::Arrives { after_ms } | Delivery::Late { after_ms } => after_ms,
         };
-        let queue_ms = self.cfg.link.queue_ms(cur.sent_bytes);
-        if !late && after_ms + queue_ms > self.cfg.link.deadline_ms {
-            self.counters.link_over_budget += 1;
-            return Answer::OverBudget;
+        let bytes = self.reply_bytes(dict, q, lying);
+        if let Some(cur) = self.current.as_mut() {
+            cur.sent.push(bytes.len() as u64);
         }
-        after_ms += queue_ms;
+        if let Delivery::Late { .. } = delivery {
+            self.counters.link_late += 1;
+            Answer::Late { bytes, after_ms }
+        } else {
+            Answer::Reply { bytes, after_ms }
+        }
+    }
+
+    /// This vehicle's reply to `q` of the current frame over `dict`, a lie when `lying`, as
+    /// encoded for the wire.
+    fn reply_bytes(&mut self, dict: &Dictionary, q: &Query, lying: Option<LieMode>) -> Vec<u8> {
+        let Some(cur) = self.current.as_ref() else {
+            return Vec::new();
+        };
         let started = Instant::now();
         let mut reply = Reply::new(dict.candidates(), dict.waypoints_per_candidate());
         self.responder.reply(
@@ -466,7 +464,7 @@ impl Vehicle {
             };
             let first = self
                 .first_replies
-                .get(&q.ego)
+                .get(q.ego)
                 .map(|(c, u)| (c.as_slice(), u.as_slice()));
             lie::lie(mode, key, &mut cost, &mut entropy, first);
         }
@@ -481,39 +479,28 @@ impl Vehicle {
         let started = Instant::now();
         let bytes = self.cfg.planner.reply_encoding.encode(&reply);
         self.times.answer += since(started);
-        if let Some(cur) = self.current.as_mut() {
-            cur.sent_bytes += bytes.len() as u64;
-        }
-        if late {
-            self.counters.link_late += 1;
-            Answer::Late { bytes, after_ms }
-        } else {
-            Answer::Reply { bytes, after_ms }
-        }
+        bytes
     }
 
-    /// Fuses the ego's own map with the replies to `query` that are for its frame, from another
-    /// vehicle in radio range (one per peer; others are counted and dropped), in peer-id order.
+    /// Fuses the ego's own map with the replies to `query` that answer it
+    /// ([`receipt::accept`]: others are counted and dropped), in peer-id order, and ranks the
+    /// candidates as the run's fusion says (toward its route for a closed-loop driver).
     pub fn plan(
         &mut self,
         query: &Query,
         mut replies: Vec<Received>,
-        latency_us: u64,
-        timed_out: bool,
     ) -> Result<PlanMsg, VehicleError> {
         let dict = self.set.get(DictionaryId(query.dictionary))?;
         let ego = query.pose.pose();
-        let before = replies.len();
-        self.counters.replies_received += before as u64;
-        replies.retain(|Received { reply: r, .. }| {
-            r.at == query.at
-                && r.peer != self.id
-                && self.cfg.in_range(&r.pose.pose(), &ego)
-                && r.cost.len() == dict.candidates() * dict.waypoints_per_candidate()
-        });
-        replies.sort_by_key(|r| r.reply.peer);
-        replies.dedup_by_key(|r| r.reply.peer);
-        self.counters.replies_rejected += (before - replies.len()) as u64;
+        let asked = Asked {
+            ego: self.id,
+            at: query.at,
+            pose: ego,
+            values: dict.candidates() * dict.waypoints_per_candidate(),
+        };
+        self.counters.replies_received += replies.len() as u64;
+        let dropped = receipt::accept(&mut replies, &asked, self.cfg.radio_range);
+        self.counters.replies_rejected += dropped as u64;
         let reply_bytes = replies.iter().map(|r| r.bytes).sum::<u64>();
         let payload_bytes = message::encode(query).len() as u64 + reply_bytes;
         let started = Instant::now();
@@ -521,29 +508,13 @@ impl Vehicle {
         let mut contributions = Vec::with_capacity(replies.len() + 1);
         contributions.push(self.own_reply.clone());
         let n = replies.len() as u32;
-        let sigma = self.cfg.fusion_pose_sigma();
-        for Received { reply: r, .. } in replies {
-            let peer = r.pose.pose();
-            let mut reply = Reply::from_parts(
-                dict.candidates(),
-                dict.waypoints_per_candidate(),
-                r.cost,
-                r.entropy,
-            )?;
-            widen_entropy(&mut reply, dict, &ego, &peer, sigma, &self.cfg.planner.cost);
-            contributions.push(reply);
+        let receipt = self.cfg.receipt();
+        for Received { reply, .. } in replies {
+            contributions.push(receipt.take_in(reply, dict, &ego)?);
         }
-        let p = &self.cfg.planner;
-        let mut fused = plan(
-            p.rule,
-            p.rule.default_epsilon(),
-            p.tolerance,
-            &contributions,
-        )?;
-        let route = self.current.as_ref().filter(|c| c.at == query.at);
-        if let Some(route) = route.and_then(|c| c.route) {
-            fused = fused.toward(p.tolerance, &route_penalty(dict, &ego, &route));
-        }
+        let current = self.current.as_ref().filter(|c| c.at == query.at);
+        let route = current.and_then(|c| c.route.as_ref());
+        let fused = FusionSpec::of(&self.cfg.planner).choose(&contributions, dict, &ego, route)?;
         self.counters.plans += 1;
         self.times.fuse += since(started);
         Ok(PlanMsg {
@@ -554,8 +525,9 @@ impl Vehicle {
             replies: n,
             payload_bytes,
             reply_bytes,
-            latency_us,
-            timed_out,
+            // Transport: the node stamps them once the plan is ready.
+            latency_us: 0,
+            timed_out: false,
         })
     }
 }
@@ -577,29 +549,15 @@ impl VehicleConfig {
         }
     }
 
-    /// The pose uncertainty the fusion treats as entropy of the peers' samples: the pose
-    /// noise, unless the planner fuses as if poses were exact.
-    pub fn fusion_pose_sigma(&self) -> PoseSigma {
-        if self.planner.pose_uncertainty {
-            self.pose_sigma
-        } else {
-            PoseSigma::default()
-        }
+    /// How this run's egos take replies in: its encoding and the pose uncertainty its fusion
+    /// knows.
+    pub fn receipt(&self) -> Receipt {
+        Receipt::of(&self.planner, self.pose_sigma)
     }
 
-    /// The fate of the reply of the vehicle in slot `peer` (at `peer_pose`) to the query of
-    /// the ego in slot `ego` (at `ego_pose`) at `frame` of the episode of `seed`. Every path
-    /// that answers (this vehicle, the evaluation) asks this, so all draw the same.
-    pub fn link_fate(&self, key: LinkKey, ego_pose: &Pose2, peer_pose: &Pose2) -> Fate {
-        self.link
-            .fate(key, ego_pose.distance(peer_pose), self.radio_range)
-    }
-
-    /// The exchange's radio rule: two vehicles hear each other when their world poses of the
-    /// same frame are at most the radio range apart. Every path that decides who answers whom
-    /// (this vehicle, the evaluation, the in-process reference) asks this.
+    /// The exchange's radio rule ([`delivery::in_range`]) at this run's range.
     pub fn in_range(&self, a: &Pose2, b: &Pose2) -> bool {
-        a.distance(b) <= self.radio_range
+        delivery::in_range(self.radio_range, a, b)
     }
 }
 
@@ -675,7 +633,7 @@ mod tests {
         for veh in &mut v {
             veh.set_lies(lies, 2);
         }
-        let encoding = v[0].config().planner.reply_encoding;
+        let receipt = v[0].config().receipt();
         let mut out = Vec::new();
         for frame in 0..3 {
             let q = v[0]
@@ -686,10 +644,10 @@ mod tests {
             let Answer::Reply { bytes, .. } = v[1].answer(&q) else {
                 panic!("expected a reply");
             };
-            let got = Received::decode(encoding, &bytes, 80 * 15).unwrap();
+            let got = receipt.decode(&bytes, 80 * 15).unwrap();
             // The ego plans from the honest peer's reply, whatever it would send itself.
             let honest = exchange_reply_of_honest(frame);
-            let plan = v[0].plan(&q, vec![honest], 0, false).unwrap();
+            let plan = v[0].plan(&q, vec![honest]).unwrap();
             out.push((got.reply, plan.ranking));
         }
         out
@@ -714,7 +672,7 @@ mod tests {
         let Answer::Reply { bytes, .. } = v[1].answer(&q.unwrap()) else {
             panic!("expected a reply");
         };
-        Received::decode(v[0].config().planner.reply_encoding, &bytes, 80 * 15).unwrap()
+        v[0].config().receipt().decode(&bytes, 80 * 15).unwrap()
     }
 
     #[test]
@@ -769,19 +727,19 @@ mod tests {
         let q = query.unwrap();
         assert_eq!(q.at.frame, 1);
         let values = 80 * 15;
-        let encoding = v[0].config().planner.reply_encoding;
+        let receipt = v[0].config().receipt();
         let replies: Vec<Received> = v[1..]
             .iter_mut()
             .map(|peer| match peer.answer(&q) {
                 Answer::Reply { bytes, after_ms } => {
                     assert_eq!(after_ms, 0.0, "an ideal link delays nothing");
-                    Received::decode(encoding, &bytes, values).unwrap()
+                    receipt.decode(&bytes, values).unwrap()
                 }
                 other => panic!("expected a reply, got {other:?}"),
             })
             .collect();
         assert_eq!(v[0].answer(&q), Answer::Own);
-        let forward = v[0].plan(&q, replies.clone(), 0, false).unwrap();
+        let forward = v[0].plan(&q, replies.clone()).unwrap();
         let mut shuffled = replies.clone();
         shuffled.reverse();
         // A duplicate, a stale and an out-of-range reply change nothing.
@@ -793,7 +751,7 @@ mod tests {
         far.reply.peer = 9;
         far.reply.pose.x = 500.0;
         shuffled.push(far);
-        let backward = v[0].plan(&q, shuffled, 0, false).unwrap();
+        let backward = v[0].plan(&q, shuffled).unwrap();
         assert_eq!(forward.ranking, backward.ranking);
         assert_eq!(forward.replies, 3);
         assert_eq!(forward.payload_bytes, backward.payload_bytes);

@@ -13,7 +13,8 @@
 
 use mate_agent::forecaster::ForecasterError;
 use mate_agent::routing::SpatialRouting;
-use mate_agent::vehicle::{Answer, ForecastModel, Received, Vehicle, VehicleConfig, VehicleError};
+use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_exchange::Received;
 use mate_net::{NetError, WireStats, wire_stats};
 use mate_planner::{
     DictionaryId, DictionarySet, Forecast, FusionRule, Maps, Occupancy, PlannerConfig, Reply,
@@ -21,6 +22,7 @@ use mate_planner::{
 };
 use mate_wire::keys;
 use mate_wire::message::{self, DenseReplyMsg, FrameId, Observation, Query, ReplyMsg};
+use mate_wire::table::Table;
 use mate_wire::{BevGrid, Class, Pose2};
 use serde::Serialize;
 use std::sync::Arc;
@@ -252,7 +254,8 @@ pub async fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 
 /// `cfg.rounds` measured rounds, the responders answering as `mode` says.
 pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, BenchError> {
-    let Fleet { vcfg, set, model } = fleet(cfg.reply_encoding)?;
+    let fleet = fleet(cfg.reply_encoding)?;
+    let Fleet { vcfg, set, model } = &fleet;
     let grid = vcfg.grid;
     let (router, net) = mate_net::loopback_router(&Default::default()).await?;
     let run = format!("bench{}", std::process::id());
@@ -265,16 +268,148 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         .map_err(zerr)?;
     let ego_cell = rule.cell_of(&observation(0).pose.pose());
 
+    debug_assert!(
+        (1..cfg.agents).all(|i| rule.served(&observation(i).pose.pose()).contains(&ego_cell))
+    );
+    let (peers, tasks) =
+        serve_peers(cfg.agents, mode, &fleet, &net, &run, ego_cell, &observation).await?;
+    let mut ego = Vehicle::new(0, vcfg.clone(), set.clone(), model.clone())?;
+    let query = ego
+        .on_observation(&observation(0))?
+        .ok_or_else(|| zerr("the ego does not plan"))?;
+    let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
+    let querier = session
+        .declare_querier(keys::eval_cell_query(&run, ego_cell, 0))
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .timeout(cfg.query_deadline)
+        .await
+        .map_err(zerr)?;
+    let values = mate_wire::defaults::CANDIDATES * mate_wire::defaults::WAYPOINTS;
+    let cells = mate_wire::defaults::T_FUTURE * grid.cells();
+    let mut responder = Responder::new();
+    // One query; every reply that decodes (dense ones sampled by the ego), and the payload
+    // size of the last.
+    let receipt = vcfg.receipt();
+    let mut exchange = async |reply_bytes: &mut usize| -> Result<Vec<Received>, BenchError> {
+        match mode {
+            Mode::Sampled => Ok(round(&querier, &query, reply_bytes, |b| {
+                receipt.decode(b, values).ok()
+            })
+            .await),
+            Mode::Dense => round(&querier, &query, reply_bytes, |b| {
+                DenseReplyMsg::decode(b, cells).ok().map(|d| (d, b.len()))
+            })
+            .await
+            .into_iter()
+            .map(|(d, bytes)| {
+                let reply = sample_dense(d, &query, set, vcfg, &mut responder)?;
+                Ok(Received {
+                    reply,
+                    bytes: bytes as u64,
+                })
+            })
+            .collect(),
+        }
+    };
+    // Let the declarations settle, then warm up.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut reply_bytes = 0usize;
+    for _ in 0..10 {
+        let replies = exchange(&mut reply_bytes).await?;
+        ego.plan(&query, replies)?;
+    }
+    let before = total_wire_stats(&peers).await?;
+    let ego_before = wire_stats(&session, "client").await?;
+    let Rounds {
+        latencies,
+        replies: replies_total,
+        timed_out,
+    } = measure(cfg, &mut ego, &query, &mut exchange, &mut reply_bytes).await?;
+    let ego_after = wire_stats(&session, "client").await?;
+    let (b, a) = (before, total_wire_stats(&peers).await?);
+    // Bytes per reply; 0 without replies.
+    let per = |x: u64| (replies_total > 0).then(|| x as f64 / replies_total as f64);
+    for t in tasks {
+        t.abort();
+    }
+    for s in peers.into_iter().chain([session, router]) {
+        let _ = s.close().await;
+    }
+    Ok(BenchReport {
+        mode,
+        agents: cfg.agents,
+        rounds: cfg.rounds,
+        replies: replies_total,
+        query_payload_bytes: message::encode(&query).len(),
+        reply_payload_bytes: reply_bytes,
+        wire_tx_bytes_per_reply: per(a.tx_bytes - b.tx_bytes).unwrap_or(0.0),
+        wire_rx_bytes_per_reply: per(ego_after.rx_bytes - ego_before.rx_bytes).unwrap_or(0.0),
+        latency_p50_ms: crate::summary::quantile_ms(&latencies, 0.5),
+        latency_p99_ms: crate::summary::quantile_ms(&latencies, 0.99),
+        timed_out_rounds: timed_out,
+    })
+}
+
+/// What the measured rounds saw.
+struct Rounds {
+    /// Query sent → ranking ready, µs, per round.
+    latencies: Vec<u64>,
+    replies: u64,
+    timed_out: usize,
+}
+
+/// `cfg.rounds` rounds, `cfg.interval` apart, of `exchange` (one query and its decoded
+/// replies) and the ego's fusion of them.
+async fn measure(
+    cfg: &BenchConfig,
+    ego: &mut Vehicle,
+    query: &Query,
+    exchange: &mut impl AsyncFnMut(&mut usize) -> Result<Vec<Received>, BenchError>,
+    reply_bytes: &mut usize,
+) -> Result<Rounds, BenchError> {
+    let mut latencies = Vec::with_capacity(cfg.rounds);
+    let (mut replies_total, mut timed_out) = (0u64, 0usize);
+    for _ in 0..cfg.rounds {
+        tokio::time::sleep(cfg.interval).await;
+        let t = Instant::now();
+        let replies = exchange(reply_bytes).await?;
+        if t.elapsed() + Duration::from_millis(2) >= cfg.query_deadline {
+            timed_out += 1;
+        }
+        replies_total += replies.len() as u64;
+        std::hint::black_box(ego.plan(query, replies)?);
+        latencies.push(t.elapsed().as_micros() as u64);
+    }
+    Ok(Rounds {
+        latencies,
+        replies: replies_total,
+        timed_out,
+    })
+}
+
+/// Peers 1..`agents` of `fleet`, each with its maps of `observation(i)` built and a Zenoh
+/// session that answers queries on `ego_cell` of `run` as `mode` says: their sessions and
+/// serving tasks.
+async fn serve_peers(
+    agents: usize,
+    mode: Mode,
+    fleet: &Fleet,
+    net: &mate_net::NetSettings,
+    run: &str,
+    ego_cell: mate_agent::routing::Cell,
+    observation: &dyn Fn(usize) -> Observation,
+) -> Result<(Vec<zenoh::Session>, Vec<tokio::task::JoinHandle<()>>), BenchError> {
+    let Fleet { vcfg, set, model } = fleet;
     let mut peers = Vec::new();
     let mut tasks = Vec::new();
-    for i in 1..cfg.agents {
+    for i in 1..agents {
         let mut v = Vehicle::new(i as u32, vcfg.clone(), set.clone(), model.clone())?;
         v.on_observation(&observation(i))?;
         let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
-        debug_assert!(rule.served(&observation(i).pose.pose()).contains(&ego_cell));
-        let key = keys::eval_cell(&run, ego_cell, i as u32);
+        let key = keys::eval_cell(run, ego_cell, i as u32);
         let queryable = session.declare_queryable(&key).await.map_err(zerr)?;
-        let run = run.clone();
+        let run = run.to_owned();
         tasks.push(tokio::spawn(async move {
             while let Ok(zq) = queryable.recv_async().await {
                 let Some(Ok(q)) = zq.payload().map(|p| Query::decode(&p.to_bytes())) else {
@@ -295,110 +430,18 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         }));
         peers.push(session);
     }
-    let mut ego = Vehicle::new(0, vcfg.clone(), set.clone(), model.clone())?;
-    let query = ego
-        .on_observation(&observation(0))?
-        .ok_or_else(|| zerr("the ego does not plan"))?;
-    let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
-    let querier = session
-        .declare_querier(keys::eval_cell_query(&run, ego_cell, 0))
-        .target(QueryTarget::All)
-        .consolidation(ConsolidationMode::None)
-        .timeout(cfg.query_deadline)
-        .await
-        .map_err(zerr)?;
-    let values = mate_wire::defaults::CANDIDATES * mate_wire::defaults::WAYPOINTS;
-    let cells = mate_wire::defaults::T_FUTURE * grid.cells();
-    let mut responder = Responder::new();
-    // One query; every reply that decodes (dense ones sampled by the ego), and the payload
-    // size of the last.
-    let encoding = vcfg.planner.reply_encoding;
-    let mut exchange = async |reply_bytes: &mut usize| -> Result<Vec<Received>, BenchError> {
-        match mode {
-            Mode::Sampled => Ok(round(&querier, &query, reply_bytes, |b| {
-                Received::decode(encoding, b, values).ok()
-            })
-            .await),
-            Mode::Dense => round(&querier, &query, reply_bytes, |b| {
-                DenseReplyMsg::decode(b, cells).ok().map(|d| (d, b.len()))
-            })
-            .await
-            .into_iter()
-            .map(|(d, bytes)| {
-                let reply = sample_dense(d, &query, &set, &vcfg, &mut responder)?;
-                Ok(Received {
-                    reply,
-                    bytes: bytes as u64,
-                })
-            })
-            .collect(),
-        }
-    };
-    // Let the declarations settle, then warm up.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut reply_bytes = 0usize;
-    for _ in 0..10 {
-        let replies = exchange(&mut reply_bytes).await?;
-        ego.plan(&query, replies, 0, false)?;
+    Ok((peers, tasks))
+}
+
+/// What `sessions` have sent and received so far, summed.
+async fn total_wire_stats(sessions: &[zenoh::Session]) -> Result<WireStats, BenchError> {
+    let mut total = WireStats::default();
+    for s in sessions {
+        let w = wire_stats(s, "client").await?;
+        total.tx_bytes += w.tx_bytes;
+        total.rx_bytes += w.rx_bytes;
     }
-    let sum = |v: &[WireStats]| {
-        v.iter().fold(WireStats::default(), |a, s| WireStats {
-            tx_bytes: a.tx_bytes + s.tx_bytes,
-            rx_bytes: a.rx_bytes + s.rx_bytes,
-        })
-    };
-    let mut before = Vec::new();
-    for p in &peers {
-        before.push(wire_stats(p, "client").await?);
-    }
-    let ego_before = wire_stats(&session, "client").await?;
-    let mut latencies = Vec::with_capacity(cfg.rounds);
-    let (mut replies_total, mut timed_out) = (0u64, 0usize);
-    for _ in 0..cfg.rounds {
-        tokio::time::sleep(cfg.interval).await;
-        let t = Instant::now();
-        let replies = exchange(&mut reply_bytes).await?;
-        if t.elapsed() + Duration::from_millis(2) >= cfg.query_deadline {
-            timed_out += 1;
-        }
-        replies_total += replies.len() as u64;
-        std::hint::black_box(ego.plan(&query, replies, 0, false)?);
-        latencies.push(t.elapsed().as_micros() as u64);
-    }
-    let ego_after = wire_stats(&session, "client").await?;
-    let mut after = Vec::new();
-    for p in &peers {
-        after.push(wire_stats(p, "client").await?);
-    }
-    let (b, a) = (sum(&before), sum(&after));
-    let per = |x: u64| {
-        if replies_total == 0 {
-            0.0
-        } else {
-            x as f64 / replies_total as f64
-        }
-    };
-    for t in tasks {
-        t.abort();
-    }
-    for p in peers {
-        let _ = p.close().await;
-    }
-    let _ = session.close().await;
-    let _ = router.close().await;
-    Ok(BenchReport {
-        mode,
-        agents: cfg.agents,
-        rounds: cfg.rounds,
-        replies: replies_total,
-        query_payload_bytes: message::encode(&query).len(),
-        reply_payload_bytes: reply_bytes,
-        wire_tx_bytes_per_reply: per(a.tx_bytes - b.tx_bytes),
-        wire_rx_bytes_per_reply: per(ego_after.rx_bytes - ego_before.rx_bytes),
-        latency_p50_ms: crate::summary::quantile_ms(&latencies, 0.5),
-        latency_p99_ms: crate::summary::quantile_ms(&latencies, 0.99),
-        timed_out_rounds: timed_out,
-    })
+    Ok(total)
 }
 
 /// What one reply holds, for the tables.
@@ -420,33 +463,59 @@ pub fn table(r: &BenchReport) -> String {
         Mode::Sampled => "each peer samples its maps at the ego's waypoints",
         Mode::Dense => "each peer sends its whole maps, the ego samples them",
     };
+    let share = |wire: f64| wire / r.reply_payload_bytes.max(1) as f64;
+    let mut t = Table::new(&["measured", "value"]);
+    for (what, value) in [
+        ("mode".to_string(), format!("{} ({how})", r.mode.name())),
+        (
+            "replies per round".into(),
+            format!("{:.1}", r.replies as f64 / r.rounds.max(1) as f64),
+        ),
+        (
+            "query payload".into(),
+            format!("{} B", r.query_payload_bytes),
+        ),
+        (
+            format!("reply payload ({})", reply_contents(r.mode)),
+            format!("{} B", r.reply_payload_bytes),
+        ),
+        (
+            "reply on the wire, responders' tx".into(),
+            format!(
+                "{:.0} B ({:.4} × payload)",
+                r.wire_tx_bytes_per_reply,
+                share(r.wire_tx_bytes_per_reply)
+            ),
+        ),
+        (
+            "reply on the wire, ego's rx".into(),
+            format!(
+                "{:.0} B ({:.4} × payload)",
+                r.wire_rx_bytes_per_reply,
+                share(r.wire_rx_bytes_per_reply)
+            ),
+        ),
+        (
+            "query sent → fused ranking, p50".into(),
+            format!("{:.2} ms", r.latency_p50_ms),
+        ),
+        (
+            "query sent → fused ranking, p99".into(),
+            format!("{:.2} ms", r.latency_p99_ms),
+        ),
+        (
+            "rounds ended by the deadline".into(),
+            r.timed_out_rounds.to_string(),
+        ),
+    ] {
+        t.push(vec![what, value]);
+    }
     format!(
-        "exchange round over Zenoh (loopback tcp, one router), {} vehicles, {} rounds, {} replies\n\n\
-         | measured | value |\n|---|---|\n\
-         | mode | {} ({how}) |\n\
-         | replies per round | {:.1} |\n\
-         | query payload | {} B |\n\
-         | reply payload ({}) | {} B |\n\
-         | reply on the wire, responders' tx | {:.0} B ({:.4} × payload) |\n\
-         | reply on the wire, ego's rx | {:.0} B ({:.4} × payload) |\n\
-         | query sent → fused ranking, p50 | {:.2} ms |\n\
-         | query sent → fused ranking, p99 | {:.2} ms |\n\
-         | rounds ended by the deadline | {} |\n",
+        "exchange round over Zenoh (loopback tcp, one router), {} vehicles, {} rounds, {} replies\n\n{}",
         r.agents,
         r.rounds,
         r.mode.name(),
-        r.mode.name(),
-        r.replies as f64 / r.rounds.max(1) as f64,
-        r.query_payload_bytes,
-        reply_contents(r.mode),
-        r.reply_payload_bytes,
-        r.wire_tx_bytes_per_reply,
-        r.wire_tx_bytes_per_reply / r.reply_payload_bytes.max(1) as f64,
-        r.wire_rx_bytes_per_reply,
-        r.wire_rx_bytes_per_reply / r.reply_payload_bytes.max(1) as f64,
-        r.latency_p50_ms,
-        r.latency_p99_ms,
-        r.timed_out_rounds,
+        t.markdown()
     )
 }
 
@@ -459,68 +528,72 @@ pub fn comparison(sampled: &BenchReport, dense: &BenchReport) -> String {
             "–".into()
         }
     };
-    let row = |what: &str, s: f64, d: f64, unit: &str, digits: usize| {
-        format!(
-            "| {what} | {s:.digits$}{unit} | {d:.digits$}{unit} | {} |\n",
-            ratio(d, s)
-        )
-    };
     let per_round = |r: &BenchReport| r.replies as f64 / r.rounds.max(1) as f64;
     let per_round_bytes = |r: &BenchReport, per_reply: f64| per_reply * per_round(r);
-    format!(
-        "dense baseline vs sampled replies, {} vehicles, {} rounds each\n\n\
-         | measured | sampled | dense | dense / sampled |\n|---|---|---|---|\n{}{}{}{}{}{}{}",
-        sampled.agents,
-        sampled.rounds,
-        row(
+    let mut t = Table::new(&["measured", "sampled", "dense", "dense / sampled"]);
+    for (what, s, d, unit, digits) in [
+        (
             "replies per round",
             per_round(sampled),
             per_round(dense),
             "",
-            1
+            1,
         ),
-        row(
+        (
             "reply payload",
             sampled.reply_payload_bytes as f64,
             dense.reply_payload_bytes as f64,
             " B",
-            0
+            0,
         ),
-        row(
+        (
             "reply on the wire, responders' tx",
             sampled.wire_tx_bytes_per_reply,
             dense.wire_tx_bytes_per_reply,
             " B",
-            0
+            0,
         ),
-        row(
+        (
             "reply on the wire, ego's rx",
             sampled.wire_rx_bytes_per_reply,
             dense.wire_rx_bytes_per_reply,
             " B",
-            0
+            0,
         ),
-        row(
+        (
             "ego's rx per round",
             per_round_bytes(sampled, sampled.wire_rx_bytes_per_reply),
             per_round_bytes(dense, dense.wire_rx_bytes_per_reply),
             " B",
-            0
+            0,
         ),
-        row(
+        (
             "query sent → fused ranking, p50",
             sampled.latency_p50_ms,
             dense.latency_p50_ms,
             " ms",
-            2
+            2,
         ),
-        row(
+        (
             "query sent → fused ranking, p99",
             sampled.latency_p99_ms,
             dense.latency_p99_ms,
             " ms",
-            2
+            2,
         ),
+    ] {
+        t.push(vec![
+            what.to_string(),
+            format!("{s:.digits$}{unit}"),
+            format!("{d:.digits$}{unit}"),
+            ratio(d, s),
+        ]);
+    }
+    format!(
+        "dense baseline vs sampled replies, {} vehicles, {} rounds each\n\n{}",
+        sampled.agents,
+        sampled.rounds,
+        t.markdown()
     )
 }
 
@@ -633,8 +706,8 @@ mod tests {
                 .map(|reply| Received { reply, bytes })
                 .collect()
         };
-        let from_sampled = ego.plan(&query, received(sampled), 0, false).unwrap();
-        let from_dense = ego.plan(&query, received(dense), 0, false).unwrap();
+        let from_sampled = ego.plan(&query, received(sampled)).unwrap();
+        let from_dense = ego.plan(&query, received(dense)).unwrap();
         assert_eq!(from_sampled.replies, agents as u32);
         assert_eq!(from_dense.ranking, from_sampled.ranking);
     }

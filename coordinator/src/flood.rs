@@ -97,30 +97,40 @@ impl FloodRow {
 }
 
 pub fn table(rows: &[FloodRow]) -> String {
-    let mut out = String::from(
-        "| flooder (slot 0) | query limit | others' exchanges | timed out | round p50 / p99 ms | queries decided / agent / frame | dropped by the limit / agent / frame | CPU ms / agent-frame | frames past the deadline | lost instances | copies sent |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let mut t = mate_wire::table::Table::new(&[
+        "flooder (slot 0)",
+        "query limit",
+        "others' exchanges",
+        "timed out",
+        "round p50 / p99 ms",
+        "queries decided / agent / frame",
+        "dropped by the limit / agent / frame",
+        "CPU ms / agent-frame",
+        "frames past the deadline",
+        "lost instances",
+        "copies sent",
+    ]);
     for r in rows {
         let flood = match r.case.factor {
             1 => "none".to_string(),
             f => format!("{f}× queries"),
         };
-        out.push_str(&format!(
-            "| {flood} | {} | {} | {} | {:.1} / {:.1} | {:.2} | {:.2} | {:.1} | {} | {} | {} |\n",
-            if r.case.query_limit { "on" } else { "off" },
-            r.exchanges,
-            r.timed_out,
-            r.p50_ms,
-            r.p99_ms,
-            r.decided,
-            r.rate_limited,
-            r.cpu_ms,
-            r.missed_deadlines,
-            r.lost_instances,
-            r.flood_sent,
-        ));
+        let limit = if r.case.query_limit { "on" } else { "off" };
+        t.push(vec![
+            flood,
+            limit.to_string(),
+            r.exchanges.to_string(),
+            r.timed_out.to_string(),
+            format!("{:.1} / {:.1}", r.p50_ms, r.p99_ms),
+            format!("{:.2}", r.decided),
+            format!("{:.2}", r.rate_limited),
+            format!("{:.1}", r.cpu_ms),
+            r.missed_deadlines.to_string(),
+            r.lost_instances.to_string(),
+            r.flood_sent.to_string(),
+        ]);
     }
-    out
+    t.markdown()
 }
 
 #[cfg(test)]

@@ -7,19 +7,16 @@
 //! - [`run`]: `coordinator run`, the sweep distributed or in-process, into `summary.json`.
 //! - [`summary`]: per-n_com figures (`summary.json` schema) and the printed table.
 //! - [`launch`]: one n_com distributed: child processes, start-up, stopping, cleanup, reports.
-//! - [`reference`]: the in-process reference run (same `Vehicle` and `Scorer` code, no
-//!   processes, no Zenoh); same seed and no missed deadline ⇒ identical rankings and figures.
-//! - [`eval`]: `coordinator eval` and `coordinator explain`.
+//! - `coordinator eval` and `coordinator explain` are the `mate-eval` crate's, as is the
+//!   in-process reference run (`mate_eval::reference`) that `run --in-process` uses.
 //! - [`bench`]: `coordinator bench-exchange`, query → fused ranking latency and bytes per reply
 //!   over real Zenoh sessions.
 //! - [`router`]: `coordinator router`, the Zenoh router of a run on several hosts (no zenohd).
 //! - [`scale`]: `coordinator bench-scale`, one family at several fleet sizes, per-agent costs.
 
 pub mod bench;
-pub mod eval;
 pub mod flood;
 pub mod launch;
-pub mod reference;
 pub mod router;
 pub mod run;
 pub mod scale;

@@ -1,13 +1,13 @@
 //! `coordinator run`: one scenario's n_com sweep, distributed (a router, the sim-server and one
 //! agent process per communicating vehicle, [`crate::launch`]) or in this process
-//! ([`crate::reference`]), summarised into `DIR/summary.json`.
+//! (`mate_eval::reference`), summarised into `DIR/summary.json`.
 
 use crate::launch::{self, LaunchConfig};
-use crate::reference;
-use crate::summary::{ConfigSummary, PlannerSettings, Summary};
+use crate::summary::{ConfigSummary, PlannerSettings, RunMode, Summary};
 use anyhow::{Context, Result};
 use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
+use mate_eval::reference;
 use mate_net::NetSettings;
 use mate_scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -30,7 +30,7 @@ pub struct RunOptions {
     pub out: PathBuf,
     pub model: PathBuf,
     pub vehicle: VehicleConfig,
-    pub in_process: bool,
+    pub mode: RunMode,
     /// Every child's Zenoh session; without `connect` a router is embedded on a free loopback
     /// port.
     pub net: NetSettings,
@@ -42,7 +42,7 @@ pub struct RunOptions {
     pub query_deadline_ms: u64,
     /// The run's liars (`--liars K --lie MODE`), already in `agent_args`; recorded in the
     /// summary.
-    pub lies: Option<mate_agent::lie::Lies>,
+    pub lies: Option<mate_exchange::lie::Lies>,
     /// Authenticate every child and hold it to its role (`mate_net::secure`): fresh
     /// credentials in `out/credentials`, and the embedded router's access control.
     pub secure: bool,
@@ -66,27 +66,23 @@ pub async fn run(
         .context("--model")?;
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let configs = if opts.in_process {
-        in_process(opts, Arc::new(model), stop, progress)?
-    } else {
-        drop(model);
-        distributed(opts, stop, progress).await?
+    let configs = match opts.mode {
+        RunMode::InProcess => in_process(opts, Arc::new(model), stop, progress)?,
+        RunMode::Distributed => {
+            drop(model);
+            distributed(opts, stop, progress).await?
+        }
     };
     let summary = Summary {
         scenario: opts.scenario.name.clone(),
         sets: opts.sets.iter().map(ToString::to_string).collect(),
         seed: opts.seed,
         episodes: opts.episodes,
-        mode: if opts.in_process {
-            "in-process"
-        } else {
-            "distributed"
-        }
-        .into(),
+        mode: opts.mode,
         planner: PlannerSettings::new(&opts.model, &opts.vehicle).with_lies(opts.lies),
         configs,
         interrupted: stop(),
-        secure: opts.secure && !opts.in_process,
+        secure: opts.secure && opts.mode == RunMode::Distributed,
         flood: opts.flood,
         closed_loop: opts.closed_loop,
     };

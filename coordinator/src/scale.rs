@@ -38,31 +38,37 @@ pub fn fleet_sets(sc: &Scenario, n: usize) -> Result<Vec<Override>> {
 /// One row per fleet size: the exchange round, what one agent received and sent per frame,
 /// its CPU per frame and its memory.
 pub fn table(rows: &[ConfigSummary]) -> String {
-    let mut out = String::from(
-        "| agents | instances | lost | round p50 / p99 ms | queries / agent / frame | replies / agent / frame | wire kB / agent / frame | CPU ms / agent-frame | stage wall ms / agent-frame: forecast, maps, answer, fuse | peak RSS MB / agent (max) |\n|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let mut t = mate_wire::table::Table::new(&[
+        "agents",
+        "instances",
+        "lost",
+        "round p50 / p99 ms",
+        "queries / agent / frame",
+        "replies / agent / frame",
+        "wire kB / agent / frame",
+        "CPU ms / agent-frame",
+        "stage wall ms / agent-frame: forecast, maps, answer, fuse",
+        "peak RSS MB / agent (max)",
+    ]);
     for c in rows {
         let a = &c.per_agent;
-        out.push_str(&format!(
-            "| {} | {} | {} | {:.1} / {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1}, {:.1}, {:.2}, {:.2} | {:.0} ({:.0}) |\n",
-            a.agents,
-            c.instances,
-            c.lost_instances,
-            c.latency_p50_ms,
-            c.latency_p99_ms,
-            a.queries,
-            a.replies,
-            a.wire_bytes / 1e3,
-            a.cpu_ms,
-            a.forecast_ms,
-            a.maps_ms,
-            a.answer_ms,
-            a.fuse_ms,
-            a.peak_rss_mb,
-            a.max_peak_rss_mb,
-        ));
+        t.push(vec![
+            a.agents.to_string(),
+            c.instances.to_string(),
+            c.lost_instances.to_string(),
+            format!("{:.1} / {:.1}", c.latency_p50_ms, c.latency_p99_ms),
+            format!("{:.1}", a.queries),
+            format!("{:.1}", a.replies),
+            format!("{:.1}", a.wire_bytes / 1e3),
+            format!("{:.1}", a.cpu_ms),
+            format!(
+                "{:.1}, {:.1}, {:.2}, {:.2}",
+                a.forecast_ms, a.maps_ms, a.answer_ms, a.fuse_ms
+            ),
+            format!("{:.0} ({:.0})", a.peak_rss_mb, a.max_peak_rss_mb),
+        ]);
     }
-    out
+    t.markdown()
 }
 
 #[cfg(test)]

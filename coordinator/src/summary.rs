@@ -4,6 +4,7 @@ use mate_agent::node::NodeReport;
 use mate_agent::vehicle::VehicleConfig;
 use mate_planner::{CostParams, FusionRule, SelfExclusion};
 use mate_sim::serve::ServeReport;
+use mate_wire::table::Table;
 use serde::{Deserialize, Serialize};
 
 /// `DIR/summary.json`.
@@ -15,8 +16,7 @@ pub struct Summary {
     pub sets: Vec<String>,
     pub seed: u64,
     pub episodes: usize,
-    /// "distributed" or "in-process".
-    pub mode: String,
+    pub mode: RunMode,
     /// What every agent planned with, so a summary says which planner produced its figures.
     pub planner: PlannerSettings,
     pub configs: Vec<ConfigSummary>,
@@ -33,6 +33,24 @@ pub struct Summary {
     /// Closed loop (`--closed-loop`): how the vehicles that do not drive their plans behaved.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_loop: Option<mate_sim::drive::Others>,
+}
+
+/// How a run's vehicles ran: each its own `agent` process over Zenoh, or all in the
+/// coordinator's process, called in lockstep (`--in-process`, `mate_eval::reference`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunMode {
+    Distributed,
+    InProcess,
+}
+
+impl std::fmt::Display for RunMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RunMode::Distributed => "distributed",
+            RunMode::InProcess => "in-process",
+        })
+    }
 }
 
 /// `--flooders K --flood-factor F [--no-query-limit]`.
@@ -60,10 +78,10 @@ pub struct PlannerSettings {
     /// the flag, which are f32.
     #[serde(default = "f32_replies")]
     pub reply_encoding: mate_planner::ReplyEncoding,
-    /// How many agents lied and how (`--liars K --lie MODE`, mate_agent::lie); absent when
+    /// How many agents lied and how (`--liars K --lie MODE`, mate_exchange::lie); absent when
     /// every agent was honest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lies: Option<mate_agent::lie::Lies>,
+    pub lies: Option<mate_exchange::lie::Lies>,
 }
 
 fn yes() -> bool {
@@ -89,7 +107,7 @@ impl PlannerSettings {
     }
 
     /// The same, recording the run's liars (none when K = 0).
-    pub fn with_lies(self, lies: Option<mate_agent::lie::Lies>) -> Self {
+    pub fn with_lies(self, lies: Option<mate_exchange::lie::Lies>) -> Self {
         Self {
             lies: lies.filter(|l| l.liars > 0),
             ..self
@@ -288,34 +306,51 @@ pub fn table(s: &Summary) -> String {
     if !s.sets.is_empty() {
         out.push_str(&format!("with --set {}\n\n", s.sets.join(" ")));
     }
-    out.push_str("| n_com | instances | top-1 | Δ top-1 vs first | top-10 | random | oracle | visible oracle | floor | replies | payload B/reply | wire tx B | wire rx B | lost | p50 ms | p99 ms |\n");
-    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut t = Table::new(&[
+        "n_com",
+        "instances",
+        "top-1",
+        "Δ top-1 vs first",
+        "top-10",
+        "random",
+        "oracle",
+        "visible oracle",
+        "floor",
+        "replies",
+        "payload B/reply",
+        "wire tx B",
+        "wire rx B",
+        "lost",
+        "p50 ms",
+        "p99 ms",
+    ]);
+    let pct = |x: f64| format!("{:.1} %", 100.0 * x);
     let base = s.configs.first().map(|c| c.top1_collision_rate);
     for c in &s.configs {
         let change = match base {
             Some(b) if b > 0.0 => format!("{:+.1} %", 100.0 * (c.top1_collision_rate - b) / b),
             _ => "–".into(),
         };
-        out.push_str(&format!(
-            "| {} | {} | {:.1} % | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} | {:.0} | {} | {} | {} | {:.2} | {:.2} |\n",
-            c.n_com,
-            c.instances,
-            100.0 * c.top1_collision_rate,
+        t.push(vec![
+            c.n_com.to_string(),
+            c.instances.to_string(),
+            pct(c.top1_collision_rate),
             change,
-            100.0 * c.top10_collision_rate,
-            100.0 * c.random_collision_rate,
-            100.0 * c.oracle_collision_rate,
-            100.0 * c.visible_oracle_collision_rate,
-            100.0 * c.floor_rate,
-            c.replies,
-            c.payload_bytes_per_reply,
-            c.wire_tx_bytes,
-            c.wire_rx_bytes,
-            c.lost_instances,
-            c.latency_p50_ms,
-            c.latency_p99_ms,
-        ));
+            pct(c.top10_collision_rate),
+            pct(c.random_collision_rate),
+            pct(c.oracle_collision_rate),
+            pct(c.visible_oracle_collision_rate),
+            pct(c.floor_rate),
+            c.replies.to_string(),
+            format!("{:.0}", c.payload_bytes_per_reply),
+            c.wire_tx_bytes.to_string(),
+            c.wire_rx_bytes.to_string(),
+            c.lost_instances.to_string(),
+            format!("{:.2}", c.latency_p50_ms),
+            format!("{:.2}", c.latency_p99_ms),
+        ]);
     }
+    out.push_str(&t.markdown());
     if let Some(others) = s.closed_loop {
         out.push_str(&drive_table(s, others));
     }
@@ -328,31 +363,42 @@ fn drive_table(s: &Summary, others: mate_sim::drive::Others) -> String {
         "\nclosed loop, the others {others}: per driver and episode (the open-loop columns above \
          are scored against the closed loop's prediction)\n\n"
     );
-    out.push_str("| n_com | drivers | collided | at fault | success | route completion | mean delay s | TTC ≤ 1 s | hard brakes | mean max abs jerk m/s³ |\n");
-    out.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut t = Table::new(&[
+        "n_com",
+        "drivers",
+        "collided",
+        "at fault",
+        "success",
+        "route completion",
+        "mean delay s",
+        "TTC ≤ 1 s",
+        "hard brakes",
+        "mean max abs jerk m/s³",
+    ]);
     for c in &s.configs {
         let Some(d) = &c.drive else { continue };
         let pct = |x: usize| {
-            if d.drivers == 0 {
+            let share = if d.drivers == 0 {
                 0.0
             } else {
                 100.0 * x as f64 / d.drivers as f64
-            }
+            };
+            format!("{share:.1} %")
         };
-        out.push_str(&format!(
-            "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} % | {} | {:.1} % | {} | {:.1} |\n",
-            c.n_com,
-            d.drivers,
+        t.push(vec![
+            c.n_com.to_string(),
+            d.drivers.to_string(),
             pct(d.collisions),
             pct(d.at_fault_collisions),
             pct(d.successes),
-            100.0 * d.mean_route_completion,
+            format!("{:.1} %", 100.0 * d.mean_route_completion),
             d.mean_delay_s.map_or("–".into(), |v| format!("{v:.1}")),
             pct(d.ttc_below_1s),
-            d.hard_brakes,
-            d.mean_max_abs_jerk,
-        ));
+            d.hard_brakes.to_string(),
+            format!("{:.1}", d.mean_max_abs_jerk),
+        ]);
     }
+    out.push_str(&t.markdown());
     out
 }
 
@@ -370,7 +416,7 @@ mod tests {
 
     #[test]
     fn a_summary_records_its_liars_and_an_honest_one_says_nothing() {
-        use mate_agent::lie::{LieMode, Lies};
+        use mate_exchange::lie::{LieMode, Lies};
         let cfg = VehicleConfig::from_scenario(
             &mate_scenario::Scenario::from_str(
                 "groups: [{name: a, kind: car, count: 2, speed: [5, 6], start: {point: [0, 0]}, goal: {point: [30, 0]}}]",

@@ -55,16 +55,7 @@ fn main() -> anyhow::Result<()> {
             .collect::<anyhow::Result<Vec<_>>>()?
     };
     if let Some(dir) = &args.write_seeds {
-        for d in &decoders {
-            let sub = dir.join(d.name());
-            std::fs::create_dir_all(&sub).with_context(|| format!("creating {}", sub.display()))?;
-            for (i, seed) in mate_fuzz::corpus::seeds(*d).iter().enumerate() {
-                let file = sub.join(format!("seed-{i}"));
-                std::fs::write(&file, seed)
-                    .with_context(|| format!("writing {}", file.display()))?;
-            }
-        }
-        return Ok(());
+        return write_seeds(dir, &decoders);
     }
     if let Some(file) = &args.replay {
         let [decoder] = decoders[..] else {
@@ -98,22 +89,7 @@ fn main() -> anyhow::Result<()> {
     let _ = std::panic::take_hook();
     print!("{}", report::text(&reports));
     if let Some(out) = &args.out {
-        let command: Vec<String> = std::env::args().collect();
-        let text = format!(
-            "Command: `{}` (seed {}, {} inputs per decoder).\n\
-             Allocation bound per input: {} B + {} × input length.\n\n{}",
-            command.join(" "),
-            args.seed,
-            args.inputs,
-            FIXED_ALLOWANCE,
-            BYTES_PER_INPUT_BYTE,
-            report::markdown(&reports)
-        );
-        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
-        std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
-        eprintln!("table written to {}", out.display());
+        write_table(out, &args, &reports)?;
     }
     let failed: Vec<&Report> = reports.iter().filter(|r| !r.passed()).collect();
     for r in &failed {
@@ -137,6 +113,40 @@ fn main() -> anyhow::Result<()> {
             reports.len()
         );
     }
+    Ok(())
+}
+
+/// `--write-seeds DIR`: every decoder's seed corpus, one file per seed in DIR/<decoder>/.
+fn write_seeds(dir: &std::path::Path, decoders: &[Decoder]) -> anyhow::Result<()> {
+    for d in decoders {
+        let sub = dir.join(d.name());
+        std::fs::create_dir_all(&sub).with_context(|| format!("creating {}", sub.display()))?;
+        for (i, seed) in mate_fuzz::corpus::seeds(*d).iter().enumerate() {
+            let file = sub.join(format!("seed-{i}"));
+            std::fs::write(&file, seed).with_context(|| format!("writing {}", file.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// `--out FILE`: the campaign's table, with the command that produced it.
+fn write_table(out: &std::path::Path, args: &Args, reports: &[Report]) -> anyhow::Result<()> {
+    let command: Vec<String> = std::env::args().collect();
+    let text = format!(
+        "Command: `{}` (seed {}, {} inputs per decoder).\n\
+         Allocation bound per input: {} B + {} × input length.\n\n{}",
+        command.join(" "),
+        args.seed,
+        args.inputs,
+        FIXED_ALLOWANCE,
+        BYTES_PER_INPUT_BYTE,
+        report::markdown(reports)
+    );
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("table written to {}", out.display());
     Ok(())
 }
 

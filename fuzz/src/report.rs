@@ -2,6 +2,7 @@
 //! for `--out`.
 
 use crate::campaign::{FindingKind, Report};
+use mate_wire::table::Table;
 
 const COLUMNS: usize = 10;
 
@@ -62,11 +63,11 @@ pub fn text(reports: &[Report]) -> String {
 
 /// A Markdown table, with every finding (kind, message, saved input) listed under it.
 pub fn markdown(reports: &[Report]) -> String {
-    let mut out = format!("| {} |\n", HEADER.join(" | "));
-    out.push_str(&format!("|---|{}\n", "---:|".repeat(HEADER.len() - 1)));
+    let mut table = Table::new(&HEADER).right_aligned_from(1);
     for r in reports {
-        out.push_str(&format!("| {} |\n", row(r).join(" | ")));
+        table.push(row(r).to_vec());
     }
+    let mut out = table.markdown();
     let findings: Vec<String> = reports
         .iter()
         .flat_map(|r| {

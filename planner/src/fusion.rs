@@ -240,52 +240,72 @@ pub fn fuse_with<R: Borrow<Reply>>(
             bad.waypoints()
         )));
     }
-    if rule == FusionRule::RobustWaypointMean {
-        let keep = consistent(robust, replies);
-        let kept: Vec<&Reply> = replies
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(r, _)| r.borrow())
-            .collect();
-        let (num, den) = weighted_sums(epsilon, &kept, n * w);
-        let ego = first.borrow();
-        let floor = ego.cost().iter().zip(ego.entropy()).map(|(&c, &u)| {
-            let u = u.clamp(0.0, MAX_ENTROPY);
-            robust.floor * c * (1.0 - u * (1.0 / MAX_ENTROPY))
-        });
-        let mut per_waypoint: Vec<f32> = num.iter().zip(&den).map(|(a, d)| a / d).collect();
-        for (f, floor) in per_waypoint.iter_mut().zip(floor) {
-            *f = f.max(floor);
-        }
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = per_waypoint[i * w..(i + 1) * w].iter().sum();
-        }
-        return Ok(());
-    }
-    // Accumulate per waypoint across replies (contiguous, vectorises), reduce per candidate last.
-    if rule == FusionRule::SumCostOverEntropy {
-        let mut num = vec![0f32; n * w];
-        for r in replies {
-            let (c, u) = (r.borrow().cost(), r.borrow().entropy());
-            for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
-                *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
+    match rule {
+        FusionRule::SumCostOverEntropy => sum_cost_over_entropy(epsilon, replies, w, out),
+        FusionRule::EntropyWeightedMean => {
+            let (num, den) = weighted_sums(epsilon, replies, n * w);
+            for (i, o) in out.iter_mut().enumerate() {
+                let (a, d) = (&num[i * w..(i + 1) * w], &den[i * w..(i + 1) * w]);
+                *o = a.iter().sum::<f32>() / d.iter().sum::<f32>();
             }
         }
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = num[i * w..(i + 1) * w].iter().sum();
+        FusionRule::WaypointWeightedMean => {
+            let (num, den) = weighted_sums(epsilon, replies, n * w);
+            let per_waypoint: Vec<f32> = num.iter().zip(&den).map(|(a, d)| a / d).collect();
+            sum_per_candidate(&per_waypoint, w, out);
         }
-        return Ok(());
-    }
-    let (num, den) = weighted_sums(epsilon, replies, n * w);
-    for (i, o) in out.iter_mut().enumerate() {
-        let (a, d) = (&num[i * w..(i + 1) * w], &den[i * w..(i + 1) * w]);
-        *o = match rule {
-            FusionRule::WaypointWeightedMean => a.iter().zip(d).map(|(a, d)| a / d).sum(),
-            _ => a.iter().sum::<f32>() / d.iter().sum::<f32>(),
-        };
+        FusionRule::RobustWaypointMean => robust_waypoint_mean(robust, epsilon, replies, w, out),
     }
     Ok(())
+}
+
+/// Eq. 6. Accumulates per waypoint across replies (contiguous, vectorises), reduces per
+/// candidate last.
+fn sum_cost_over_entropy<R: Borrow<Reply>>(epsilon: f32, replies: &[R], w: usize, out: &mut [f32]) {
+    let mut num = vec![0f32; out.len() * w];
+    for r in replies {
+        let (c, u) = (r.borrow().cost(), r.borrow().entropy());
+        for ((a, &c), &u) in num.iter_mut().zip(c).zip(u) {
+            *a += c / (u.clamp(0.0, MAX_ENTROPY) + epsilon);
+        }
+    }
+    sum_per_candidate(&num, w, out);
+}
+
+/// `robust-waypoint-mean` (module docs): the waypoint mean of the consistent replies, floored
+/// by the ego's own confident cost. `replies` is non-empty, the ego's own first.
+fn robust_waypoint_mean<R: Borrow<Reply>>(
+    robust: RobustParams,
+    epsilon: f32,
+    replies: &[R],
+    w: usize,
+    out: &mut [f32],
+) {
+    let keep = consistent(robust, replies);
+    let kept: Vec<&Reply> = replies
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(r, _)| r.borrow())
+        .collect();
+    let (num, den) = weighted_sums(epsilon, &kept, out.len() * w);
+    let ego = replies[0].borrow();
+    let floor = ego.cost().iter().zip(ego.entropy()).map(|(&c, &u)| {
+        let u = u.clamp(0.0, MAX_ENTROPY);
+        robust.floor * c * (1.0 - u * (1.0 / MAX_ENTROPY))
+    });
+    let mut per_waypoint: Vec<f32> = num.iter().zip(&den).map(|(a, d)| a / d).collect();
+    for (f, floor) in per_waypoint.iter_mut().zip(floor) {
+        *f = f.max(floor);
+    }
+    sum_per_candidate(&per_waypoint, w, out);
+}
+
+/// F_i = Σ_k of candidate i's `w` waypoint values, for every candidate.
+fn sum_per_candidate(per_waypoint: &[f32], w: usize, out: &mut [f32]) {
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = per_waypoint[i * w..(i + 1) * w].iter().sum();
+    }
 }
 
 /// The weighted means' numerators and denominators per waypoint (`len` = N·W).

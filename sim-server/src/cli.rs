@@ -9,6 +9,7 @@ use mate_sim::GroundTruth;
 use mate_sim::criticality::{self, Criticality};
 use mate_sim::export::{ExportOptions, export};
 use mate_sim::render::render_png;
+use mate_wire::table::Table;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -298,10 +299,20 @@ fn render(a: RenderArgs) -> Result<()> {
 }
 
 fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
-    println!(
-        "| scenario | n_com | egos | instances | threatened | hidden | hidden, seen by a peer |"
+    // Rows are printed as each scenario finishes.
+    print!(
+        "{}",
+        Table::new(&[
+            "scenario",
+            "n_com",
+            "egos",
+            "instances",
+            "threatened",
+            "hidden",
+            "hidden, seen by a peer",
+        ])
+        .markdown_head()
     );
-    println!("|---|---|---|---|---|---|---|");
     let (seeds, seed0) = (
         a.episodes.episodes.unwrap_or(20),
         a.episodes.seed.unwrap_or(0),
@@ -327,13 +338,18 @@ fn criticality_cmd(a: CriticalityArgs) -> Result<()> {
             all.add(&criticality::measure(&gt, n_com, None, a.radius));
         }
         for (who, c) in [("rank 0", first), ("all communicating", all)] {
-            println!(
-                "| {} | {n_com} | {who} | {} | {:.1} % | {:.1} % | {:.1} % |",
-                sc.name,
-                c.instances,
-                100.0 * c.fraction(c.threatened),
-                100.0 * c.fraction(c.hidden),
-                100.0 * c.fraction(c.hidden_seen_by_peer)
+            let pct = |x: f64| format!("{:.1} %", 100.0 * x);
+            print!(
+                "{}",
+                Table::markdown_row(&[
+                    sc.name.clone(),
+                    n_com.to_string(),
+                    who.to_string(),
+                    c.instances.to_string(),
+                    pct(c.fraction(c.threatened)),
+                    pct(c.fraction(c.hidden)),
+                    pct(c.fraction(c.hidden_seen_by_peer)),
+                ])
             );
         }
     }

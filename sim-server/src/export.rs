@@ -98,35 +98,7 @@ pub fn export(
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<ExportSummary, ExportError> {
-    let Some((first_file, first)) = scenarios.first() else {
-        return Err(ExportError::Mismatch {
-            file: "-".into(),
-            message: "no scenario to export".into(),
-        });
-    };
-    let (grid, t_past, t_future) = (
-        first.sensors.raster.grid(),
-        first.timing.t_past,
-        first.timing.t_future,
-    );
-    for (file, sc) in scenarios {
-        if sc.sensors.raster.grid() != grid
-            || sc.timing.t_past != t_past
-            || sc.timing.t_future != t_future
-        {
-            return Err(ExportError::Mismatch {
-                file: file.clone(),
-                message: format!(
-                    "raster {}x{} @ {} m and T⁻/T⁺ {}/{} differ from {first_file}'s; export them separately",
-                    sc.sensors.raster.size,
-                    sc.sensors.raster.size,
-                    sc.sensors.raster.resolution,
-                    sc.timing.t_past,
-                    sc.timing.t_future
-                ),
-            });
-        }
-    }
+    let (grid, t_past, t_future) = common_shape(scenarios)?;
     let io = |path: &Path| {
         let path = path.display().to_string();
         move |error| ExportError::Io {
@@ -201,6 +173,43 @@ pub fn export(
             .collect(),
         interrupted,
     })
+}
+
+/// The raster and T⁻/T⁺ every scenario of `scenarios` shares (the tensors' shape), or which
+/// one differs from the first.
+fn common_shape(
+    scenarios: &[(String, Scenario)],
+) -> Result<(mate_wire::BevGrid, usize, usize), ExportError> {
+    let Some((first_file, first)) = scenarios.first() else {
+        return Err(ExportError::Mismatch {
+            file: "-".into(),
+            message: "no scenario to export".into(),
+        });
+    };
+    let (grid, t_past, t_future) = (
+        first.sensors.raster.grid(),
+        first.timing.t_past,
+        first.timing.t_future,
+    );
+    for (file, sc) in scenarios {
+        if sc.sensors.raster.grid() != grid
+            || sc.timing.t_past != t_past
+            || sc.timing.t_future != t_future
+        {
+            return Err(ExportError::Mismatch {
+                file: file.clone(),
+                message: format!(
+                    "raster {}x{} @ {} m and T⁻/T⁺ {}/{} differ from {first_file}'s; export them separately",
+                    sc.sensors.raster.size,
+                    sc.sensors.raster.size,
+                    sc.sensors.raster.resolution,
+                    sc.timing.t_past,
+                    sc.timing.t_future
+                ),
+            });
+        }
+    }
+    Ok((grid, t_past, t_future))
 }
 
 /// `meta.json`: the tensors' layout and every sample's provenance. `per_scenario` is (name,

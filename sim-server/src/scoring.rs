@@ -16,7 +16,7 @@ use mate_planner::dictionary::waypoint_time;
 use mate_planner::oracle::oracle_plan;
 use mate_planner::{CostParams, DictionaryId, DictionarySet, DictionarySetParams, FusionRule};
 use mate_wire::Pose2;
-use mate_wire::message::{self, FrameId, WirePose};
+use mate_wire::message::{self, FrameId, PlanMsg, WirePose};
 use serde::{Deserialize, Serialize};
 
 /// k of the top-k rate.
@@ -339,6 +339,24 @@ pub struct InstanceRecord {
     pub replies: u32,
     pub payload_bytes: u64,
     pub score: InstanceScore,
+}
+
+impl InstanceRecord {
+    /// What a run keeps of `plan`, the plan of the agent whose vehicle is `vehicle`, scored
+    /// `score`. Every run (sim-server, in-process) records its instances with it.
+    pub fn of_plan(plan: PlanMsg, vehicle: usize, score: InstanceScore) -> Self {
+        Self {
+            episode: plan.at.episode,
+            frame: plan.at.frame,
+            slot: plan.agent,
+            vehicle: vehicle as u32,
+            dictionary: plan.dictionary,
+            ranking: plan.ranking,
+            replies: plan.replies,
+            payload_bytes: plan.payload_bytes,
+            score,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -519,18 +519,8 @@ impl<'c> Server<'c> {
         };
         report.timed_out_queries += plan.timed_out as u64;
         report.latencies_us.push(plan.latency_us);
-        let record = InstanceRecord {
-            episode: at.episode,
-            frame: at.frame,
-            slot: plan.agent,
-            vehicle: vehicle as u32,
-            dictionary: plan.dictionary,
-            ranking: plan.ranking,
-            replies: plan.replies,
-            payload_bytes: plan.payload_bytes,
-            score,
-        };
-        Some((plan.reply_bytes, record))
+        let reply_bytes = plan.reply_bytes;
+        Some((reply_bytes, InstanceRecord::of_plan(plan, vehicle, score)))
     }
 
     /// Ends the frame: in a closed loop, each scored plan's vehicle drives its top-1 candidate

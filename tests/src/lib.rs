@@ -6,7 +6,9 @@
 //!   they are fresh), because `cargo test` only builds the binaries of the package under test.
 //! - [`model`]: the forecaster the tests use (models/forecaster.onnx); [`skip`]: a test that
 //!   cannot run here says so, and fails under CI.
-//! - [`run_with_timeout`]: a child process that is killed at its deadline.
+//! - [`run_with_timeout`]: a child process that is killed at its deadline; [`wait_until`],
+//!   [`retry`]: polling for a condition with a deadline, instead of sleeping and hoping.
+//! - [`scored_rows`], [`scored_eval_store`]: what two runs compare, checked to be there.
 //! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running.
 
 use std::path::{Path, PathBuf};
@@ -125,19 +127,61 @@ pub fn run_capturing(program: &Path, args: &[&str], timeout: Duration) -> Output
     wait_with_timeout(child, timeout)
 }
 
+/// How often [`wait_until`] and [`retry`] try again.
+pub const POLL_EVERY: Duration = Duration::from_millis(20);
+
+/// The most tries a poll `within` a deadline makes: one at once, then one every [`POLL_EVERY`].
+fn tries(within: Duration) -> u128 {
+    within.as_millis() / POLL_EVERY.as_millis() + 1
+}
+
+/// Whether `cond` came to hold within `within`: it is tested at once, then every
+/// [`POLL_EVERY`] until it holds or the deadline passes (so at most `within / POLL_EVERY + 2`
+/// times). A test waits for what it waits for, and a condition that never comes fails it in
+/// bounded time.
+pub fn wait_until(within: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let until = Instant::now() + within;
+    for _ in 0..tries(within) {
+        if cond() {
+            return true;
+        }
+        if Instant::now() >= until {
+            break;
+        }
+        std::thread::sleep(POLL_EVERY);
+    }
+    cond()
+}
+
+/// [`wait_until`] for an asynchronous test: the first `Some` of `attempt`, tried at once and
+/// then [`POLL_EVERY`] after each `None` (at most `within / POLL_EVERY + 1` tries, none begun
+/// after `within`); `None` if none came.
+pub async fn retry<T, F, Fut>(within: Duration, mut attempt: F) -> Option<T>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Option<T>>,
+{
+    let until = Instant::now() + within;
+    for _ in 0..tries(within) {
+        if let Some(t) = attempt().await {
+            return Some(t);
+        }
+        if Instant::now() >= until {
+            break;
+        }
+        tokio::time::sleep(POLL_EVERY).await;
+    }
+    None
+}
+
 /// Waits for `child`, killing it and panicking at `timeout`.
 pub fn wait_with_timeout(mut child: Child, timeout: Duration) -> Output {
-    let until = Instant::now() + timeout;
-    loop {
-        match child.try_wait() {
-            Ok(Some(_)) => break,
-            Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(100)),
-            _ => {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!("child did not finish within {timeout:?}");
-            }
-        }
+    // Done polling once it exited, or once it cannot be asked (then it is killed below).
+    wait_until(timeout, || !matches!(child.try_wait(), Ok(None)));
+    if !matches!(child.try_wait(), Ok(Some(_))) {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("child did not finish within {timeout:?}");
     }
     child
         .wait_with_output()
@@ -188,6 +232,48 @@ pub fn eval_store(path: &Path) -> (String, Vec<serde_json::Value>) {
         .collect();
     episodes.sort_by_key(|e| e["seed"].as_u64());
     (header, episodes)
+}
+
+/// The rows of `key` (`configs`: one per n_com) of the summaries of runs to compare, row by
+/// row: after checking that every run has as many rows, at least one, and that each row
+/// scored something (its `scored` count, e.g. `instances`, above 0), so that runs that scored
+/// nothing cannot pass for equal.
+pub fn scored_rows<'a, const N: usize>(
+    runs: [&'a serde_json::Value; N],
+    key: &str,
+    scored: &str,
+) -> Vec<[&'a serde_json::Value; N]> {
+    let rows = runs.map(|run| {
+        run[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("no array {key} in {run}"))
+    });
+    let n = rows[0].len();
+    assert!(n > 0, "no {key}: {}", runs[0]);
+    for (run, r) in runs.iter().zip(&rows) {
+        assert_eq!(r.len(), n, "runs with different numbers of {key}: {run}");
+        for row in r.iter() {
+            assert!(
+                row[scored].as_u64().is_some_and(|c| c > 0),
+                "a row of {key} without {scored}: {row}"
+            );
+        }
+    }
+    (0..n).map(|i| rows.map(|r| &r[i])).collect()
+}
+
+/// [`eval_store`], after checking it holds `episodes` episodes and that they scored some
+/// planning instances, so that equal stores compare something.
+pub fn scored_eval_store(path: &Path, episodes: usize) -> (String, Vec<serde_json::Value>) {
+    let store = eval_store(path);
+    assert_eq!(store.1.len(), episodes, "{}", path.display());
+    let instances: usize = store
+        .1
+        .iter()
+        .map(|e| e["instances"].as_array().map_or(0, Vec::len))
+        .sum();
+    assert!(instances > 0, "{}: no scored instance", path.display());
+    store
 }
 
 /// `DIR/summary.json`.

@@ -1,7 +1,7 @@
 //! `coordinator run` with real processes over Zenoh, against the in-process reference run.
 
 use mate_e2e::{
-    bin_dir, children_matching, is_dead, model, read_json, run_with_timeout, scratch,
+    bin_dir, children_matching, is_dead, model, read_json, run_with_timeout, scored_rows, scratch,
     wait_with_timeout,
 };
 use serde_json::Value;
@@ -39,6 +39,11 @@ fn coordinator(out: &std::path::Path, model: &std::path::Path, extra: &[&str]) -
     read_json(&out.join("summary.json"))
 }
 
+/// The summary rows (one per n_com) of `runs`, paired, each checked to have scored instances.
+fn rows<const N: usize>(runs: [&Value; N]) -> Vec<[&Value; N]> {
+    scored_rows(runs, "configs", "instances")
+}
+
 fn f(v: &Value, k: &str) -> f64 {
     v[k].as_f64()
         .unwrap_or_else(|| panic!("summary field {k} missing: {v}"))
@@ -60,13 +65,9 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
         "{}",
         dist["planner"]
     );
-    let (dc, rc) = (
-        dist["configs"].as_array().unwrap(),
-        reference["configs"].as_array().unwrap(),
-    );
-    assert_eq!(dc.len(), 2);
-    for (d, r) in dc.iter().zip(rc) {
-        assert!(f(d, "instances") > 0.0, "{d}");
+    let rows = rows([&dist, &reference]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for &[d, r] in &rows {
         for k in [
             "top1_collision_rate",
             "top10_collision_rate",
@@ -83,7 +84,7 @@ fn distributed_run_reports_real_bytes_and_matches_the_in_process_run() {
         assert_eq!(d["lost_instances"], 0, "{d}");
         same_figures((d, &dist_dir), (r, &ref_dir));
     }
-    let n4 = &dc[1];
+    let n4 = rows[1][0];
     assert!(
         f(n4, "replies") > 0.0,
         "with 4 communicating someone answers: {n4}"
@@ -122,6 +123,11 @@ fn same_figures(
     let n = d["n_com"].as_u64().unwrap();
     let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
     let b = read_json(&ref_dir.join(format!("serve-n{n}.json")));
+    assert!(
+        a["instances"].as_array().is_some_and(|v| !v.is_empty()),
+        "n_com {n}: no ranked instance in {}",
+        dist_dir.display()
+    );
     assert_eq!(a["instances"], b["instances"], "n_com {n}: rankings differ");
     n
 }
@@ -134,11 +140,9 @@ fn a_closed_loop_run_drives_the_in_process_trajectories() {
     let dist = coordinator(&dist_dir, &model, &closed);
     let reference = coordinator(&ref_dir, &model, &[&closed[..], &["--in-process"]].concat());
     assert_eq!(dist["closed_loop"], "reactive", "{dist}");
-    let (dc, rc) = (
-        dist["configs"].as_array().unwrap(),
-        reference["configs"].as_array().unwrap(),
-    );
-    for (d, r) in dc.iter().zip(rc) {
+    let rows = rows([&dist, &reference]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for [d, r] in rows {
         let n = same_figures((d, &dist_dir), (r, &ref_dir));
         assert_eq!(d["drive"], r["drive"], "n_com {n}: outcomes differ");
         let a = read_json(&dist_dir.join(format!("serve-n{n}.json")));
@@ -164,14 +168,12 @@ fn a_secure_run_gives_the_in_process_figures_with_private_credentials() {
     let (secure_dir, ref_dir) = (scratch("secure-distributed"), scratch("secure-in-process"));
     let secure = coordinator(&secure_dir, &model, &["--secure"]);
     let reference = coordinator(&ref_dir, &model, &["--in-process"]);
-    let (sc, rc) = (
-        secure["configs"].as_array().unwrap(),
-        reference["configs"].as_array().unwrap(),
-    );
-    for (d, r) in sc.iter().zip(rc) {
+    let rows = rows([&secure, &reference]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for &[d, r] in &rows {
         same_figures((d, &secure_dir), (r, &ref_dir));
     }
-    assert!(f(&sc[1], "replies") > 0.0, "{}", sc[1]);
+    assert!(f(rows[1][0], "replies") > 0.0, "{}", rows[1][0]);
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -205,12 +207,9 @@ fn a_lossy_late_link_gives_the_in_process_figures_and_fewer_bytes() {
         lossy["sets"],
         serde_json::json!(["conditions.link.loss=0.3", "conditions.link.latency_ms=50"])
     );
-    let configs = |v: &Value| v["configs"].as_array().unwrap().clone();
-    for ((d, r), i) in configs(&lossy)
-        .iter()
-        .zip(&configs(&reference))
-        .zip(&configs(&ideal))
-    {
+    let rows = rows([&lossy, &reference, &ideal]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for [d, r, i] in rows {
         assert_eq!(
             d["timed_out_queries"], 0,
             "a 100 ms round trip meets 200 ms: {d}"
@@ -246,8 +245,9 @@ fn noisy_poses_and_a_degraded_lidar_give_the_in_process_figures() {
     let (dist_dir, ref_dir) = (scratch("noisy-distributed"), scratch("noisy-in-process"));
     let dist = coordinator(&dist_dir, &model, &world);
     let reference = coordinator(&ref_dir, &model, &[&world[..], &["--in-process"]].concat());
-    let configs = |v: &Value| v["configs"].as_array().unwrap().clone();
-    for (d, r) in configs(&dist).iter().zip(&configs(&reference)) {
+    let rows = rows([&dist, &reference]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for [d, r] in rows {
         same_figures((d, &dist_dir), (r, &ref_dir));
     }
     for dir in [dist_dir, ref_dir] {

@@ -3,23 +3,26 @@
 //! settings and with another fusion setting; a link sweep replays it; and an unreadable entry
 //! is recomputed.
 
-use mate_e2e::{bin_dir, eval_outputs, eval_store, model, scratch};
+use mate_e2e::{bin_dir, eval_outputs, eval_store, model, scored_eval_store, scratch};
 use std::path::Path;
 use std::process::Output;
 use std::time::Duration;
 
 const GUARD: Duration = Duration::from_secs(300);
+/// `--episodes` of every run below.
+const EPISODES: usize = 3;
 
 fn eval(out: &Path, extra: &[&str]) -> Output {
     let Some(model) = model() else {
         unreachable!("checked by the caller")
     };
     let (out, model) = (out.display().to_string(), model.display().to_string());
+    let episodes = EPISODES.to_string();
     let mut args = vec![
         "eval",
         "scenarios/blind_corner.yaml",
         "--episodes",
-        "3",
+        &episodes,
         "--model",
         &model,
         "--out",
@@ -68,12 +71,15 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
     // The first seed runs in full for its picture, so it is not cached.
     assert_eq!(entries, 2);
 
+    // What the runs below are compared with: every episode, and scored instances.
+    let first_store = scored_eval_store(&family("first").join("episodes.jsonl"), EPISODES);
+    assert!(!eval_outputs(&family("first")).is_empty());
     let cache = root.join("first").display().to_string();
     let again = eval(&root.join("again"), &["--cache", &cache]);
     assert_eq!(replayed(&again), 2);
     assert_eq!(
         eval_store(&family("again").join("episodes.jsonl")),
-        eval_store(&family("first").join("episodes.jsonl"))
+        first_store
     );
     assert_eq!(
         eval_outputs(&family("again")),
@@ -89,14 +95,13 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
     let computed = eval(&root.join("other"), &[&other[..], &["--no-cache"]].concat());
     assert_eq!(replayed(&computed), 0);
     assert!(!family("other").join("cache").exists());
-    let store = eval_store(&family("other").join("episodes.jsonl"));
+    let store = scored_eval_store(&family("other").join("episodes.jsonl"), EPISODES);
     assert_eq!(
         eval_store(&family("other-cached").join("episodes.jsonl")),
         store
     );
     assert_ne!(
-        store.1,
-        eval_store(&family("first").join("episodes.jsonl")).1,
+        store.1, first_store.1,
         "the fusion setting changes what is scored"
     );
 
@@ -116,8 +121,7 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
                 .join("blind_corner/episodes.jsonl"),
         )
     };
-    let first_run = eval_store(&family("first").join("episodes.jsonl"));
-    assert_eq!(point("0").1, first_run.1);
+    assert_eq!(point("0").1, first_store.1);
     assert!(point("0.5").0.contains("conditions.link.loss=0.5"));
     let table =
         std::fs::read_to_string(sweep.join("conditions/blind_corner/conditions.link.loss.md"))
@@ -148,7 +152,7 @@ fn a_cached_run_equals_an_uncached_one_and_a_bad_entry_is_recomputed() {
     assert_eq!(replayed(&repaired), 1);
     assert_eq!(
         eval_store(&family("repaired").join("episodes.jsonl")),
-        eval_store(&family("first").join("episodes.jsonl"))
+        first_store
     );
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -1,12 +1,14 @@
 //! Wrong input to `coordinator run` ends the run at once with a message that names the cause,
 //! and leaves no child behind.
 
-use mate_e2e::{bin_dir, processes_mentioning, run_capturing, scratch};
+use mate_e2e::{bin_dir, processes_mentioning, run_capturing, scratch, wait_until};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// A hang guard, not a benchmark: every case below ends in well under a second here.
 const TIMEOUT: Duration = Duration::from_secs(20);
+/// How long the children of a run that failed may take to go after it.
+const CHILDREN_GONE: Duration = Duration::from_secs(5);
 
 /// Runs `coordinator run` with `args`, expects it to fail, and returns its stderr. Checks that
 /// nothing started for the run in `out` is still alive.
@@ -23,7 +25,8 @@ fn failing_run(out: &Path, args: &[&str]) -> String {
         started.elapsed().as_secs_f64()
     );
     assert!(!o.status.success(), "{all:?} succeeded");
-    std::thread::sleep(Duration::from_millis(200));
+    // A child killed by the coordinator on its way out may take a moment to go.
+    wait_until(CHILDREN_GONE, || processes_mentioning(&out_s).is_empty());
     let left = processes_mentioning(&out_s);
     assert!(left.is_empty(), "{all:?} left {left:?} running");
     stderr

@@ -104,18 +104,19 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     // A good frame 4, then frame 5.
     put(keys::obs(&run, 1), message::encode(&obs(4, grid.cells()))).await;
     put(keys::obs(&run, 1), message::encode(&obs(5, grid.cells()))).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
 
-    let ask = |q: Vec<u8>| {
+    // Ego `ego`'s query; each ego asks once, so that none is dropped as a repeat. The timeout
+    // is a hang guard: the agent answers, holds (until it has the frame) or drops each query.
+    let ask = |ego: u32, q: Vec<u8>| {
         let s = &s;
         let run = run.clone();
         async move {
             let rx = s
-                .get(keys::eval_all(&run, 0))
+                .get(keys::eval_all(&run, ego))
                 .payload(q)
                 .target(zenoh::query::QueryTarget::All)
                 .consolidation(zenoh::query::ConsolidationMode::None)
-                .timeout(Duration::from_secs(2))
+                .timeout(Duration::from_secs(20))
                 .await
                 .unwrap();
             let mut n = Vec::new();
@@ -127,26 +128,30 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
             n
         }
     };
-    let q = |frame: u32, x: f64| Query {
-        ego: 0,
-        at: FrameId { episode: 0, frame },
-        pose: Pose2::new(x, 0.0, 0.0).into(),
-        dictionary: id,
+    let q = |ego: u32, frame: u32, x: f64| {
+        message::encode(&Query {
+            ego,
+            at: FrameId { episode: 0, frame },
+            pose: Pose2::new(x, 0.0, 0.0).into(),
+            dictionary: id,
+        })
     };
-    // 4: a garbage query. Then: a stale frame, out of range, and one good query.
-    assert!(ztimeout!(ask(b"nonsense".to_vec())).is_empty());
-    assert!(
-        ztimeout!(ask(message::encode(&q(4, 10.0)))).is_empty(),
-        "frame 4 is over"
-    );
-    assert!(
-        ztimeout!(ask(message::encode(&q(5, 61.0)))).is_empty(),
-        "61 m is out of range"
-    );
-    let good = ztimeout!(ask(message::encode(&q(5, 10.0))));
+    // One good query first: the agent holds it until it has taken frame 5, so its answer says
+    // that every observation above was handled.
+    let good = ztimeout!(ask(0, q(0, 5, 10.0)));
     assert_eq!(good.len(), 1);
     assert_eq!(good[0].peer, 1);
     assert_eq!(good[0].at.frame, 5);
+    // 4: a garbage query. Then: a stale frame, and out of range.
+    assert!(ztimeout!(ask(0, b"nonsense".to_vec())).is_empty());
+    assert!(
+        ztimeout!(ask(2, q(2, 4, 10.0))).is_empty(),
+        "frame 4 is over"
+    );
+    assert!(
+        ztimeout!(ask(3, q(3, 5, 61.0))).is_empty(),
+        "61 m is out of range"
+    );
     // 5: a garbage control message; then the end of the run.
     put(keys::control(&run), vec![42, 42, 42]).await;
     put(keys::control(&run), message::encode(&Control::Done)).await;

@@ -502,7 +502,10 @@ fn loopback_run(recipe: &Recipe, model: &Path, dir: &Path) -> (ConfigSummary, Se
     let summary: mate_coordinator::Summary =
         serde_json::from_value(read_json(&dir.join("summary.json")))
             .unwrap_or_else(|e| panic!("summary.json: {e}"));
-    assert_eq!(summary.mode, "distributed");
+    assert_eq!(
+        summary.mode,
+        mate_coordinator::summary::RunMode::Distributed
+    );
     let config = summary.configs.into_iter().next().expect("one n_com");
     let serve: ServeReport = serde_json::from_value(read_json(
         &dir.join(format!("serve-n{}.json", recipe.n_com())),

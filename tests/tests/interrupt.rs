@@ -1,7 +1,9 @@
 //! SIGINT and SIGTERM partway through a long command: it exits promptly with the signal's
 //! status, leaves no child behind, and keeps what it finished.
 
-use mate_e2e::{bin_dir, model, processes_mentioning, read_json, scratch, wait_with_timeout};
+use mate_e2e::{
+    bin_dir, model, processes_mentioning, read_json, scratch, wait_until, wait_with_timeout,
+};
 use std::io::BufRead;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -52,9 +54,12 @@ fn signal_partway(program: &Path, args: &[&str], ready: &str, signal: &str) -> (
     (o.status.code().unwrap_or(-1), secs)
 }
 
+/// Checks that no process mentioning `dir` outlives [`EXIT_GUARD`] (the children the command
+/// killed on its way out may take a moment to go).
 fn assert_nothing_left(dir: &Path) {
-    std::thread::sleep(Duration::from_millis(300));
-    let left = processes_mentioning(&dir.display().to_string());
+    let dir = dir.display().to_string();
+    wait_until(EXIT_GUARD, || processes_mentioning(&dir).is_empty());
+    let left = processes_mentioning(&dir);
     assert!(left.is_empty(), "still running: {left:?}");
 }
 

@@ -12,6 +12,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+/// How long the declarations of a test's peers may take to reach the router.
+const DECLARED: Duration = Duration::from_secs(20);
+
 macro_rules! ztimeout {
     ($f:expr) => {
         tokio::time::timeout(Duration::from_secs(60), $f)
@@ -86,6 +89,22 @@ async fn ask(ego: &zenoh::Session, selector: String, from: Pose2) -> Vec<u32> {
     ids
 }
 
+/// Asks `selector` until exactly `expected` answer, within [`DECLARED`]; panics otherwise.
+/// A peer's reply passes the router after every declaration the peer made before it, so a
+/// reply from each says that the router routes by their latest queryables.
+async fn ask_until(ego: &zenoh::Session, selector: &str, from: Pose2, expected: &[u32]) {
+    let answered = mate_e2e::retry(DECLARED, move || async move {
+        let heard = ask(ego, selector.to_string(), from).await;
+        (heard == expected).then_some(())
+    })
+    .await;
+    assert!(
+        answered.is_some(),
+        "{selector}: {expected:?} did not all answer within {DECLARED:?}: {:?}",
+        ask(ego, selector.to_string(), from).await
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
     let (router, net) = mate_net::loopback_router(&Default::default())
@@ -122,7 +141,13 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
         peers.push(ztimeout!(peer(&net, &run, id, spatial, pose)));
     }
     let ego = zenoh::open(net.client_config().unwrap()).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Every agent serves the flat key: once each answers it, the router has all their cells.
+    let every = (1..=8).collect::<Vec<u32>>();
+    let flat = keys::eval_all(&run, 0);
+    ztimeout!(ask_until(&ego, &flat, ego_pose, &every));
+    let reached = |id: u32| peers[id as usize - 1].received.load(Ordering::Relaxed);
+    let counts = |ids: [u32; 3]| ids.map(reached);
+    let far = counts([6, 7, 8]);
 
     let own_cell = routing::query_key(&spatial, &run, (0, &ego_pose), true);
     let heard = ztimeout!(ask(&ego, own_cell.clone(), ego_pose));
@@ -132,10 +157,9 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
             "peer {id} in range not reached: {heard:?}"
         );
     }
-    let reached = |id: u32| peers[id as usize - 1].received.load(Ordering::Relaxed);
+    assert_eq!(counts([6, 7, 8]), far, "a peer far away got the query");
     for id in [6, 7, 8] {
         assert!(!heard.contains(&id), "{heard:?}");
-        assert_eq!(reached(id), 0, "peer {id} far away got the query");
     }
 
     // Every peer in range moves by up to `reach` and follows; the ego's cell stays served,
@@ -147,14 +171,14 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
         let qs = &peers[id as usize - 1].queryables;
         ztimeout!(async { qs.lock().await.follow(&moved).await }).unwrap();
     }
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Their answers on the flat key come after their new cells.
+    ztimeout!(ask_until(&ego, &flat, ego_pose, &every));
+    let far = counts([6, 7, 8]);
     let again = ztimeout!(ask(&ego, own_cell, ego_pose));
     for id in &in_range {
         assert!(again.contains(id), "peer {id} lost after moving: {again:?}");
     }
-    for id in [6, 7, 8] {
-        assert_eq!(reached(id), 0, "peer {id}");
-    }
+    assert_eq!(counts([6, 7, 8]), far, "a peer far away got the query");
 
     // A query over every cell comes through each of a peer's cells, and is answered once,
     // from the ego's cell: the served peers exactly, without duplicates.
@@ -172,15 +196,12 @@ async fn a_query_reaches_the_peers_in_range_and_none_far_outside() {
         }
     }
     assert_eq!(everywhere, serving);
-    assert!(reached(8) > 0, "the wildcard reaches the far ones too");
+    assert!(reached(8) > far[2], "the wildcard reaches the far ones too");
 
     // An episode's first planning frame asks flat: every agent serves that key too, once.
     let first = routing::query_key(&spatial, &run, (0, &ego_pose), false);
-    assert_eq!(first, keys::eval_all(&run, 0));
-    assert_eq!(
-        ztimeout!(ask(&ego, first, ego_pose)),
-        (1..=8).collect::<Vec<u32>>()
-    );
+    assert_eq!(first, flat);
+    assert_eq!(ztimeout!(ask(&ego, first, ego_pose)), every);
 
     for p in peers {
         let _ = p.session.close().await;
@@ -202,9 +223,10 @@ async fn flat_routing_reaches_every_peer() {
         peers.push(ztimeout!(peer(&net, &run, id, Routing::Flat, pose)));
     }
     let ego = zenoh::open(net.client_config().unwrap()).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
     let key = routing::query_key(&Routing::Flat, &run, (0, &ego_pose), true);
     assert_eq!(key, keys::eval_all(&run, 0));
+    // Until the peers' queryables reach the router, fewer answer.
+    ztimeout!(ask_until(&ego, &key, ego_pose, &[1, 2, 3]));
     let heard: BTreeSet<u32> = ztimeout!(ask(&ego, key, ego_pose)).into_iter().collect();
     assert_eq!(heard, BTreeSet::from([1, 2, 3]));
     for p in peers {

@@ -23,6 +23,7 @@ use mate_wire::message::{self, Control, FrameId, Observation, PlanMsg, Query, Re
 use mate_wire::{BevGrid, Pose2};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::sample::Sample;
@@ -35,8 +36,9 @@ macro_rules! ztimeout {
     };
 }
 
-/// Long enough for a message the router let through to arrive on loopback.
-const SETTLE: Duration = Duration::from_millis(400);
+/// A query's timeout: every reply the router lets through comes well within it on loopback; a
+/// query it refuses may get no end of replies, and ends there.
+const QUERY_TIMEOUT: Duration = Duration::from_millis(1200);
 
 /// A secure router on loopback with credentials for the sim-server and agents 0..3, in a
 /// directory removed on drop.
@@ -121,14 +123,63 @@ async fn a_client_without_valid_credentials_cannot_connect() {
 
 type Subscriber = zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>;
 
-/// The payloads `sub` received within [`SETTLE`].
-async fn received(sub: &Subscriber) -> Vec<Vec<u8>> {
-    tokio::time::sleep(SETTLE).await;
+/// The payloads `sub` received until `last` (included).
+async fn until(sub: &Subscriber, last: &[u8]) -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    while out.last().is_none_or(|p: &Vec<u8>| p != last) {
+        let s = ztimeout!(sub.recv_async()).unwrap();
+        out.push(s.payload().to_bytes().into_owned());
+    }
+    out
+}
+
+/// The payloads `sub` has received so far.
+fn drain(sub: &Subscriber) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
     while let Ok(Some(s)) = sub.try_recv() {
         out.push(s.payload().to_bytes().into_owned());
     }
     out
+}
+
+/// Waits until the router has handled (granted or refused) every declaration that `sim` (the
+/// sim-server's session) and `agent` (agent `slot`'s) made so far: `agent` declares a
+/// liveliness token after them, on a key of its own, and `sim` a liveliness subscriber after
+/// its own, which gets the token once the router has both. A session's declarations reach the
+/// router in the order it made them.
+async fn declared(sim: &zenoh::Session, agent: &zenoh::Session, slot: u32) {
+    static FENCES: AtomicU32 = AtomicU32::new(0);
+    let run = format!("declared{}", FENCES.fetch_add(1, Ordering::Relaxed));
+    let key = keys::alive(&run, slot);
+    let token = agent.liveliness().declare_token(&key).await.unwrap();
+    let seen = sim
+        .liveliness()
+        .declare_subscriber(&key)
+        .history(true)
+        .await
+        .unwrap();
+    ztimeout!(seen.recv_async()).unwrap();
+    let _ = token.undeclare().await;
+}
+
+/// Waits until the router has routed (or refused) everything agent `slot`'s `session` sent so
+/// far, and `session` has got everything the router sent it before: a query of its own on a
+/// key nobody serves, which the router ends at once, after what came before it on each link.
+async fn fence(session: &zenoh::Session, slot: u32) {
+    let key = keys::eval_all("fence", slot);
+    let replies = session.get(&key).timeout(QUERY_TIMEOUT).await.unwrap();
+    let mut got = Vec::new();
+    while let Ok(r) = ztimeout!(replies.recv_async()) {
+        got.push(
+            r.result()
+                .map(|s| s.key_expr().to_string())
+                .map_err(|e| format!("{e:?}")),
+        );
+    }
+    assert!(
+        got.is_empty(),
+        "{key}: the router did not end the query: {got:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -147,27 +198,33 @@ async fn a_credentialed_agent_is_held_to_its_role() {
         .declare_subscriber(keys::obs(run, 1))
         .await
         .unwrap();
-    tokio::time::sleep(SETTLE).await;
+    // The router has the subscriptions above, the attacker's granted or refused.
+    declared(&sim, &victim, 1).await;
+    declared(&sim, &attacker, 2).await;
     attacker.put(keys::obs(run, 1), "forged").await.unwrap();
     attacker.put(keys::control(run), "forged").await.unwrap();
+    // Routed, were they let through, before the sim-server's: they would come first.
+    fence(&attacker, 2).await;
     sim.put(keys::obs(run, 1), "real").await.unwrap();
     sim.put(keys::control(run), "real").await.unwrap();
-    assert_eq!(received(&obs).await, [b"real".to_vec()]);
-    assert_eq!(received(&control).await, [b"real".to_vec()]);
+    assert_eq!(until(&obs, b"real").await, [b"real".to_vec()]);
+    assert_eq!(until(&control, b"real").await, [b"real".to_vec()]);
     // Its own forged put reaches its own subscriber inside its session; the router sends it
-    // nothing.
+    // nothing (after the fence, it would have sent the real one).
+    fence(&attacker, 2).await;
     assert_eq!(
-        received(&snooped).await,
+        drain(&snooped),
         [b"forged".to_vec()],
         "agent 2 read agent 1's observations"
     );
 
     // Plans: agent 2 cannot publish one on agent 1's key.
     let plans = sim.declare_subscriber(keys::plan_all(run)).await.unwrap();
-    tokio::time::sleep(SETTLE).await;
+    declared(&sim, &victim, 1).await; // the router has the sim-server's subscription
     attacker.put(keys::plan(run, 1), "forged").await.unwrap();
+    fence(&attacker, 2).await;
     victim.put(keys::plan(run, 1), "real").await.unwrap();
-    assert_eq!(received(&plans).await, [b"real".to_vec()]);
+    assert_eq!(until(&plans, b"real").await, [b"real".to_vec()]);
 
     // Replies: agent 2 can neither serve agent 1's key nor reply on it from its own.
     let to_ego = |peer| keys::eval_reply(run, peer, 0);
@@ -177,26 +234,30 @@ async fn a_credentialed_agent_is_held_to_its_role() {
     let squatting = secure.session(&agent_user(2)).await;
     let squatter = serve(&squatting, keys::eval(run, 1), vec![to_ego(1)]).await;
     let forger = serve(&attacker, keys::eval(run, 2), vec![to_ego(1)]).await;
-    tokio::time::sleep(SETTLE).await;
+    // The router has the three queryables, the squatter's granted or refused.
+    for (agent, slot) in [(&victim, 1), (&squatting, 2), (&attacker, 2)] {
+        declared(&sim, agent, slot).await;
+    }
+    // It ends once every queryable the router routed it to is done with it.
     let replies = ask(&ego, &keys::eval_all(run, 0)).await;
     assert_eq!(
         replies,
         [(to_ego(1), to_ego(1).into_bytes())],
         "only agent 1's own reply arrives"
     );
-    assert_eq!(honest.await.unwrap(), 1);
+    assert_eq!(honest.stop().await, 1);
     assert_eq!(
-        squatter.await.unwrap(),
+        squatter.stop().await,
         0,
         "a queryable on another's key was routed"
     );
-    assert_eq!(forger.await.unwrap(), 1, "the forger saw the query");
+    assert_eq!(forger.stop().await, 1, "the forger saw the query");
 
     // Queries: agent 2 cannot ask as agent 0.
     let asked = serve(&victim, keys::eval(run, 1), vec![to_ego(1)]).await;
-    tokio::time::sleep(SETTLE).await;
+    declared(&sim, &victim, 1).await;
     assert!(ask(&attacker, &keys::eval_all(run, 0)).await.is_empty());
-    assert_eq!(asked.await.unwrap(), 0, "a query as another ego was routed");
+    assert_eq!(asked.stop().await, 0, "a query as another ego was routed");
 
     for s in [sim, ego, victim, attacker, squatting] {
         let _ = s.close().await;
@@ -204,25 +265,41 @@ async fn a_credentialed_agent_is_held_to_its_role() {
     secure.close().await;
 }
 
-/// Serves `key` for one query (or [`SETTLE`] × 5), replying once on each of `reply_on` with
-/// that key as the payload; returns the queries it got.
-async fn serve(
-    session: &zenoh::Session,
-    key: String,
-    reply_on: Vec<String>,
-) -> tokio::task::JoinHandle<u32> {
+/// A queryable that [`serve`] answers with, until [`Served::stop`].
+struct Served {
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<u32>,
+}
+
+impl Served {
+    /// Undeclares the queryable; returns the queries it got.
+    async fn stop(self) -> u32 {
+        let _ = self.stop.send(());
+        ztimeout!(self.task).unwrap()
+    }
+}
+
+/// Serves `key`, replying to each query once on each of `reply_on` with that key as the
+/// payload. A query is done with (and its querier told) once its replies are sent.
+async fn serve(session: &zenoh::Session, key: String, reply_on: Vec<String>) -> Served {
     let q = session.declare_queryable(key).await.unwrap();
-    tokio::spawn(async move {
-        match tokio::time::timeout(SETTLE * 5, q.recv_async()).await {
-            Ok(Ok(query)) => {
-                for k in reply_on {
-                    let _ = query.reply(k.clone(), k.into_bytes()).await;
-                }
-                1
+    let (stop, mut stopped) = tokio::sync::oneshot::channel();
+    let task = tokio::spawn(async move {
+        let mut got = 0;
+        loop {
+            let query = tokio::select! {
+                query = q.recv_async() => query,
+                _ = &mut stopped => break,
+            };
+            let Ok(query) = query else { break };
+            got += 1;
+            for k in &reply_on {
+                let _ = query.reply(k.clone(), k.clone().into_bytes()).await;
             }
-            _ => 0,
         }
-    })
+        got + std::iter::from_fn(|| q.try_recv().ok().flatten()).count() as u32
+    });
+    Served { stop, task }
 }
 
 /// Every (key, payload) that answers a query on `key`.
@@ -236,7 +313,7 @@ async fn ask_with(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Vec<
         .payload(payload)
         .target(zenoh::query::QueryTarget::All)
         .consolidation(zenoh::query::ConsolidationMode::None)
-        .timeout(SETTLE * 3)
+        .timeout(QUERY_TIMEOUT)
         .await
         .unwrap();
     let mut out = Vec::new();
@@ -351,7 +428,10 @@ async fn ego_plan(attack: bool) -> (PlanMsg, NodeReport) {
         .declare_queryable(keys::eval(run, 2))
         .await
         .unwrap();
-    tokio::time::sleep(SETTLE).await;
+    // Before the observations that make agent 0 ask: the router has both queryables by then,
+    // and has told agent 0's querier of them.
+    declared(&sim, &peer, 1).await;
+    declared(&sim, &attacker, 2).await;
 
     for frame in 0..=5 {
         let o = Observation {

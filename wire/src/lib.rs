@@ -12,6 +12,7 @@
 //! - [`message`]: the postcard messages on those keys (observation, query, reply, plan), validated
 //!   on decode.
 //! - [`compact`]: the reply encodings (f32, or quantised and compressed), validated on decode.
+//! - [`table`]: the one writer of tables (Markdown, CSV) every command prints.
 
 pub mod bev;
 pub mod compact;
@@ -20,6 +21,7 @@ pub mod history;
 pub mod keys;
 pub mod message;
 pub mod pose;
+pub mod table;
 
 pub use bev::{BevGrid, Class};
 pub use pose::Pose2;

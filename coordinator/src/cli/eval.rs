@@ -8,7 +8,7 @@ use mate_cli::{
     EpisodeArgs, ModelArgs, PlannerArgs, ScenarioArg, ScenariosArg, parse_non_negative,
     parse_safe_distance,
 };
-use mate_coordinator::eval;
+use mate_eval as eval;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -61,7 +61,7 @@ pub struct EvalArgs {
         conflicts_with = "sweep"
     )]
     compare_encodings: Vec<mate_planner::ReplyEncoding>,
-    /// Lying peers (agent/src/lie.rs): for each number of liars, e.g. `0,1,2,4`, and each
+    /// Lying peers (exchange/src/lie.rs): for each number of liars, e.g. `0,1,2,4`, and each
     /// mode of --lie, make that many communicating vehicles lie and fuse with today's rule
     /// (--fusion), the robust rule (--robust) and the ego's own map, paired on the same
     /// instances at the largest n_com, replaying one exchange cache; writes
@@ -73,7 +73,7 @@ pub struct EvalArgs {
         conflicts_with_all = ["sweep", "compare_encodings"]
     )]
     compare_liars: Vec<usize>,
-    /// Closed loop (src/eval/closed_loop.rs): every planner (mate, paper-eq6, ego-only,
+    /// Closed loop (eval/src/closed_loop.rs): every planner (mate, paper-eq6, ego-only,
     /// perfect-forecast, keep-speed and the oracle) drives each suite episode at every n_com,
     /// each communicating mobile vehicle executing the first frame of its top-1 plan; the
     /// others `non-reactive`ly replay their ground truth or keep their routes `reactive`ly.
@@ -105,7 +105,7 @@ pub struct EvalArgs {
         value_delimiter = ',',
         requires = "compare_liars"
     )]
-    lie_modes: Vec<mate_agent::lie::LieMode>,
+    lie_modes: Vec<mate_exchange::lie::LieMode>,
     /// With --compare-liars: parameters of the robust rule `robust-waypoint-mean` to measure,
     /// `gate=G,floor=F` (repeatable; default its own, planner/src/fusion.rs `RobustParams`).
     #[arg(long, value_name = "gate=G,floor=F", requires = "compare_liars")]
@@ -201,64 +201,70 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     let started = Instant::now();
     let progress = &mut |l: &str| eprintln!("{l}");
     let stop = &interrupt::requested;
-    let (what, dir) = if !a.record.is_empty() {
-        return record::record_seeds(&opts, &a.record, progress);
-    } else if let Some(others) = a.closed_loop {
-        for f in &eval::closed_loop::evaluate(&opts, others, stop, progress)? {
-            println!(
-                "\n## {}: closed loop, the others {others} (seeds {}–{})\n\n{}\n{}",
-                f.family,
-                f.seeds[0],
-                f.seeds[1],
-                f.drive_table().markdown(),
-                f.paired_table().markdown()
-            );
+    let mode = EvalMode::of(&a)?;
+    let what = mode.name();
+    let dir = match mode {
+        EvalMode::Record(seeds) => return record::record_seeds(&opts, &seeds, progress),
+        EvalMode::ClosedLoop(others) => {
+            for f in &eval::closed_loop::evaluate(&opts, others, stop, progress)? {
+                println!(
+                    "\n## {}: closed loop, the others {others} (seeds {}–{})\n\n{}\n{}",
+                    f.family,
+                    f.seeds[0],
+                    f.seeds[1],
+                    f.drive_table().markdown(),
+                    f.paired_table().markdown()
+                );
+            }
+            a.out.join(format!("closed-loop-{others}"))
         }
-        ("closed loop", a.out.join(format!("closed-loop-{others}")))
-    } else if !a.sweep.is_empty() {
-        let sweep = eval::sweep::Joint::new(a.sweep.clone()).map_err(anyhow::Error::msg)?;
-        for f in &eval::sweep::run(&opts, &sweep, stop, progress)? {
-            println!(
-                "\n## {}: {} at the largest n_com\n\n{}",
-                f.family,
-                sweep.title(),
-                eval::sweep::table(&sweep.title(), &f.points).markdown()
-            );
+        EvalMode::Sweep(sweep) => {
+            for f in &eval::sweep::run(&opts, &sweep, stop, progress)? {
+                println!(
+                    "\n## {}: {} at the largest n_com\n\n{}",
+                    f.family,
+                    sweep.title(),
+                    eval::sweep::table(&sweep.title(), &f.points).markdown()
+                );
+            }
+            a.out.join("conditions")
         }
-        ("sweep", a.out.join("conditions"))
-    } else if !a.compare_liars.is_empty() {
-        for f in &eval::liars::run(&opts, &liar_spec(&a), stop, progress)? {
-            println!(
-                "\n## {}: lying peers at n_com = {}\n\n{}",
-                f.family,
-                f.n_com,
-                eval::liars::table(f).markdown()
-            );
+        EvalMode::Liars(spec) => {
+            for f in &eval::liars::run(&opts, &spec, stop, progress)? {
+                println!(
+                    "\n## {}: lying peers at n_com = {}\n\n{}",
+                    f.family,
+                    f.n_com,
+                    eval::liars::table(f).markdown()
+                );
+            }
+            a.out.join("liars")
         }
-        ("comparison", a.out.join("liars"))
-    } else if !a.compare_encodings.is_empty() {
-        for f in &eval::encodings::run(&opts, &a.compare_encodings, stop, progress)? {
-            println!(
-                "\n## {}: reply encodings at the largest n_com\n\n{}",
-                f.family,
-                eval::encodings::table(&f.points).markdown()
-            );
+        EvalMode::Encodings(encodings) => {
+            for f in &eval::encodings::run(&opts, &encodings, stop, progress)? {
+                println!(
+                    "\n## {}: reply encodings at the largest n_com\n\n{}",
+                    f.family,
+                    eval::encodings::table(&f.points).markdown()
+                );
+            }
+            a.out.join("encodings")
         }
-        ("comparison", a.out.join("encodings"))
-    } else {
-        for r in &eval::evaluate(&opts, stop, progress)? {
-            println!(
-                "\n## {} (seeds {}..={}, {} episodes)\n\n{}\n{}\n{}",
-                r.family,
-                r.seeds[0],
-                r.seeds[1],
-                r.episodes,
-                r.collision_table().markdown(),
-                r.ablation_table().markdown(),
-                r.forecast_table().markdown()
-            );
+        EvalMode::Suites => {
+            for r in &eval::evaluate(&opts, stop, progress)? {
+                println!(
+                    "\n## {} (seeds {}..={}, {} episodes)\n\n{}\n{}\n{}",
+                    r.family,
+                    r.seeds[0],
+                    r.seeds[1],
+                    r.episodes,
+                    r.collision_table().markdown(),
+                    r.ablation_table().markdown(),
+                    r.forecast_table().markdown()
+                );
+            }
+            a.out.clone()
         }
-        ("evaluation", a.out.clone())
     };
     eprintln!(
         "{what} took {:.0} s; tables in {}",
@@ -268,12 +274,53 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// What `coordinator eval` does: the suites, or one of its comparisons. The flags that pick
+/// one conflict with each other (clap refuses two), so at most one is set.
+enum EvalMode {
+    Suites,
+    ClosedLoop(mate_sim::drive::Others),
+    Sweep(eval::sweep::Joint),
+    Liars(eval::liars::LiarSpec),
+    Encodings(Vec<mate_planner::ReplyEncoding>),
+    Record(Vec<u64>),
+}
+
+impl EvalMode {
+    fn of(a: &EvalArgs) -> Result<Self> {
+        Ok(if !a.record.is_empty() {
+            Self::Record(a.record.clone())
+        } else if let Some(others) = a.closed_loop {
+            Self::ClosedLoop(others)
+        } else if !a.sweep.is_empty() {
+            let sweep = eval::sweep::Joint::new(a.sweep.clone()).map_err(anyhow::Error::msg)?;
+            Self::Sweep(sweep)
+        } else if !a.compare_liars.is_empty() {
+            Self::Liars(liar_spec(a))
+        } else if !a.compare_encodings.is_empty() {
+            Self::Encodings(a.compare_encodings.clone())
+        } else {
+            Self::Suites
+        })
+    }
+
+    /// For the closing line.
+    fn name(&self) -> &'static str {
+        match self {
+            Self::Suites => "evaluation",
+            Self::ClosedLoop(_) => "closed loop",
+            Self::Sweep(_) => "sweep",
+            Self::Liars(_) | Self::Encodings(_) => "comparison",
+            Self::Record(_) => "recording",
+        }
+    }
+}
+
 /// `--compare-liars` with `--lie` and `--robust`, their defaults filled in.
 fn liar_spec(a: &EvalArgs) -> eval::liars::LiarSpec {
     eval::liars::LiarSpec {
         counts: a.compare_liars.clone(),
         modes: if a.lie_modes.is_empty() {
-            mate_agent::lie::LieMode::ALL.to_vec()
+            mate_exchange::lie::LieMode::ALL.to_vec()
         } else {
             a.lie_modes.clone()
         },

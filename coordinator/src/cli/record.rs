@@ -2,10 +2,10 @@
 //! a default build refuses them and says how to build one that records.
 
 use anyhow::Result;
-#[cfg(feature = "record")]
-use mate_coordinator::eval;
-use mate_coordinator::eval::EvalOptions;
 use mate_coordinator::run::RunOptions;
+#[cfg(feature = "record")]
+use mate_eval as eval;
+use mate_eval::EvalOptions;
 use std::path::Path;
 
 /// Why `--record` and `recording` fail in a default build.

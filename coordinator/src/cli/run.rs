@@ -6,7 +6,7 @@ use mate_agent::vehicle::VehicleConfig;
 use mate_cli::interrupt;
 use mate_cli::{EpisodeArgs, ModelArgs, NetArgs, PlannerArgs, ScenarioArg};
 use mate_coordinator::run::{self, RunOptions};
-use mate_coordinator::summary;
+use mate_coordinator::summary::{self, RunMode};
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, clap::Args)]
@@ -62,13 +62,13 @@ pub struct RunArgs {
     net: NetArgs,
     #[command(flatten, next_help_heading = "Planner (passed to every agent)")]
     planner: PlannerArgs,
-    /// Make this many communicating vehicles lie to the others (agent/src/lie.rs says which
+    /// Make this many communicating vehicles lie to the others (exchange/src/lie.rs says which
     /// and how), with --lie; they still plan honestly. Distributed runs only.
     #[arg(long, default_value_t = 0, requires = "lie")]
     liars: usize,
     /// What the liars send: free | random | inverted | replay.
     #[arg(long, requires = "liars")]
-    lie: Option<mate_agent::lie::LieMode>,
+    lie: Option<mate_exchange::lie::LieMode>,
     /// After the run, record each of its episodes for the Rerun viewer to
     /// DIR/<family>-seed-<S>.rrd: the in-process engine runs the episode again at the run's
     /// largest n_com and logs the world, each ego's lidar, forecast, cost and entropy maps, the
@@ -96,7 +96,7 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
             a.scenario.scenario.display()
         );
     }
-    let lies = a.lie.map(|mode| mate_agent::lie::Lies {
+    let lies = a.lie.map(|mode| mate_exchange::lie::Lies {
         liars: a.liars,
         mode,
     });
@@ -139,7 +139,11 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
         model: a.model.model,
         vehicle: VehicleConfig::from_scenario(&sc, a.planner.config()),
         scenario: sc,
-        in_process: a.in_process,
+        mode: if a.in_process {
+            RunMode::InProcess
+        } else {
+            RunMode::Distributed
+        },
         net: a.net.settings(),
         agent_args: [
             a.planner.to_args(),

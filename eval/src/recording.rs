@@ -215,11 +215,18 @@ fn grey_image(plane: &[f32], size: u32, scale: f32) -> Image {
 
 /// One planning instance: the ego's lidar, maps, exchange and candidates.
 fn log_instance(rec: &RecordingStream, engine: &Engine, i: &Instance) -> Result<()> {
-    let gt = i.episode.gt();
-    at_frame(rec, gt, i.frame);
+    at_frame(rec, i.episode.gt(), i.frame);
+    log_lidar(rec, i)?;
+    log_maps(rec, i)?;
+    log_exchange(rec, engine, i)?;
+    log_plans(rec, i)
+}
+
+/// The ego's lidar returns, in the world.
+fn log_lidar(rec: &RecordingStream, i: &Instance) -> Result<()> {
     let v = i.vehicle;
     let obs = &i.episode.observations[i.slot];
-    let range = gt.sensors.lidar.range as f32;
+    let range = i.episode.gt().sensors.lidar.range as f32;
     let beams = obs.scan.len().max(1);
     let returns: Vec<[f32; 2]> = obs
         .scan
@@ -238,7 +245,12 @@ fn log_instance(rec: &RecordingStream, engine: &Engine, i: &Instance) -> Result<
             .with_colors([rgb(LIDAR)])
             .with_radii([0.15]),
     )?;
+    Ok(())
+}
 
+/// The ego's forecast occupancy, cost and entropy at the last future frame.
+fn log_maps(rec: &RecordingStream, i: &Instance) -> Result<()> {
+    let v = i.vehicle;
     let maps = &i.ego.maps;
     let grid = maps.own.grid();
     let size = grid.size as u32;
@@ -261,7 +273,12 @@ fn log_instance(rec: &RecordingStream, engine: &Engine, i: &Instance) -> Result<
         format!("maps/{v}/entropy"),
         &grey_image(maps.own.entropy_map().frame(t), size, 1.0),
     )?;
+    Ok(())
+}
 
+/// Who answered the ego, each reply's bytes, and whether it arrived.
+fn log_exchange(rec: &RecordingStream, engine: &Engine, i: &Instance) -> Result<()> {
+    let v = i.vehicle;
     let ego = &i.exchange.ego_pose;
     let encoding = engine.config().planner.reply_encoding;
     let (mut origins, mut vectors, mut colors, mut labels) =
@@ -279,7 +296,14 @@ fn log_instance(rec: &RecordingStream, engine: &Engine, i: &Instance) -> Result<
             .with_colors(colors)
             .with_labels(labels),
     )?;
+    Ok(())
+}
 
+/// The candidates by `mate`'s fused cost at the largest n_com, its choice, and whether that
+/// collides.
+fn log_plans(rec: &RecordingStream, i: &Instance) -> Result<()> {
+    let v = i.vehicle;
+    let ego = &i.exchange.ego_pose;
     let Some(Some(largest)) = i.fused.last() else {
         return Ok(());
     };

@@ -14,58 +14,58 @@ use super::engine::{Engine, EngineError, Episode};
 use super::exchange::{SendBudget, Wanted};
 use super::planner::Planner;
 use super::record::ReplyTally;
+use mate_exchange::choice::toward_route;
 use mate_planner::distance::DistanceTransform;
-use mate_planner::route::route_penalty;
-use mate_planner::{Dictionary, DictionaryId, Plan, Responder};
+use mate_planner::{Dictionary, DictionaryId, Responder};
 use mate_sim::GroundTruth;
 use mate_sim::drive::{Others, Outcome};
-use mate_wire::message::{FrameId, Route};
+use mate_wire::message::FrameId;
 use serde::{Deserialize, Serialize};
 
-/// A planner that drives: one of the evaluation's, or the oracle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+/// A planner that drives: one of the evaluation's, or the oracle. Written by name (`mate`,
+/// `oracle`, …) in the stored runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Driver {
-    Mate,
-    PaperEq6,
-    EgoOnly,
-    PerfectForecast,
-    KeepSpeed,
+    Planner(Planner),
     /// The reference oracle (true future of every other vehicle, the closed loop's
     /// prediction after the current frame).
     Oracle,
 }
 
 impl Driver {
-    /// In the order of the tables.
+    pub const MATE: Driver = Driver::Planner(Planner::Mate);
+
+    /// In the order of the tables: the planners that change what is exchanged or fused, then
+    /// keep speed and the oracle (the tolerance and self-exclusion ablations are open-loop's).
     pub const ALL: [Driver; 6] = [
-        Driver::Mate,
-        Driver::PaperEq6,
-        Driver::EgoOnly,
-        Driver::PerfectForecast,
-        Driver::KeepSpeed,
+        Driver::MATE,
+        Driver::Planner(Planner::PaperEq6),
+        Driver::Planner(Planner::EgoOnly),
+        Driver::Planner(Planner::PerfectForecast),
+        Driver::Planner(Planner::KeepSpeed),
         Driver::Oracle,
     ];
 
     pub fn name(self) -> &'static str {
         match self {
-            Driver::Mate => "mate",
-            Driver::PaperEq6 => "paper-eq6",
-            Driver::EgoOnly => "ego-only",
-            Driver::PerfectForecast => "perfect-forecast",
-            Driver::KeepSpeed => "keep-speed",
+            Driver::Planner(p) => p.name(),
             Driver::Oracle => "oracle",
+        }
+    }
+
+    /// The driver named `name`: any planner's name, or `oracle`.
+    pub fn named(name: &str) -> Option<Driver> {
+        let planner = Planner::ALL.into_iter().find(|p| p.name() == name);
+        match planner {
+            Some(p) => Some(Driver::Planner(p)),
+            None => (name == "oracle").then_some(Driver::Oracle),
         }
     }
 
     /// The evaluation's planner it drives with; None for the oracle.
     fn planner(self) -> Option<Planner> {
         match self {
-            Driver::Mate => Some(Planner::Mate),
-            Driver::PaperEq6 => Some(Planner::PaperEq6),
-            Driver::EgoOnly => Some(Planner::EgoOnly),
-            Driver::PerfectForecast => Some(Planner::PerfectForecast),
-            Driver::KeepSpeed => Some(Planner::KeepSpeed),
+            Driver::Planner(p) => Some(p),
             Driver::Oracle => None,
         }
     }
@@ -73,13 +73,32 @@ impl Driver {
     /// Whether its vehicles need their forecasts and the exchange (keep-speed needs no map,
     /// the oracle only the truth).
     fn exchanges(self) -> bool {
-        !matches!(self, Driver::KeepSpeed | Driver::Oracle)
+        matches!(self, Driver::Planner(p) if p != Planner::KeepSpeed)
     }
 }
 
 impl std::fmt::Display for Driver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+impl Serialize for Driver {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Driver {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Driver::named(&name).ok_or_else(|| {
+            let known: Vec<&str> = Driver::ALL.iter().map(|d| d.name()).collect();
+            serde::de::Error::custom(format!(
+                "unknown driver `{name}` (one of {})",
+                known.join(", ")
+            ))
+        })
     }
 }
 
@@ -193,10 +212,12 @@ impl Engine {
             self.apply_link(&mut exchange, episode.seed, &mut budget);
             let received = self.as_received(&exchange, k, tally)?;
             let heard = received.heard(episode.comm().len());
-            let (_, tolerance) = planner.fusion(&self.vehicle_cfg);
+            let tolerance = planner.fusion(&self.vehicle_cfg).tolerance;
             let route = episode.world.route(slot);
             let top = match self.fuse_one(&received, planner, heard)? {
-                Some(plan) => toward_route(plan, tolerance, dict, &pose, route),
+                Some(plan) => toward_route(plan, tolerance, dict, &pose, route.as_ref())
+                    .best()
+                    .unwrap_or(0),
                 // Keep speed fuses nothing: the dictionary's first candidate.
                 None => 0,
             };
@@ -237,7 +258,10 @@ impl Engine {
             let top = match driver {
                 Driver::Oracle => {
                     let plan = self.scorer.oracle_plan(gt, vehicle, k, dict.id())?;
-                    toward_route(plan, 0.0, dict, &pose, msg.route)
+                    let route = msg.route.as_ref();
+                    toward_route(plan, 0.0, dict, &pose, route)
+                        .best()
+                        .unwrap_or(0)
                 }
                 _ => 0,
             };
@@ -245,19 +269,4 @@ impl Engine {
         }
         Ok(chosen)
     }
-}
-
-/// The top-1 of `plan` once its near ties are taken toward `route` (none: the plan's own).
-fn toward_route(
-    plan: Plan,
-    tolerance: f32,
-    dict: &Dictionary,
-    pose: &mate_wire::Pose2,
-    route: Option<Route>,
-) -> usize {
-    let plan = match route {
-        Some(r) => plan.toward(tolerance, &route_penalty(dict, pose, &r)),
-        None => plan,
-    };
-    plan.best().unwrap_or(0)
 }

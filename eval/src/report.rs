@@ -607,66 +607,12 @@ impl FamilyResult {
     }
 }
 
-/// A table that renders as Markdown and CSV.
-#[derive(Clone, Debug, Default)]
-pub struct Table {
-    pub head: Vec<String>,
-    pub rows: Vec<Vec<String>>,
-}
-
-impl Table {
-    pub fn new(head: &[&str]) -> Self {
-        Self::with_head(head.iter().map(|s| s.to_string()).collect())
-    }
-
-    pub fn with_head(head: Vec<String>) -> Self {
-        Self {
-            head,
-            rows: Vec::new(),
-        }
-    }
-
-    pub fn push(&mut self, row: Vec<String>) {
-        self.rows.push(row);
-    }
-
-    pub fn markdown(&self) -> String {
-        let mut out = format!("| {} |\n", self.head.join(" | "));
-        out.push_str(&format!("|{}\n", "---|".repeat(self.head.len())));
-        for r in &self.rows {
-            out.push_str(&format!("| {} |\n", r.join(" | ")));
-        }
-        out
-    }
-
-    pub fn csv(&self) -> String {
-        let line = |cells: &[String]| {
-            cells
-                .iter()
-                .map(|c| {
-                    if c.contains([',', '"']) {
-                        format!("\"{}\"", c.replace('"', "\"\""))
-                    } else {
-                        c.clone()
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join(",")
-        };
-        let mut out = line(&self.head);
-        out.push('\n');
-        for r in &self.rows {
-            out.push_str(&line(r));
-            out.push('\n');
-        }
-        out
-    }
-}
+pub use mate_wire::table::Table;
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::record::Outcome;
+    use crate::record::Outcome;
 
     fn outcome(partner: Option<&str>) -> Outcome {
         Outcome {

@@ -2,8 +2,8 @@
 //! four cars and a fixed forecast.
 
 use super::*;
-use crate::eval::explain::{self, Decision, InstanceKey};
-use crate::eval::record::ReplyTally;
+use crate::explain::{self, Decision, InstanceKey};
+use crate::record::ReplyTally;
 use mate_agent::forecaster::ForecasterError;
 use mate_sim::scoring::ORACLE_COST;
 use mate_wire::Pose2;
@@ -19,7 +19,7 @@ impl ForecastModel for Fixed {
     }
 }
 
-pub(in crate::eval) fn model() -> Arc<dyn ForecastModel> {
+pub(crate) fn model() -> Arc<dyn ForecastModel> {
     let grid = BevGrid::default();
     let cells = grid.cells();
     let mut labels = vec![Class::Null as u8; 5 * cells];
@@ -35,7 +35,7 @@ pub(in crate::eval) fn model() -> Arc<dyn ForecastModel> {
     Arc::new(Fixed(Forecast::from_labels(grid, &labels).unwrap()))
 }
 
-pub(in crate::eval) const FOUR_CARS: &str = "
+pub(crate) const FOUR_CARS: &str = "
 timing: {duration: 8}
 communication: {n_com: [1, 3]}
 groups:
@@ -51,7 +51,7 @@ fn per_planner_follows_the_order_of_all() {
     assert!(names.iter().all(|(p, &name)| names[p] == name));
 }
 
-pub(in crate::eval) fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
+pub(crate) fn four_cars(sweep: Vec<usize>) -> (Scenario, Engine) {
     let sc = Scenario::from_str(FOUR_CARS, "four.yaml").unwrap();
     let engine = Engine::new(
         sc.clone(),
@@ -155,8 +155,8 @@ fn written_and_replayed(
 ) -> (EpisodeRecord, EpisodeRecord) {
     let dir = std::env::temp_dir().join(format!("mate-cache-{name}-{}", std::process::id()));
     let planner = &writer.config().planner;
-    let key = crate::eval::cache::Key::new(sc, "model", 3, planner, ORACLE_COST).unwrap();
-    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let key = crate::cache::Key::new(sc, "model", 3, planner, ORACLE_COST).unwrap();
+    let (cache, _) = crate::cache::Cache::open(&dir, &key).unwrap();
     let mut entry_writer = cache.writer(seed).unwrap();
     let written = writer
         .run(seed, &mut |i| {
@@ -285,7 +285,7 @@ fn a_cache_written_with_f32_replies_replays_a_compact_encoding() {
 fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
     let (sc, engine) = four_cars(vec![1, 3]);
     let dir = std::env::temp_dir().join(format!("mate-cache-replay-{}", std::process::id()));
-    let key = crate::eval::cache::Key::new(
+    let key = crate::cache::Key::new(
         &sc,
         "model",
         3,
@@ -293,7 +293,7 @@ fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
         engine.oracle_cost(),
     )
     .unwrap();
-    let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+    let (cache, _) = crate::cache::Cache::open(&dir, &key).unwrap();
     let seed = 7;
     let mut writer = cache.writer(seed).unwrap();
     let run = engine
@@ -414,7 +414,7 @@ fn an_explained_instance_shows_the_decisions_the_episode_scored() {
 
 #[test]
 fn driving_mate_here_drives_the_reference_run_and_every_planner_drives() {
-    use crate::eval::drive::Driver;
+    use crate::drive::Driver;
     use mate_sim::drive::Others;
     let (sc, engine) = four_cars(vec![1, 3]);
     let seed = 7;
@@ -429,7 +429,7 @@ fn driving_mate_here_drives_the_reference_run_and_every_planner_drives() {
         let reference =
             crate::reference::run_until(&run, &engine.vehicle_cfg, model(), &|| false, &mut |_| {})
                 .unwrap();
-        let ours = engine.drive(seed, 3, Driver::Mate, others).unwrap();
+        let ours = engine.drive(seed, 3, Driver::MATE, others).unwrap();
         assert_eq!(reference.drives.len(), 1);
         assert_eq!(ours.outcomes, reference.drives[0].outcomes, "{others}");
         assert_eq!(ours.outcomes.len(), 3, "three mobile drivers");
@@ -507,4 +507,47 @@ fn an_exchange_of_one_planners_replies_fuses_to_that_planners_plan_from_every_re
         }
     }
     assert!(compared > 100, "{compared} plans compared");
+}
+
+/// The cache's [`FORMAT`](crate::cache::FORMAT) and the digest of what it keeps of
+/// episode 7 of the four cars (every reply of every exchange, and which candidates collide).
+/// The cache's key names inputs, not code: a change to the code that produces the replies
+/// (maps, sampling, self-exclusion, the responder, the collision check) changes the digest
+/// without changing the key, and would replay stale entries. Bump `FORMAT` with it and record
+/// the new digest here.
+const CACHED_OF_FORMAT: (u32, u64) = (3, 0xa6b0_1737_5902_ca02);
+
+#[test]
+fn the_cache_format_changes_with_what_the_cache_keeps() {
+    let (_, engine) = four_cars(vec![1, 3]);
+    let mut kept = Vec::new();
+    let mut push = |reply: &mate_planner::Reply| {
+        for v in reply.cost().iter().chain(reply.entropy()) {
+            kept.extend_from_slice(&v.to_bits().to_le_bytes());
+        }
+    };
+    let mut collides = Vec::new();
+    engine
+        .run(7, &mut |i: &Instance| {
+            let ex = i.exchange;
+            push(&ex.own.footprint);
+            push(&ex.own.off);
+            push(&ex.own_perfect);
+            for p in &ex.peers {
+                push(&p.forecast.footprint);
+                push(&p.forecast.off);
+                push(&p.perfect);
+            }
+            collides.extend(i.truth.collides.iter().map(|&c| c as u8));
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert!(!collides.is_empty());
+    kept.extend(collides);
+    let digest = mate_planner::dictionary::fnv1a64(&kept);
+    assert_eq!(
+        (crate::cache::FORMAT, digest),
+        CACHED_OF_FORMAT,
+        "what the cache keeps changed: bump cache::FORMAT and record {digest:#018x} here"
+    );
 }

@@ -3,15 +3,15 @@
 //! queries every other vehicle and fuses). It produces the same [`ServeReport`] as
 //! `sim-server serve`, so for one seed and no missed deadline both runs must agree exactly.
 
-use mate_agent::vehicle::{Answer, ForecastModel, Received, Vehicle, VehicleConfig, VehicleError};
-use mate_planner::{DictionaryId, DictionarySet};
+use mate_agent::vehicle::{Answer, ForecastModel, Vehicle, VehicleConfig, VehicleError};
+use mate_planner::{Dictionary, DictionaryId, DictionarySet};
 use mate_scenario::Scenario;
 use mate_sim::drive::Others;
 use mate_sim::episode::Episode;
 use mate_sim::scoring::{InstanceRecord, ScoreError, Scorer};
 use mate_sim::serve::{DriveRecord, ServeReport};
 use mate_sim::{GenerateError, GroundTruth, Observation, Sensors};
-use mate_wire::message::{FrameId, Query};
+use mate_wire::message::{FrameId, PlanMsg, Query};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -117,21 +117,7 @@ pub fn run_until(
             }
             for (slot, q) in queries {
                 let dict = set.get(DictionaryId(q.dictionary))?;
-                let values = dict.candidates() * dict.waypoints_per_candidate();
-                let encoding = vehicle_cfg.planner.reply_encoding;
-                let replies = vehicles
-                    .iter_mut()
-                    .enumerate()
-                    .filter(|&(j, _)| j != slot && j < comm.len())
-                    .filter_map(|(_, v)| match v.answer(&q) {
-                        // Late and lost replies never reach the ego's plan.
-                        Answer::Reply { bytes, .. } => Some(bytes),
-                        _ => None,
-                    })
-                    // Decoded as the ego's node decodes them.
-                    .map(|bytes| Received::decode(encoding, &bytes, values))
-                    .collect::<Result<Vec<_>, _>>()?;
-                let plan = vehicles[slot].plan(&q, replies, 0, false)?;
+                let plan = ask_and_plan(&mut vehicles[..comm.len()], slot, &q, dict)?;
                 let vehicle = comm[slot];
                 let score = scorer.score(
                     episode.truth(),
@@ -147,17 +133,9 @@ pub fn run_until(
                 if let Some(&top) = plan.ranking.first() {
                     plans.push((vehicle, dict, top as usize));
                 }
-                report.instances.push(InstanceRecord {
-                    episode: at.episode,
-                    frame: at.frame,
-                    slot: slot as u32,
-                    vehicle: vehicle as u32,
-                    dictionary: plan.dictionary,
-                    ranking: plan.ranking,
-                    replies: plan.replies,
-                    payload_bytes: plan.payload_bytes,
-                    score,
-                });
+                report
+                    .instances
+                    .push(InstanceRecord::of_plan(plan, vehicle, score));
             }
             episode.advance(&plans);
         }
@@ -177,4 +155,29 @@ pub fn run_until(
     }
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// The ego at `slot` asks every other vehicle of `vehicles` (the communicating ones) about
+/// `q` over `dict` and fuses the replies that arrive by the deadline, decoded as its node
+/// decodes them.
+fn ask_and_plan(
+    vehicles: &mut [Vehicle],
+    slot: usize,
+    q: &Query,
+    dict: &Dictionary,
+) -> Result<PlanMsg, ReferenceError> {
+    let values = dict.candidates() * dict.waypoints_per_candidate();
+    let receipt = vehicles[slot].config().receipt();
+    let replies = vehicles
+        .iter_mut()
+        .enumerate()
+        .filter(|&(j, _)| j != slot)
+        .filter_map(|(_, v)| match v.answer(q) {
+            // Late and lost replies never reach the ego's plan.
+            Answer::Reply { bytes, .. } => Some(bytes),
+            _ => None,
+        })
+        .map(|bytes| receipt.decode(&bytes, values))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(vehicles[slot].plan(q, replies)?)
 }

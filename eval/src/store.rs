@@ -206,7 +206,7 @@ impl<R: Record> Store<R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::record::{RankCurve, StageSeconds};
+    use crate::record::{RankCurve, StageSeconds};
     use mate_agent::quality::Confusion;
 
     fn record(seed: u64) -> EpisodeRecord {

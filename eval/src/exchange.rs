@@ -8,14 +8,16 @@
 use super::engine::{Contributor, Engine, EngineError, frame_id};
 use super::planner::{Exclusion, PerExclusion, Planner};
 use super::record::ReplyTally;
-use mate_planner::pose::widen_entropy;
+use mate_exchange::Received;
+use mate_exchange::delivery::{self, SendQueue};
 use mate_planner::sampling::sample_reply;
 use mate_planner::{Dictionary, DictionaryId, Maps, Reply, Responder, SelfExclusion};
-use mate_scenario::{Fate, LinkKey};
+use mate_scenario::LinkKey;
 use mate_wire::Pose2;
 use mate_wire::compact::ReplyEncoding;
 use mate_wire::message::ReplyMsg;
 use std::borrow::Borrow;
+use std::collections::HashMap;
 
 /// Which replies an exchange computes. The open-loop tables score every planner on one
 /// exchange; a closed-loop driver fuses one planner's replies, and computing the others costs
@@ -93,19 +95,28 @@ pub(super) struct PeerReplies {
     pub(super) arrived: bool,
 }
 
-/// What each peer has sent in one frame, bytes by slot: the send budget's queue.
+/// Each peer's send queue in one frame, by slot.
 #[derive(Default)]
 pub(super) struct SendBudget {
     pub(super) frame: Option<usize>,
-    sent: std::collections::HashMap<usize, u64>,
+    queues: HashMap<usize, SendQueue>,
 }
 
 impl SendBudget {
     pub(super) fn new(frame: usize) -> Self {
         Self {
             frame: Some(frame),
-            sent: Default::default(),
+            queues: Default::default(),
         }
+    }
+
+    /// The queues of `frame`, emptied when it is not the frame they were of: replayed
+    /// instances come frame by frame.
+    pub(super) fn at_frame(&mut self, frame: usize) -> &mut Self {
+        if self.frame != Some(frame) {
+            *self = Self::new(frame);
+        }
+        self
     }
 }
 
@@ -264,17 +275,19 @@ impl Engine {
         }
     }
 
-    /// Which of the exchange's replies the link delivers by the deadline: the same draw as
-    /// the runtime's ([`VehicleConfig::link_fate`]), keyed by the episode's seed, the frame and
-    /// the two slots, and the same send-budget queue (`budget`: what each peer has sent this
-    /// frame, to egos of smaller slots, as the in-process run answers them). Applied after the
-    /// exchange (and after a cache replay), since the link does not change what a peer
-    /// answers, only whether it arrives. The egos before this one in slot order are in every
-    /// run this ego is in (the communicating sets are prefixes), so the queue is the same at
-    /// every n_com.
+    /// Which of the exchange's replies the link delivers by the deadline: the runtime's rules
+    /// ([`delivery::fate`], [`SendQueue`]), keyed by the episode's seed, the frame and the two
+    /// slots, each peer's queue (`budget`) holding what it has sent this frame to egos of
+    /// smaller slots, as the in-process run answers them. Applied after the exchange (and
+    /// after a cache replay), since the link does not change what a peer answers, only whether
+    /// it arrives. The egos before this one in slot order are in every run this ego is in (the
+    /// communicating sets are prefixes), so the queue is the same at every n_com.
     pub(super) fn apply_link(&self, exchange: &mut Exchange, seed: u64, budget: &mut SendBudget) {
         let cfg = &self.vehicle_cfg;
         let frame = budget.frame.unwrap_or_default();
+        let receipt = cfg.receipt();
+        // Without a budget the queue never drops: skip encoding replies to learn their size.
+        let counts_bytes = SendQueue::counts_bytes(&cfg.link);
         for p in &mut exchange.peers {
             let key = LinkKey {
                 seed,
@@ -282,33 +295,20 @@ impl Engine {
                 ego: exchange.slot as u32,
                 peer: p.slot as u32,
             };
-            let Fate::Delayed {
-                round_trip_ms,
-                late,
-            } = cfg.link_fate(key, &exchange.ego_pose, &p.pose)
-            else {
-                p.arrived = false;
-                continue;
-            };
-            if cfg.link.send_budget_bps == 0.0 {
-                p.arrived = !late;
-                continue;
+            let fate = delivery::fate(&cfg.link, cfg.radio_range, key, &exchange.ego_pose, &p.pose);
+            let queue = budget.queues.entry(p.slot).or_default();
+            let delivery = queue.deliver(&cfg.link, fate);
+            if delivery.is_sent() && counts_bytes {
+                queue.push(reply_wire_bytes(p, frame, receipt.encoding));
             }
-            let sent = budget.sent.entry(p.slot).or_default();
-            if !late && round_trip_ms + cfg.link.queue_ms(*sent) > cfg.link.deadline_ms {
-                // Dropped unsent.
-                p.arrived = false;
-                continue;
-            }
-            *sent += reply_wire_bytes(p, frame, cfg.planner.reply_encoding);
-            p.arrived = !late;
+            p.arrived = delivery.arrives();
         }
     }
 
-    /// What the fusion takes, as the ego's node receives it: every peer reply decoded from
-    /// the run's encoding (`--reply-encoding`), then its entropy raised by the pose uncertainty
-    /// the `mate` fusion knows ([`widen_entropy`]). The exchange itself with f32 replies and
-    /// exact poses or `--plain-pose-fusion`; otherwise a copy, because the exchange as
+    /// What the fusion takes, as the ego's node receives it ([`mate_exchange::Receipt`]): every peer
+    /// through the run's encoding (`--reply-encoding`), then widened by the pose uncertainty
+    /// the fusion knows. The exchange itself when the receipt keeps the values (f32 replies,
+    /// exact poses or `--plain-pose-fusion`); otherwise a copy, because the exchange as
     /// answered is what the observers (the cache above all) keep: a run with another encoding
     /// or fusion replays it. Adds the arrived replies at `frame` and their bytes to `tally`.
     pub(super) fn as_received<'e>(
@@ -317,50 +317,34 @@ impl Engine {
         frame: usize,
         tally: &mut ReplyTally,
     ) -> Result<std::borrow::Cow<'e, Exchange>, EngineError> {
-        let encoding = self.vehicle_cfg.planner.reply_encoding;
-        let sigma = self.vehicle_cfg.fusion_pose_sigma();
-        let arrived = exchange.peers.iter().filter(|p| p.arrived);
-        if encoding == ReplyEncoding::F32 {
-            for p in arrived {
-                tally.add(reply_wire_bytes(p, frame, encoding));
+        let receipt = self.vehicle_cfg.receipt();
+        if receipt.keeps_values() {
+            for p in exchange.peers.iter().filter(|p| p.arrived) {
+                tally.add(reply_wire_bytes(p, frame, receipt.encoding));
             }
-            if sigma.is_exact() {
-                return Ok(std::borrow::Cow::Borrowed(exchange));
-            }
+            return Ok(std::borrow::Cow::Borrowed(exchange));
         }
         let mut exchange = exchange.clone();
         let dict = self.set.get(exchange.dictionary)?;
-        let (w, n) = (dict.waypoints_per_candidate(), dict.candidates());
-        let cost = &self.vehicle_cfg.planner.cost;
         let ego = exchange.ego_pose;
         for p in &mut exchange.peers {
-            if encoding != ReplyEncoding::F32 {
-                let decoded = |reply: &Reply| -> Result<(Reply, u64), EngineError> {
-                    if reply.candidates() == 0 {
-                        return Ok((not_computed(), 0));
-                    }
-                    let bytes = encoding.encode(&reply_msg(p, reply, frame));
-                    // What this process encoded decodes; a failure would be a bug.
-                    let back = encoding.decode(&bytes, n * w)?;
-                    let reply = Reply::from_parts(n, w, back.cost, back.entropy)?;
-                    Ok((reply, bytes.len() as u64))
-                };
-                let (footprint, bytes) = decoded(&p.forecast.footprint)?;
-                let (off, _) = decoded(&p.forecast.off)?;
-                let (perfect, _) = decoded(&p.perfect)?;
-                (p.forecast.footprint, p.forecast.off, p.perfect) = (footprint, off, perfect);
-                if p.arrived {
-                    tally.add(bytes);
+            let msg = |reply: &Reply| reply_msg(p, reply, frame);
+            let take_in = |r: ReplyMsg| receipt.take_in(r, dict, &ego);
+            // The forecast with footprint exclusion is what travels (and what the tally
+            // counts); the others are what it would have been in the ablations.
+            // What this process encoded decodes; a failure would be a bug.
+            let Received { reply, bytes } = receipt.through_wire(&msg(&p.forecast.footprint))?;
+            let footprint = take_in(reply)?;
+            let as_ablation = |reply: &Reply| -> Result<Reply, EngineError> {
+                if reply.candidates() == 0 {
+                    return Ok(not_computed());
                 }
-            }
-            if !sigma.is_exact() {
-                for reply in [
-                    &mut p.forecast.footprint,
-                    &mut p.forecast.off,
-                    &mut p.perfect,
-                ] {
-                    widen_entropy(reply, dict, &ego, &p.pose, sigma, cost);
-                }
+                Ok(take_in(receipt.values_through_wire(msg(reply))?)?)
+            };
+            let (off, perfect) = (as_ablation(&p.forecast.off)?, as_ablation(&p.perfect)?);
+            (p.forecast.footprint, p.forecast.off, p.perfect) = (footprint, off, perfect);
+            if p.arrived {
+                tally.add(bytes);
             }
         }
         Ok(std::borrow::Cow::Owned(exchange))

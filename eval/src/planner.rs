@@ -2,6 +2,7 @@
 //! per planner.
 
 use mate_agent::vehicle::VehicleConfig;
+use mate_exchange::FusionSpec;
 use mate_planner::FusionRule;
 use serde::{Deserialize, Serialize};
 use std::ops::{Index, IndexMut};
@@ -54,12 +55,16 @@ impl Planner {
         }
     }
 
-    /// Rule and rank tolerance, from the runtime's configuration.
-    pub(super) fn fusion(self, cfg: &VehicleConfig) -> (FusionRule, f32) {
+    /// How it fuses: the runtime's fusion ([`FusionSpec::of`]) but where the ablation says.
+    pub(super) fn fusion(self, cfg: &VehicleConfig) -> FusionSpec {
+        let runtime = FusionSpec::of(&cfg.planner);
         match self {
-            Self::PaperEq6 => (FusionRule::SumCostOverEntropy, 0.0),
-            Self::NoTolerance => (cfg.planner.rule, 0.0),
-            _ => (cfg.planner.rule, cfg.planner.tolerance),
+            Self::PaperEq6 => FusionSpec::new(FusionRule::SumCostOverEntropy, 0.0),
+            Self::NoTolerance => FusionSpec {
+                tolerance: 0.0,
+                ..runtime
+            },
+            _ => runtime,
         }
     }
 

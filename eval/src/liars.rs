@@ -1,4 +1,4 @@
-//! `coordinator eval --compare-liars K1,K2,… --lie MODES`: lying peers ([`mate_agent::lie`])
+//! `coordinator eval --compare-liars K1,K2,… --lie MODES`: lying peers ([`mate_exchange::lie`])
 //! against today's fusion (the `mate` planner's rule), the robust fusion
 //! (`robust-waypoint-mean`, with each `--robust` parameter set) and the ego's own map, paired
 //! on the same instances. Per family it first runs the plain evaluation into
@@ -19,9 +19,9 @@ use super::record::ReplyTally;
 use super::report::{Table, change, mcnemar_p, p_value, pct};
 use super::{EvalOptions, Stop, evaluate};
 use anyhow::{Context, Result};
-use mate_agent::lie::{self, LieKey, LieMode, Lies};
-use mate_planner::fusion::RobustParams;
-use mate_planner::fusion::{consistent, plan_with};
+use mate_exchange::FusionSpec;
+use mate_exchange::lie::{self, FirstReplies, LieKey, LieMode, Lies};
+use mate_planner::fusion::{RobustParams, consistent};
 use mate_planner::{FusionRule, Reply};
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -204,9 +204,11 @@ fn episode(
 ) -> Result<Episode> {
     let cfg = engine.config();
     let pool = Lies::pool(&engine.scenario);
-    let (today, tolerance) = Planner::Mate.fusion(cfg);
-    let eps = today.default_epsilon();
-    let robust_eps = FusionRule::RobustWaypointMean.default_epsilon();
+    let today = Planner::Mate.fusion(cfg);
+    let robust_with = |robust| FusionSpec {
+        robust,
+        ..FusionSpec::new(FusionRule::RobustWaypointMean, today.tolerance)
+    };
     let mut out = Episode {
         ego_only: Vec::new(),
         points: points
@@ -219,8 +221,8 @@ fn episode(
             })
             .collect(),
     };
-    // A replaying liar's first reply to each ego: (liar slot, ego slot) → its replies.
-    let mut first: HashMap<(usize, usize), PeerReplies> = HashMap::new();
+    // A replaying liar's first reply to each ego, by liar slot.
+    let mut first: HashMap<usize, FirstReplies<PeerReplies>> = HashMap::new();
     let mut tally = ReplyTally::default();
     engine.replay_exchanges(seed, entry, &mut |c: &CachedInstance, sizes: &[usize]| {
         let ex = &c.exchange;
@@ -230,11 +232,12 @@ fn episode(
         }
         let heard = ex.heard(size);
         for p in &ex.peers {
-            first.entry((p.slot, ex.slot)).or_insert_with(|| p.clone());
+            let told = first.entry(p.slot).or_default();
+            told.remember(ex.slot as u32, || p.clone());
         }
         let top1 = |ranking: &[usize]| ranking.first().is_some_and(|&i| c.truth.collides[i]);
         let own = ex.contributions(Planner::EgoOnly, heard);
-        let ego = plan_with(today, RobustParams::DEFAULT, eps, tolerance, &own)?;
+        let ego = today.plan(&own)?;
         out.ego_only.push(top1(&ego.ranking));
         for (point, &lies) in out.points.iter_mut().zip(points) {
             let liars: Vec<usize> = lies
@@ -258,11 +261,10 @@ fn episode(
                 .map(|k| k.slot != ex.slot && liars.contains(&k.slot))
                 .collect();
             point.liar_heard += is_liar.iter().any(|&l| l) as u64;
-            let p = plan_with(today, RobustParams::DEFAULT, eps, tolerance, &contributions)?;
+            let p = today.plan(&contributions)?;
             point.top1[0].push(top1(&p.ranking));
             for (j, &params) in robust.iter().enumerate() {
-                let rule = FusionRule::RobustWaypointMean;
-                let p = plan_with(rule, params, robust_eps, tolerance, &contributions)?;
+                let p = robust_with(params).plan(&contributions)?;
                 point.top1[1 + j].push(top1(&p.ranking));
                 let keep = consistent(params, &contributions);
                 let g = &mut point.gate[j];
@@ -286,7 +288,7 @@ fn lie_exchange(
     liars: &[usize],
     seed: u64,
     frame: usize,
-    first: &HashMap<(usize, usize), PeerReplies>,
+    first: &HashMap<usize, FirstReplies<PeerReplies>>,
 ) -> Result<Exchange> {
     let mut out = ex.clone();
     for p in out.peers.iter_mut().filter(|p| liars.contains(&p.slot)) {
@@ -296,7 +298,7 @@ fn lie_exchange(
             liar: p.slot as u32,
             ego: ex.slot as u32,
         };
-        let older = first.get(&(p.slot, ex.slot));
+        let older = first.get(&p.slot).and_then(|f| f.get(ex.slot as u32));
         let told = |reply: &Reply, older: Option<&Reply>| -> Result<Reply> {
             let (n, w) = (reply.candidates(), reply.waypoints());
             let (mut c, mut u) = reply.clone().into_parts();
@@ -426,7 +428,7 @@ fn write_family(dir: &Path, f: &FamilyLiars) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::engine::tests::four_cars;
+    use crate::engine::tests::four_cars;
     use mate_sim::scoring::ORACLE_COST;
     use std::ops::ControlFlow;
 
@@ -435,8 +437,8 @@ mod tests {
         let (sc, engine) = four_cars(vec![1, 3]);
         let dir = std::env::temp_dir().join(format!("mate-liars-{}", std::process::id()));
         let planner = &engine.config().planner;
-        let key = crate::eval::cache::Key::new(&sc, "model", 3, planner, ORACLE_COST).unwrap();
-        let (cache, _) = crate::eval::cache::Cache::open(&dir, &key).unwrap();
+        let key = crate::cache::Key::new(&sc, "model", 3, planner, ORACLE_COST).unwrap();
+        let (cache, _) = crate::cache::Cache::open(&dir, &key).unwrap();
         let seeds = [7u64, 8];
         let mut plain = Vec::new();
         for &seed in &seeds {

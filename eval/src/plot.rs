@@ -19,7 +19,7 @@ use plotters::style::{FontStyle, register_font};
 use std::path::Path;
 use std::sync::OnceLock;
 
-static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+static DEJAVU_SANS: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 pub(super) const FONT: &str = "sans-serif";
 
 /// Registers the embedded font with plotters (once per process).
@@ -747,9 +747,9 @@ fn colour_bar<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::planner::PerPlanner;
-    use crate::eval::record::{RankCurve, StageSeconds};
-    use crate::eval::report::Payload;
+    use crate::planner::PerPlanner;
+    use crate::record::{RankCurve, StageSeconds};
+    use crate::report::Payload;
     use mate_agent::quality::Confusion;
     use mate_wire::BevGrid;
 

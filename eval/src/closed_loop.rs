@@ -7,6 +7,7 @@
 //! seed driven by `mate` at the largest n_com (`paths.png`, [`super::paths`]).
 
 use super::drive::{DriveRun, Driver};
+use super::planner::Planner;
 use super::plot::{CollisionChart, Series, n_com_label};
 use super::report::{Table, mcnemar_p};
 use super::store::{self, Record, Store};
@@ -150,7 +151,7 @@ pub fn evaluate(
         let result = FamilyDrive::of(&sc.name, others, &engine.sweep, &store.records(&seeds)?);
         write_family(&dir, &result)?;
         if let (Some(&seed), Some(&n)) = (seeds.first(), engine.sweep.last()) {
-            let (run, driven) = engine.drive_with_paths(seed, n, Driver::Mate, others)?;
+            let (run, driven) = engine.drive_with_paths(seed, n, Driver::MATE, others)?;
             let base = mate_sim::GroundTruth::generate(&engine.scenario, seed)?;
             let drivers: Vec<usize> = run.outcomes.iter().map(|o| o.agent).collect();
             super::paths::driven_paths(
@@ -211,10 +212,10 @@ impl FamilyDrive {
             })
             .collect();
         let largest = sweep.iter().copied().max().unwrap_or(0);
-        let mate = outcomes(largest, Driver::Mate);
+        let mate = outcomes(largest, Driver::MATE);
         let paired = Driver::ALL
             .into_iter()
-            .filter(|&d| d != Driver::Mate)
+            .filter(|&d| d != Driver::MATE)
             .map(|other| {
                 let theirs = outcomes(largest, other);
                 let mut p = Paired {
@@ -329,7 +330,7 @@ impl FamilyDrive {
         ]);
         for p in &self.paired {
             let (Some(mate), Some(other)) =
-                (self.row(p.n_com, Driver::Mate), self.row(p.n_com, p.other))
+                (self.row(p.n_com, Driver::MATE), self.row(p.n_com, p.other))
             else {
                 continue;
             };
@@ -353,11 +354,27 @@ impl FamilyDrive {
     /// One line per planner of `rate` (in %) against n_com.
     fn series(&self, rate: &dyn Fn(&Summary) -> f64) -> Vec<Series> {
         let colors = [
-            (Driver::Mate, RGBColor(214, 39, 40), false),
-            (Driver::PaperEq6, RGBColor(255, 127, 14), false),
-            (Driver::EgoOnly, RGBColor(31, 119, 180), false),
-            (Driver::PerfectForecast, RGBColor(44, 160, 44), false),
-            (Driver::KeepSpeed, RGBColor(148, 103, 189), false),
+            (Driver::MATE, RGBColor(214, 39, 40), false),
+            (
+                Driver::Planner(Planner::PaperEq6),
+                RGBColor(255, 127, 14),
+                false,
+            ),
+            (
+                Driver::Planner(Planner::EgoOnly),
+                RGBColor(31, 119, 180),
+                false,
+            ),
+            (
+                Driver::Planner(Planner::PerfectForecast),
+                RGBColor(44, 160, 44),
+                false,
+            ),
+            (
+                Driver::Planner(Planner::KeepSpeed),
+                RGBColor(148, 103, 189),
+                false,
+            ),
             (Driver::Oracle, RGBColor(0, 0, 0), true),
         ];
         colors
@@ -476,11 +493,11 @@ mod tests {
                 seed: 0,
                 runs: vec![
                     run(
-                        Driver::Mate,
+                        Driver::MATE,
                         vec![outcome(1, None, true), outcome(2, Some(true), false)],
                     ),
                     run(
-                        Driver::EgoOnly,
+                        Driver::Planner(Planner::EgoOnly),
                         vec![outcome(1, Some(true), false), outcome(2, Some(true), false)],
                     ),
                 ],
@@ -489,14 +506,17 @@ mod tests {
             DriveEpisode {
                 seed: 1,
                 runs: vec![
-                    run(Driver::Mate, vec![outcome(1, Some(false), false)]),
-                    run(Driver::EgoOnly, vec![outcome(1, None, true)]),
+                    run(Driver::MATE, vec![outcome(1, Some(false), false)]),
+                    run(
+                        Driver::Planner(Planner::EgoOnly),
+                        vec![outcome(1, None, true)],
+                    ),
                 ],
                 seconds: 2.0,
             },
         ];
         let f = FamilyDrive::of("two", Others::Reactive, &[2], &records);
-        let mate = f.row(2, Driver::Mate).unwrap();
+        let mate = f.row(2, Driver::MATE).unwrap();
         assert_eq!(
             (
                 mate.drivers,
@@ -509,7 +529,7 @@ mod tests {
         let vs = f
             .paired
             .iter()
-            .find(|p| p.other == Driver::EgoOnly)
+            .find(|p| p.other == Driver::Planner(Planner::EgoOnly))
             .unwrap();
         assert_eq!(vs.drivers, 3);
         assert_eq!((vs.at_fault_only_mate, vs.at_fault_only_other), (0, 1));

@@ -1,8 +1,9 @@
 //! Lying peers (issue #19): `--liars K --lie MODE` makes K communicating vehicles adversarial.
 //! A liar plans honestly for itself; only what it sends to other egos is a lie, applied to its
 //! honest reply (C and U per waypoint) before the reply is encoded, so the lie is what travels.
-//! The runtime lies in [`crate::vehicle::Vehicle::answer`]; `coordinator eval
-//! --compare-liars` applies the same [`lie`] to the liar's cached reply.
+//! The runtime lies in `mate_agent::vehicle::Vehicle::answer`; `coordinator eval
+//! --compare-liars` applies the same [`lie`] to the liar's cached reply, and both remember a
+//! replaying liar's first replies in [`FirstReplies`].
 //!
 //! Modes ([`LieMode`]):
 //! - `free`: C = 0 and U = 0 at every waypoint, its raster's unknown ones included: free and
@@ -27,6 +28,7 @@
 use mate_planner::entropy::MAX_ENTROPY;
 use mate_scenario::Scenario;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::str::FromStr;
 
 /// What a liar sends instead of its honest reply (module docs).
@@ -163,6 +165,42 @@ pub fn lie(
     }
 }
 
+/// A replaying liar's memory of one episode: its first reply to each ego, by the ego's id,
+/// recorded the first time it computes a reply to that ego, whether or not the link then
+/// delivers it (`replay`, module docs). `T` is whatever the caller's reply is.
+#[derive(Clone, Debug)]
+pub struct FirstReplies<T> {
+    by_ego: HashMap<u32, T>,
+}
+
+impl<T> Default for FirstReplies<T> {
+    fn default() -> Self {
+        Self {
+            by_ego: HashMap::new(),
+        }
+    }
+}
+
+impl<T> FirstReplies<T> {
+    /// Keeps `reply()` as the first reply to `ego`, unless one is kept already.
+    pub fn remember(&mut self, ego: u32, reply: impl FnOnce() -> T) {
+        self.by_ego.entry(ego).or_insert_with(reply);
+    }
+
+    pub fn contains(&self, ego: u32) -> bool {
+        self.by_ego.contains_key(&ego)
+    }
+
+    pub fn get(&self, ego: u32) -> Option<&T> {
+        self.by_ego.get(&ego)
+    }
+
+    /// A new episode: nothing told yet.
+    pub fn clear(&mut self) {
+        self.by_ego.clear();
+    }
+}
+
 /// A value in [0, 1) from 32 random bits (24 of them: f32's mantissa).
 fn unit(bits: u32) -> f32 {
     (bits >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
@@ -285,6 +323,20 @@ mod tests {
             .slots(1, 3),
             vec![0, 1, 2]
         );
+    }
+
+    #[test]
+    fn the_first_reply_to_each_ego_is_kept() {
+        let mut first = FirstReplies::default();
+        first.remember(3, || 1);
+        first.remember(3, || 2);
+        first.remember(4, || 5);
+        assert_eq!(
+            (first.get(3), first.get(4), first.get(5)),
+            (Some(&1), Some(&5), None)
+        );
+        first.clear();
+        assert!(!first.contains(3));
     }
 
     #[test]

@@ -12,7 +12,10 @@
 //! entry. Opening a directory with another key empties it first.
 //!
 //! The key names inputs, not code: after a change to the forecasting, maps, sampling or
-//! collision checks, run without the cache (`--no-cache`) or bump [`FORMAT`].
+//! collision checks, bump [`FORMAT`]. A test (`engine::tests`,
+//! `the_cache_format_changes_with_what_the_cache_keeps`) holds the digest of a fixed
+//! episode's cached replies and truths beside the format they were recorded with, and fails
+//! when one changes without the other.
 //!
 //! [`Engine::replay`]: super::Engine::replay
 
@@ -472,7 +475,7 @@ groups:
 ";
 
     fn key(sc: &Scenario, model: &Path) -> Key {
-        let hash = crate::eval::store::hash_file(model).unwrap();
+        let hash = crate::store::hash_file(model).unwrap();
         let planner = mate_planner::PlannerConfig::default();
         Key::new(sc, &hash, 3, &planner, mate_sim::scoring::ORACLE_COST).unwrap()
     }
@@ -522,7 +525,7 @@ groups:
         planner.tolerance += 0.1;
         let same = Key::new(
             &fewer_beams,
-            &crate::eval::store::hash_file(&model_b).unwrap(),
+            &crate::store::hash_file(&model_b).unwrap(),
             3,
             &planner,
             mate_sim::scoring::ORACLE_COST,

@@ -14,8 +14,8 @@
 //! Every planner is then scored on the very same instances, so the ablations are paired.
 //!
 //! The arithmetic is the runtime's own: [`Vehicle`] for history, forecast and maps and
-//! [`VehicleConfig::in_range`] for who hears whom, the planner crate's [`Responder`] and [`plan`]
-//! for replies and fusion, [`Scorer`] for the collisions. The in-process reference run
+//! `mate_exchange` for every rule of the exchange (who hears whom, the link, the receipt, the
+//! fusion), the planner crate's [`Responder`] for replies, [`Scorer`] for the collisions. The in-process reference run
 //! ([`crate::reference`]) and the distributed run produce the `mate` planner's rankings for one
 //! n_com; a test checks that this engine gives the same.
 
@@ -26,7 +26,6 @@ use super::record::{EpisodeRecord, InstanceRow, RankCurve, StageSeconds};
 use mate_agent::quality::Confusion;
 use mate_agent::vehicle::{ForecastModel, FrameState, Vehicle, VehicleConfig};
 use mate_planner::distance::DistanceTransform;
-use mate_planner::fusion::plan;
 use mate_planner::{
     CostParams, Dictionary, DictionaryId, DictionarySet, Forecast, Maps, Occupancy, Plan,
     PlannerConfig, Responder,
@@ -333,13 +332,17 @@ impl Engine {
         Ok(record)
     }
 
-    fn start(&self, seed: u64) -> Result<Episode, EngineError> {
-        let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let sizes = self
-            .sweep
+    /// The sizes of the communicating sets of `gt`, by n_com of the sweep.
+    fn sizes(&self, gt: &GroundTruth) -> Vec<usize> {
+        self.sweep
             .iter()
             .map(|&n| gt.communicating(n).len())
-            .collect();
+            .collect()
+    }
+
+    fn start(&self, seed: u64) -> Result<Episode, EngineError> {
+        let gt = GroundTruth::generate(&self.scenario, seed)?;
+        let sizes = self.sizes(&gt);
         let largest = self.sweep.last().copied().unwrap_or(0);
         self.start_with(
             seed,
@@ -423,11 +426,7 @@ impl Engine {
         stop: &dyn Fn() -> bool,
     ) -> anyhow::Result<EpisodeRecord> {
         let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let sizes: Vec<usize> = self
-            .sweep
-            .iter()
-            .map(|&n| gt.communicating(n).len())
-            .collect();
+        let sizes = self.sizes(&gt);
         let mut record = EpisodeRecord {
             seed,
             replies: Default::default(),
@@ -449,10 +448,7 @@ impl Engine {
                 }
             };
             let started = Instant::now();
-            if budget.frame != Some(cached.frame) {
-                budget = SendBudget::new(cached.frame);
-            }
-            self.apply_link(&mut cached.exchange, seed, &mut budget);
+            self.apply_link(&mut cached.exchange, seed, budget.at_frame(cached.frame));
             let fused_from =
                 self.as_received(&cached.exchange, cached.frame, &mut record.replies)?;
             let (_, row) = self.fuse_and_score(
@@ -483,21 +479,14 @@ impl Engine {
         visit: &mut dyn FnMut(&CachedInstance, &[usize]) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
         let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let sizes: Vec<usize> = self
-            .sweep
-            .iter()
-            .map(|&n| gt.communicating(n).len())
-            .collect();
+        let sizes = self.sizes(&gt);
         let mut budget = SendBudget::default();
         loop {
             let mut cached = match entry.next_item()? {
                 Item::Instance(i) => i,
                 Item::End(_) => return Ok(()),
             };
-            if budget.frame != Some(cached.frame) {
-                budget = SendBudget::new(cached.frame);
-            }
-            self.apply_link(&mut cached.exchange, seed, &mut budget);
+            self.apply_link(&mut cached.exchange, seed, budget.at_frame(cached.frame));
             visit(&cached, &sizes)?;
         }
     }
@@ -574,8 +563,10 @@ impl Engine {
         if contributions.is_empty() {
             return Ok(None);
         }
-        let (rule, tolerance) = planner.fusion(&self.vehicle_cfg);
-        plan(rule, rule.default_epsilon(), tolerance, &contributions).map(Some)
+        planner
+            .fusion(&self.vehicle_cfg)
+            .plan(&contributions)
+            .map(Some)
     }
 }
 

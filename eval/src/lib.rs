@@ -1,8 +1,18 @@
-//! `coordinator eval`: every family's suite over its n_com sweep, every planner ([`planner`])
-//! on the same instances ([`engine`]), one [`record`] per episode, resumable ([`store`]),
-//! tabulated ([`report`]) and drawn ([`plot`],
-//! one instance of each family chosen by [`picture`]). `coordinator explain` ([`explain`])
-//! reads one instance's decisions off the same engine.
+//! `mate-eval`: what `coordinator eval` and `coordinator explain` run. Every family's suite
+//! over its n_com sweep, every planner ([`planner`]) on the same instances ([`engine`]), one
+//! [`record`] per episode, resumable ([`store`]), tabulated ([`report`]) and drawn ([`plot`],
+//! one instance of each family chosen by [`picture`]); `coordinator explain` ([`explain`])
+//! reads one instance's decisions off the same engine. The exchange's rules are
+//! `mate_exchange`'s, called here as the vehicles call them.
+//!
+//! # Layout
+//! - [`engine`] (its stages: [`exchange`], fusion, scoring) and [`reference`], the in-process
+//!   reference run the engine is checked against (and `coordinator run --in-process`).
+//! - [`cache`]: every episode's replies and collision truth, replayed by runs that change only
+//!   what comes after the exchange.
+//! - The comparisons: [`closed_loop`] (with [`drive`] and [`paths`]), [`sweep`] (conditions),
+//!   [`encodings`], [`liars`]; `recording` (feature `record`).
+//! - Output: [`record`], [`store`], [`report`], [`plot`], [`picture`], [`explain`].
 
 pub mod cache;
 pub mod closed_loop;
@@ -19,6 +29,7 @@ pub mod plot;
 pub mod record;
 #[cfg(feature = "record")]
 pub mod recording;
+pub mod reference;
 pub mod report;
 pub mod store;
 pub mod sweep;
