@@ -187,10 +187,6 @@ impl<T> FirstReplies<T> {
         self.by_ego.entry(ego).or_insert_with(reply);
     }
 
-    pub fn contains(&self, ego: u32) -> bool {
-        self.by_ego.contains_key(&ego)
-    }
-
     pub fn get(&self, ego: u32) -> Option<&T> {
         self.by_ego.get(&ego)
     }
@@ -336,7 +332,7 @@ mod tests {
             (Some(&1), Some(&5), None)
         );
         first.clear();
-        assert!(!first.contains(3));
+        assert_eq!(first.get(3), None);
     }
 
     #[test]
