@@ -22,7 +22,7 @@
 use super::engine::Instance;
 use super::exchange::{Exchange, PeerReplies};
 use super::planner::PerExclusion;
-use anyhow::{Context, Result, bail};
+use crate::error::{EvalError, OnFile, Result};
 use mate_agent::quality::Confusion;
 use mate_planner::{CostParams, DictionaryId, Reply, SelfExclusion};
 use mate_scenario::Scenario;
@@ -109,7 +109,7 @@ pub enum Opened {
 impl Cache {
     /// Opens `dir` for `key`, deleting the entries of any other key.
     pub fn open(dir: &Path, key: &Key) -> Result<(Self, Opened)> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir).on_file("creating", dir)?;
         let cache = Self {
             dir: dir.to_owned(),
         };
@@ -122,10 +122,10 @@ impl Cache {
             return Ok((cache, Opened::Kept(entries.len())));
         }
         for e in &entries {
-            std::fs::remove_file(e).with_context(|| format!("removing {}", e.display()))?;
+            std::fs::remove_file(e).on_file("removing", e)?;
         }
         std::fs::write(&key_path, serde_json::to_string_pretty(key)?)
-            .with_context(|| format!("writing {}", key_path.display()))?;
+            .on_file("writing", &key_path)?;
         let opened = if found.is_some() || !entries.is_empty() {
             Opened::Emptied(entries.len())
         } else {
@@ -141,10 +141,8 @@ impl Cache {
     /// Every entry file (and temporary file a dead run left).
     fn entries(&self) -> Result<Vec<PathBuf>> {
         let mut out = Vec::new();
-        for e in std::fs::read_dir(&self.dir)
-            .with_context(|| format!("reading {}", self.dir.display()))?
-        {
-            let path = e?.path();
+        for e in std::fs::read_dir(&self.dir).on_file("reading", &self.dir)? {
+            let path = e.on_file("reading", &self.dir)?.path();
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
             if name.ends_with(".bin") || name.ends_with(".tmp") {
                 out.push(path);
@@ -167,10 +165,9 @@ impl Cache {
         let file = match File::open(&path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(e).with_context(|| format!("opening {}", path.display())),
+            Err(e) => return Err(e).on_file("opening", &path),
         };
-        let input = zstd::stream::Decoder::new(file)
-            .with_context(|| format!("reading {}", path.display()))?;
+        let input = zstd::stream::Decoder::new(file).on_file("reading", &path)?;
         Ok(Some(EntryReader {
             input: BufReader::new(input),
             path,
@@ -181,8 +178,9 @@ impl Cache {
     pub fn writer(&self, seed: u64) -> Result<EntryWriter> {
         let final_path = self.entry(seed);
         let path = self.dir.join(format!("{seed}.{}.tmp", std::process::id()));
-        let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        let encoder = zstd::stream::Encoder::new(BufWriter::new(file), LEVEL)?;
+        let file = File::create(&path).on_file("creating", &path)?;
+        let encoder =
+            zstd::stream::Encoder::new(BufWriter::new(file), LEVEL).on_file("writing", &path)?;
         Ok(EntryWriter {
             out: Some(encoder),
             path,
@@ -214,9 +212,8 @@ impl EntryWriter {
         }
         put_truth(b, i.truth);
         put_exchange(b, i.exchange);
-        let out = self.out.as_mut().context("the entry is finished")?;
-        out.write_all(b)
-            .with_context(|| format!("writing {}", self.path.display()))
+        let out = self.out.as_mut().expect("finish takes the entry by value");
+        out.write_all(b).on_file("writing", &self.path)
     }
 
     /// Completes the entry with the episode's `confusion` and makes it visible.
@@ -225,14 +222,13 @@ impl EntryWriter {
         let mut b = vec![END];
         put_u32(&mut b, json.len() as u32);
         b.extend_from_slice(&json);
-        let path = self.path.clone();
-        let context = || format!("writing {}", path.display());
-        let mut out = self.out.take().context("the entry is finished")?;
-        out.write_all(&b).with_context(context)?;
-        let mut file = out.finish().with_context(context)?;
-        file.flush().with_context(context)?;
-        drop(file);
-        std::fs::rename(&self.path, &self.final_path).with_context(context)?;
+        let mut out = self
+            .out
+            .take()
+            .expect("an entry is finished once, by value");
+        let written = out.write_all(&b).and_then(|_| out.finish()?.flush());
+        written.on_file("writing", &self.path)?;
+        std::fs::rename(&self.path, &self.final_path).on_file("writing", &self.final_path)?;
         self.path = PathBuf::new();
         Ok(())
     }
@@ -275,12 +271,13 @@ impl EntryReader {
     }
 
     pub fn next_item(&mut self) -> Result<Item> {
-        let path = self.path.clone();
-        self.read_item()
-            .with_context(|| format!("{}: not a readable cache entry", path.display()))
+        self.read_item().map_err(|e| EvalError::CacheEntry {
+            path: self.path.clone(),
+            what: e.to_string(),
+        })
     }
 
-    fn read_item(&mut self) -> Result<Item> {
+    fn read_item(&mut self) -> Decoded<Item> {
         let r = &mut self.input;
         match get_u8(r)? {
             INSTANCE => {
@@ -303,7 +300,7 @@ impl EntryReader {
                 r.read_exact(&mut json)?;
                 Ok(Item::End(serde_json::from_slice(&json)?))
             }
-            tag => bail!("unknown item {tag}"),
+            tag => Err(Undecodable::Shape(format!("unknown item {tag}"))),
         }
     }
 }
@@ -337,7 +334,7 @@ fn put_truth(b: &mut Vec<u8>, t: &InstanceTruth) {
     b.push(t.visible_oracle as u8);
 }
 
-fn get_truth(r: &mut impl Read) -> Result<InstanceTruth> {
+fn get_truth(r: &mut impl Read) -> Decoded<InstanceTruth> {
     let n = get_u32(r)? as usize;
     let mut collides = vec![0u8; n];
     r.read_exact(&mut collides)?;
@@ -369,7 +366,7 @@ fn put_exchange(b: &mut Vec<u8>, x: &Exchange) {
     }
 }
 
-fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
+fn get_exchange(r: &mut impl Read, slot: usize) -> Decoded<Exchange> {
     let ego_pose = get_pose(r)?;
     let mut dictionary = [0u8; 8];
     r.read_exact(&mut dictionary)?;
@@ -387,7 +384,7 @@ fn get_exchange(r: &mut impl Read, slot: usize) -> Result<Exchange> {
                 arrived: true,
             })
         })
-        .collect::<Result<_>>()?;
+        .collect::<Decoded<_>>()?;
     Ok(Exchange {
         slot,
         ego_pose,
@@ -404,7 +401,7 @@ fn put_pose(b: &mut Vec<u8>, p: &Pose2) {
     }
 }
 
-fn get_pose(r: &mut impl Read) -> Result<Pose2> {
+fn get_pose(r: &mut impl Read) -> Decoded<Pose2> {
     let mut v = [0f64; 3];
     for x in &mut v {
         let mut bytes = [0u8; 8];
@@ -419,7 +416,7 @@ fn put_modes(b: &mut Vec<u8>, m: &PerExclusion<Reply>) {
     put_reply(b, &m.off, Some(&m.footprint));
 }
 
-fn get_modes(r: &mut impl Read) -> Result<PerExclusion<Reply>> {
+fn get_modes(r: &mut impl Read) -> Decoded<PerExclusion<Reply>> {
     let footprint = get_reply(r, None)?;
     let off = get_reply(r, Some(&footprint))?;
     Ok(PerExclusion { footprint, off })
@@ -432,12 +429,14 @@ fn put_reply(b: &mut Vec<u8>, reply: &Reply, base: Option<&Reply>) {
     put_floats(b, reply.entropy(), base.map(Reply::entropy));
 }
 
-fn get_reply(r: &mut impl Read, base: Option<&Reply>) -> Result<Reply> {
+fn get_reply(r: &mut impl Read, base: Option<&Reply>) -> Decoded<Reply> {
     let candidates = get_u32(r)? as usize;
     let waypoints = get_u32(r)? as usize;
     let n = candidates * waypoints;
     if base.is_some_and(|b| b.cost().len() != n) {
-        bail!("a reply's second mode has another shape than its first");
+        return Err(Undecodable::Shape(
+            "a reply's second mode has another shape than its first".into(),
+        ));
     }
     let cost = get_floats(r, n, base.map(Reply::cost))?;
     let entropy = get_floats(r, n, base.map(Reply::entropy))?;
@@ -451,7 +450,7 @@ fn put_floats(b: &mut Vec<u8>, v: &[f32], base: Option<&[f32]>) {
     }
 }
 
-fn get_floats(r: &mut impl Read, n: usize, base: Option<&[f32]>) -> Result<Vec<f32>> {
+fn get_floats(r: &mut impl Read, n: usize, base: Option<&[f32]>) -> Decoded<Vec<f32>> {
     let mut planes = vec![0u8; 4 * n];
     r.read_exact(&mut planes)?;
     Ok((0..n)
@@ -463,6 +462,21 @@ fn get_floats(r: &mut impl Read, n: usize, base: Option<&[f32]>) -> Result<Vec<f
         })
         .collect())
 }
+
+/// Why an entry does not decode (a truncated or foreign file).
+#[derive(Debug, thiserror::Error)]
+enum Undecodable {
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Reply(#[from] mate_planner::Error),
+    #[error("{0}")]
+    Shape(String),
+}
+
+type Decoded<T> = std::result::Result<T, Undecodable>;
 
 #[cfg(test)]
 mod tests {

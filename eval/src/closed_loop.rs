@@ -12,7 +12,7 @@ use super::plot::{CollisionChart, Series, n_com_label};
 use super::report::{Table, mcnemar_p};
 use super::store::{self, Record, Store};
 use super::{EvalOptions, Interrupted, Stop};
-use anyhow::{Context, Result};
+use crate::error::{At, EvalError, OnFile, Result};
 use mate_sim::drive::{Others, Outcome, Summary, summary};
 use plotters::style::RGBColor;
 use serde::{Deserialize, Serialize};
@@ -113,7 +113,7 @@ pub fn evaluate(
             for &n in &engine.sweep {
                 for driver in Driver::ALL {
                     if stop() {
-                        anyhow::bail!("stopped");
+                        return Err(EvalError::Stopped);
                     }
                     runs.push(engine.drive(seed, n, driver, others)?);
                 }
@@ -138,7 +138,7 @@ pub fn evaluate(
             ));
             Ok(())
         })
-        .with_context(|| format!("{}: closed loop", sc.name))?;
+        .at(|| format!("{}: closed loop", sc.name))?;
         if stop() {
             return Err(Interrupted {
                 family: sc.name.clone(),
@@ -436,7 +436,7 @@ fn p_value(b: u64, c: u64) -> String {
 fn write_family(dir: &Path, r: &FamilyDrive) -> Result<()> {
     let write = |name: &str, text: String| {
         let p = dir.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        std::fs::write(&p, text).on_file("writing", &p)
     };
     for (name, table) in [("drive", r.drive_table()), ("paired", r.paired_table())] {
         write(&format!("{name}.md"), table.markdown())?;

@@ -8,7 +8,7 @@
 use super::record::EpisodeRecord;
 use super::report::{FamilyResult, Table, change, mcnemar_p, p_value, pct};
 use super::{EvalOptions, Planner, Stop, evaluate};
-use anyhow::{Context, Result};
+use crate::error::{OnFile, Result};
 use mate_planner::ReplyEncoding;
 use std::collections::HashMap;
 use std::path::Path;
@@ -51,11 +51,11 @@ pub fn run(
 }
 
 fn write_family(dir: &Path, f: &FamilyEncodings) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir).on_file("creating", dir)?;
     let t = table(&f.points);
     for (ext, text) in [("md", t.markdown()), ("csv", t.csv())] {
         let p = dir.join(format!("{}.{ext}", f.family));
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(&p, text).on_file("writing", &p)?;
     }
     Ok(())
 }

@@ -424,7 +424,7 @@ impl Engine {
         seed: u64,
         entry: &mut EntryReader,
         stop: &dyn Fn() -> bool,
-    ) -> anyhow::Result<EpisodeRecord> {
+    ) -> crate::Result<EpisodeRecord> {
         let gt = GroundTruth::generate(&self.scenario, seed)?;
         let sizes = self.sizes(&gt);
         let mut record = EpisodeRecord {
@@ -476,8 +476,8 @@ impl Engine {
         &self,
         seed: u64,
         entry: &mut EntryReader,
-        visit: &mut dyn FnMut(&CachedInstance, &[usize]) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
+        visit: &mut dyn FnMut(&CachedInstance, &[usize]) -> crate::Result<()>,
+    ) -> crate::Result<()> {
         let gt = GroundTruth::generate(&self.scenario, seed)?;
         let sizes = self.sizes(&gt);
         let mut budget = SendBudget::default();

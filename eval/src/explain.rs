@@ -7,7 +7,7 @@
 
 use super::engine::{Engine, EngineError, Instance};
 use super::planner::Planner;
-use anyhow::{Context, Result, bail};
+use crate::error::{EvalError, Result};
 use mate_planner::entropy::MAX_ENTROPY;
 use mate_planner::{Plan, PlannerConfig, Reply};
 use std::fmt::Write;
@@ -30,12 +30,12 @@ pub fn explain(
     let sweep = sc.communication.n_com.clone();
     let n = n_com
         .or(sweep.iter().copied().max())
-        .context("the scenario has no n_com")?;
+        .ok_or_else(|| EvalError::Unsupported("the scenario has no n_com".into()))?;
     if !sweep.contains(&n) {
-        bail!(
+        return Err(EvalError::Unsupported(format!(
             "--n-com {n}: not in {}'s sweep {sweep:?}",
             scenario.display()
-        );
+        )));
     }
     let forecaster = mate_agent::Forecaster::load(
         model,
@@ -58,12 +58,11 @@ pub fn explain(
         .vehicle
         .map_or("the designed ego".to_string(), |v| format!("vehicle {v}"));
     let Some(mate) = decisions.first() else {
-        bail!(
+        return Err(EvalError::Unsupported(format!(
             "{vehicle} does not plan at frame {} of seed {seed} with n_com {n} (a `coordinator \
              eval` run lists its instances in OUT/{}/episodes.jsonl)",
-            key.frame,
-            sc.name
-        );
+            key.frame, sc.name
+        )));
     };
     let heard = mate.contributors.len().saturating_sub(1);
     let title = format!(

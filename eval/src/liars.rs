@@ -18,7 +18,7 @@ use super::planner::Planner;
 use super::record::ReplyTally;
 use super::report::{Table, change, mcnemar_p, p_value, pct};
 use super::{EvalOptions, Stop, evaluate};
-use anyhow::{Context, Result};
+use crate::error::{At, EvalError, OnFile, Result};
 use mate_exchange::FusionSpec;
 use mate_exchange::lie::{self, FirstReplies, LieKey, LieMode, Lies};
 use mate_planner::fusion::{RobustParams, consistent};
@@ -86,7 +86,9 @@ pub fn run(
     let mut plain = opts.clone();
     plain.out = opts.out.join("liars").join("plain");
     if plain.cache.is_none() {
-        anyhow::bail!("--compare-liars replays the exchange cache: drop --no-cache");
+        return Err(EvalError::Unsupported(
+            "--compare-liars replays the exchange cache: drop --no-cache".into(),
+        ));
     }
     progress("liars: the plain evaluation first (it fills or replays the exchange cache)");
     evaluate(&plain, stop, progress)?;
@@ -126,30 +128,26 @@ fn family(
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&seed) = seeds.get(i) else { break };
                     if stop() {
-                        anyhow::bail!("interrupted");
+                        return Err(EvalError::Stopped);
                     }
                     // The plain evaluation runs its first seed in full, for the picture,
                     // without writing it to the cache.
                     if !cache.has(seed) {
                         super::cached_episode(engine, seed, Some(cache), stop)?;
                     }
-                    let mut entry = cache.reader(seed)?.with_context(|| {
-                        format!(
-                            "seed {seed}: not in the exchange cache {}",
-                            cache.dir().display()
-                        )
+                    let mut entry = cache.reader(seed)?.ok_or_else(|| EvalError::Contents {
+                        path: cache.dir().to_owned(),
+                        what: format!("seed {seed} is not in this exchange cache"),
                     })?;
                     let e = episode(engine, seed, &mut entry, &points, &spec.robust)
-                        .with_context(|| format!("seed {seed}"))?;
+                        .at(|| format!("seed {seed}"))?;
                     done.push((seed, e));
                 }
                 Ok(done)
             }));
         }
         for w in workers {
-            let done = w
-                .join()
-                .map_err(|_| anyhow::anyhow!("a liars worker panicked"))??;
+            let done = w.join().unwrap_or_else(|p| std::panic::resume_unwind(p))?;
             episodes.extend(done);
         }
         Ok(())
@@ -416,11 +414,11 @@ pub fn table(f: &FamilyLiars) -> Table {
 }
 
 fn write_family(dir: &Path, f: &FamilyLiars) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir).on_file("creating", dir)?;
     let t = table(f);
     for (ext, text) in [("md", t.markdown()), ("csv", t.csv())] {
         let p = dir.join(format!("{}.{ext}", f.family));
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(&p, text).on_file("writing", &p)?;
     }
     Ok(())
 }

@@ -19,6 +19,7 @@ pub mod closed_loop;
 pub mod drive;
 pub mod encodings;
 pub mod engine;
+pub mod error;
 pub mod exchange;
 pub mod explain;
 pub mod liars;
@@ -35,11 +36,12 @@ pub mod store;
 pub mod sweep;
 
 pub use engine::Engine;
+pub use error::{EvalError, Result};
 pub use picture::Picture;
 pub use planner::Planner;
 pub use record::EpisodeRecord;
 
-use anyhow::{Context, Result};
+use error::{At, OnFile};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
@@ -129,7 +131,7 @@ pub fn run_suite(
         ));
         Ok(())
     })
-    .with_context(|| format!("{name}: episode"))?;
+    .at(|| format!("{name}: episode"))?;
     seconds.wall = started.elapsed().as_secs_f64();
     if stop() {
         return Err(Interrupted {
@@ -142,7 +144,7 @@ pub fn run_suite(
     }
     if let Some(seed) = first.filter(|s| !todo.contains(s)) {
         shown = picture::picture(engine, seed)
-            .with_context(|| format!("{name}: picture of episode seed {seed}"))?;
+            .at(|| format!("{name}: picture of episode seed {seed}"))?;
     }
     Ok(SuiteRun {
         records: store.records(seeds)?,
@@ -183,7 +185,7 @@ fn in_parallel<T: Send>(
         }
         drop(tx);
         for (seed, result) in rx {
-            done(result.with_context(|| format!("seed {seed}"))?)?;
+            done(result.at(|| format!("seed {seed}"))?)?;
         }
         Ok(())
     })
@@ -198,12 +200,15 @@ fn cached_episode(
     stop: &Stop,
 ) -> Result<(EpisodeRecord, bool)> {
     if let Some(mut entry) = cache.map(|c| c.reader(seed)).transpose()?.flatten() {
+        // An entry that does not decode (a foreign or damaged file) is run again; any other
+        // failure would fail the run as well.
         match engine.replay(seed, &mut entry, stop) {
             Ok(record) => return Ok((record, true)),
-            Err(e) => {
-                tracing::warn!("{e:#}; running the episode instead");
+            Err(e @ EvalError::CacheEntry { .. }) => {
+                tracing::warn!("{e}; running the episode instead");
                 let _ = std::fs::remove_file(entry.path());
             }
+            Err(e) => return Err(e),
         }
     }
     let mut writer = cache.map(|c| c.writer(seed)).transpose()?;
@@ -225,7 +230,7 @@ fn cached_episode(
     };
     let mut record = engine.run(seed, &mut observe)?;
     if let Some(e) = write_error {
-        return Err(e.context("writing the exchange cache (--no-cache runs without it)"));
+        return Err(e).at(|| "writing the exchange cache (--no-cache runs without it)".into());
     }
     if let Some(w) = writer.filter(|_| !stop()) {
         let t = Instant::now();
@@ -368,11 +373,11 @@ fn family_engine(
     if let Some(&last) = seeds.last()
         && last >= mate_scenario::FIRST_TRAINING_SEED
     {
-        anyhow::bail!(
+        return Err(EvalError::Unsupported(format!(
             "--first-seed: seeds up to {last} reach the forecaster's training and validation \
              seeds (from {}); pick a range below it",
             mate_scenario::FIRST_TRAINING_SEED
-        );
+        )));
     }
     let engine = scenario_engine(&sc, &opts.model, opts.planner, opts.oracle_cost)?;
     Ok((sc, seeds, engine))
@@ -403,10 +408,9 @@ fn engine_for(
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Engine, Vec<u64>, cache::Cache)> {
     let (sc, seeds, engine) = family_engine(opts, path)?;
-    let root = opts
-        .cache
-        .as_ref()
-        .context("the comparison replays the exchange cache")?;
+    let root = opts.cache.as_ref().ok_or_else(|| {
+        EvalError::Unsupported("the comparison replays the exchange cache: drop --no-cache".into())
+    })?;
     let model_hash = store::hash_file(&opts.model)?;
     let cache = open_cache(root, &sc, &engine, &model_hash, progress)?;
     Ok((engine, seeds, cache))
@@ -447,7 +451,7 @@ fn write_family(
 ) -> Result<()> {
     let write = |name: &str, text: String| {
         let p = dir.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        std::fs::write(&p, text).on_file("writing", &p)
     };
     for (name, table) in [
         ("collisions", r.collision_table()),

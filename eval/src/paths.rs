@@ -4,7 +4,7 @@
 //! World metres on both axes, at equal scale; buildings light grey.
 
 use super::plot::{FONT, err, fonts};
-use anyhow::Result;
+use crate::Result;
 use mate_sim::GroundTruth;
 use mate_sim::drive::Outcome;
 use mate_sim::footprint::Obb;

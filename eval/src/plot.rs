@@ -12,7 +12,7 @@
 use super::picture::Picture;
 use super::planner::Planner;
 use super::report::{FamilyResult, Row};
-use anyhow::{Result, anyhow};
+use crate::error::{EvalError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
@@ -29,12 +29,14 @@ pub(super) fn fonts() -> Result<()> {
     if ok {
         Ok(())
     } else {
-        Err(anyhow!("the embedded DejaVu Sans font does not load"))
+        Err(EvalError::Plot(
+            "the embedded DejaVu Sans font does not load".into(),
+        ))
     }
 }
 
-pub(super) fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
-    move |e| anyhow!("drawing {}: {e:?}", path.display())
+pub(super) fn err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> EvalError + '_ {
+    move |e| EvalError::Plot(format!("drawing {}: {e:?}", path.display()))
 }
 
 /// Writes every plot of a family into `dir` (`bev.png` only with a picture).
@@ -553,7 +555,7 @@ pub fn bev(family: &str, p: &Picture, path: &Path) -> Result<()> {
             .iter()
             .any(|v| v.len() != s * s)
     {
-        return Err(anyhow!("picture planes are not {s} × {s}"));
+        return Err(EvalError::Plot(format!("picture planes are not {s} × {s}")));
     }
     let layout = BevLayout::for_grid(s);
     let scale = CostScale::of(&p.scores);

@@ -21,7 +21,7 @@ use super::EvalOptions;
 use super::engine::{Engine, Instance};
 use super::exchange::reply_wire_bytes;
 use super::planner::Planner;
-use anyhow::{Context, Result};
+use crate::error::{EvalError, OnFile, Result};
 use mate_sim::GroundTruth;
 use mate_wire::Pose2;
 use mate_wire::defaults::T_FUTURE;
@@ -69,10 +69,10 @@ pub fn record_families(
             .iter()
             .find(|&&s| s >= mate_scenario::FIRST_TRAINING_SEED)
         {
-            anyhow::bail!(
+            return Err(EvalError::Unsupported(format!(
                 "--record {s}: seeds from {} are the forecaster's training and validation seeds",
                 mate_scenario::FIRST_TRAINING_SEED
-            );
+            )));
         }
         let engine = super::scenario_engine(&sc, &opts.model, opts.planner, opts.oracle_cost)?;
         let dir = opts.out.join(&sc.name).join("recordings");
@@ -117,12 +117,12 @@ fn rgb([r, g, b]: [u8; 3]) -> Color {
 /// instance as it is scored. Returns the file's size in bytes.
 pub fn record_episode(engine: &Engine, seed: u64, path: &Path) -> Result<u64> {
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir).on_file("creating", &dir)?;
     }
     let rec = RecordingStreamBuilder::new("mate")
         .recording_name(format!("{} seed {seed}", engine.scenario.name))
         .save(path)
-        .with_context(|| format!("creating {}", path.display()))?;
+        .map_err(|e| unreadable(path, "creating", e))?;
     rec.set_log_time_enabled(false);
     let gt = GroundTruth::generate(&engine.scenario, seed)?;
     let largest = engine.sweep.last().copied().unwrap_or(0);
@@ -139,9 +139,9 @@ pub fn record_episode(engine: &Engine, seed: u64, path: &Path) -> Result<u64> {
         return Err(e);
     }
     rec.flush_blocking()
-        .with_context(|| format!("writing {}", path.display()))?;
+        .map_err(|e| unreadable(path, "writing", e))?;
     drop(rec);
-    Ok(std::fs::metadata(path)?.len())
+    Ok(std::fs::metadata(path).on_file("reading", path)?.len())
 }
 
 fn at_frame(rec: &RecordingStream, gt: &GroundTruth, k: usize) {
@@ -379,10 +379,18 @@ pub struct RecordingContents {
     pub bytes: u64,
 }
 
+/// A recording Rerun could not write or read back.
+fn unreadable(path: &Path, doing: &str, e: impl std::fmt::Display) -> EvalError {
+    EvalError::Contents {
+        path: path.to_owned(),
+        what: format!("{doing} the recording: {e}"),
+    }
+}
+
 /// Reads `path` back with Rerun's own decoder.
 pub fn read_recording(path: &Path) -> Result<RecordingContents> {
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let bytes = file.metadata()?.len();
+    let file = std::fs::File::open(path).on_file("opening", &path)?;
+    let bytes = file.metadata().on_file("reading", path)?.len();
     let mut contents = RecordingContents {
         bytes,
         ..Default::default()
@@ -390,12 +398,12 @@ pub fn read_recording(path: &Path) -> Result<RecordingContents> {
     let mut times = std::collections::BTreeSet::new();
     let messages = re_log_encoding::rrd::DecoderApp::decode_lazy(std::io::BufReader::new(file));
     for msg in messages {
-        let msg = msg.with_context(|| format!("decoding {}", path.display()))?;
+        let msg = msg.map_err(|e| unreadable(path, "decoding", e))?;
         let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg else {
             continue;
         };
         let chunk = re_chunk::Chunk::from_arrow_msg(&arrow)
-            .with_context(|| format!("a chunk of {}", path.display()))?;
+            .map_err(|e| unreadable(path, "decoding a chunk", e))?;
         let entity = chunk.entity_path().to_string();
         if entity.starts_with("/__") {
             // Rerun's own properties of the recording.

@@ -8,7 +8,7 @@
 
 use super::planner::Planner;
 use super::record::EpisodeRecord;
-use anyhow::{Context, Result, bail};
+use crate::error::{EvalError, OnFile, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
@@ -93,7 +93,7 @@ pub struct Store<R = EpisodeRecord> {
 }
 
 pub fn hash_file(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = std::fs::read(path).on_file("reading", path)?;
     Ok(format!(
         "{:016x}",
         mate_planner::dictionary::fnv1a64(&bytes)
@@ -104,27 +104,29 @@ impl<R: Record> Store<R> {
     /// Opens (or creates) `path` for `header`.
     pub fn open(path: &Path, header: &Header) -> Result<Self> {
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            std::fs::create_dir_all(dir).on_file("creating", dir)?;
         }
         let mut records = BTreeMap::new();
         let mut keep_bytes = 0u64;
         if path.exists() {
-            let reader = BufReader::new(
-                File::open(path).with_context(|| format!("opening {}", path.display()))?,
-            );
+            let reader = BufReader::new(File::open(path).on_file("opening", path)?);
             for (i, line) in reader.split(b'\n').enumerate() {
-                let line = line.with_context(|| format!("reading {}", path.display()))?;
+                let line = line.on_file("reading", path)?;
                 if i == 0 {
-                    let found: Header = serde_json::from_slice(&line).with_context(|| {
-                        format!("{}: line 1 is not an evaluation header", path.display())
-                    })?;
+                    let found: Header =
+                        serde_json::from_slice(&line).map_err(|e| EvalError::Contents {
+                            path: path.to_owned(),
+                            what: format!("line 1 is not an evaluation header: {e}"),
+                        })?;
                     if found.format != FORMAT {
-                        bail!(
-                            "{} holds episodes in the layout of format {} (this build writes \
-                             {FORMAT}); delete it or pass another --out",
-                            path.display(),
-                            found.format
-                        );
+                        return Err(EvalError::Contents {
+                            path: path.to_owned(),
+                            what: format!(
+                                "holds episodes in the layout of format {} (this build writes \
+                                 {FORMAT}); delete it or pass another --out",
+                                found.format
+                            ),
+                        });
                     }
                     // Compared as written, not as parsed: a field that an older build did not
                     // write would parse to today's default and pass for today's setting.
@@ -132,13 +134,15 @@ impl<R: Record> Store<R> {
                     let now: serde_json::Value =
                         serde_json::from_str(&serde_json::to_string(header)?)?;
                     if as_written != now {
-                        bail!(
-                            "{} holds episodes of another configuration\n  there: {}\n  now:   {}\n\
-                             delete it or pass another --out",
-                            path.display(),
-                            serde_json::to_string(&found)?,
-                            serde_json::to_string(header)?
-                        );
+                        return Err(EvalError::Contents {
+                            path: path.to_owned(),
+                            what: format!(
+                                "holds episodes of another configuration\n  there: {}\n  now:   \
+                                 {}\ndelete it or pass another --out",
+                                serde_json::to_string(&found)?,
+                                serde_json::to_string(header)?
+                            ),
+                        });
                     }
                 } else {
                     // A line cut short by a crash ends the usable part of the file.
@@ -150,19 +154,8 @@ impl<R: Record> Store<R> {
                 keep_bytes += line.len() as u64 + 1;
             }
         }
-        let mut file = OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(path)
-            .with_context(|| format!("opening {} for writing", path.display()))?;
-        if keep_bytes == 0 {
-            file.set_len(0)?;
-            writeln!(file, "{}", serde_json::to_string(header)?)?;
-        } else {
-            file.set_len(keep_bytes)?;
-        }
-        let file = OpenOptions::new().append(true).open(path)?;
+        let header = serde_json::to_string(header)?;
+        let file = reopen(path, keep_bytes, &header).on_file("opening for writing", path)?;
         Ok(Self {
             path: path.to_path_buf(),
             file,
@@ -184,7 +177,7 @@ impl<R: Record> Store<R> {
         self.file
             .write_all(&line)
             .and_then(|_| self.file.sync_data())
-            .with_context(|| format!("appending to {}", self.path.display()))?;
+            .on_file("appending to", &self.path)?;
         self.records.insert(rec.seed(), rec.clone());
         Ok(())
     }
@@ -197,10 +190,30 @@ impl<R: Record> Store<R> {
                 self.records
                     .get(s)
                     .cloned()
-                    .with_context(|| format!("{}: no episode for seed {s}", self.path.display()))
+                    .ok_or_else(|| EvalError::Contents {
+                        path: self.path.clone(),
+                        what: format!("no episode for seed {s}"),
+                    })
             })
             .collect()
     }
+}
+
+/// `path` cut to its first `keep_bytes` (the header and every whole record), or to `header`
+/// alone when it keeps nothing, and opened for appending.
+fn reopen(path: &Path, keep_bytes: u64, header: &str) -> std::io::Result<File> {
+    let mut file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)?;
+    if keep_bytes == 0 {
+        file.set_len(0)?;
+        writeln!(file, "{header}")?;
+    } else {
+        file.set_len(keep_bytes)?;
+    }
+    OpenOptions::new().append(true).open(path)
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@
 
 use super::report::{FamilyResult, Table, change, mcnemar_p, p_value, pct};
 use super::{EvalOptions, Planner, Stop, evaluate, plot};
-use anyhow::{Context, Result};
+use crate::error::{OnFile, Result};
 use mate_scenario::Override;
 use std::path::{Path, PathBuf};
 
@@ -164,12 +164,12 @@ pub fn run(
 
 fn write_family(out: &Path, sweep: &Joint, f: &FamilySweep) -> Result<()> {
     let dir = out.join("conditions").join(&f.family);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(&dir).on_file("creating", &dir)?;
     let (key, title) = (sweep.name(), sweep.title());
     let t = table(&title, &f.points);
     for (ext, text) in [("md", t.markdown()), ("csv", t.csv())] {
         let p = dir.join(format!("{key}.{ext}"));
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(&p, text).on_file("writing", &p)?;
     }
     // Numeric values are plotted at their value (a joint sweep's at its first key's), anything
     // else at its position.

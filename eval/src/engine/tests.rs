@@ -281,19 +281,22 @@ fn a_cache_written_with_f32_replies_replays_a_compact_encoding() {
     assert!(compact_bytes.unwrap() < f32_bytes.unwrap() / 4.0);
 }
 
+/// An empty cache for `engine`'s inputs in a directory of its own (named after `name`).
+fn fresh_cache(
+    sc: &Scenario,
+    engine: &Engine,
+    name: &str,
+) -> (crate::cache::Cache, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("mate-cache-{name}-{}", std::process::id()));
+    let planner = &engine.config().planner;
+    let key = crate::cache::Key::new(sc, "model", 3, planner, engine.oracle_cost()).unwrap();
+    (crate::cache::Cache::open(&dir, &key).unwrap().0, dir)
+}
+
 #[test]
 fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
     let (sc, engine) = four_cars(vec![1, 3]);
-    let dir = std::env::temp_dir().join(format!("mate-cache-replay-{}", std::process::id()));
-    let key = crate::cache::Key::new(
-        &sc,
-        "model",
-        3,
-        &engine.config().planner,
-        engine.oracle_cost(),
-    )
-    .unwrap();
-    let (cache, _) = crate::cache::Cache::open(&dir, &key).unwrap();
+    let (cache, dir) = fresh_cache(&sc, &engine, "replay");
     let seed = 7;
     let mut writer = cache.writer(seed).unwrap();
     let run = engine
@@ -319,6 +322,35 @@ fn an_episode_replayed_from_the_cache_equals_the_run_that_wrote_it() {
         (s.instances, s.cached_instances, s.agent_frames),
         (run.seconds.instances, run.seconds.instances, 0)
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A damaged entry (here cut in half, as by a full disk) is not an error of the evaluation:
+/// the episode runs again, gives the figures of an undamaged run and rewrites the entry.
+#[test]
+fn a_damaged_cache_entry_is_run_again_and_rewritten() {
+    let (sc, engine) = four_cars(vec![1, 3]);
+    let (cache, dir) = fresh_cache(&sc, &engine, "damaged");
+    let seed = 7;
+    let (first, replayed) = crate::cached_episode(&engine, seed, Some(&cache), &|| false).unwrap();
+    assert!(!replayed && !first.instances.is_empty());
+    let path = cache
+        .reader(seed)
+        .unwrap()
+        .expect("the entry")
+        .path()
+        .to_owned();
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let mut entry = cache.reader(seed).unwrap().expect("the damaged entry");
+    let err = engine.replay(seed, &mut entry, &|| false).unwrap_err();
+    assert!(matches!(err, crate::EvalError::CacheEntry { .. }), "{err}");
+    let (again, replayed) = crate::cached_episode(&engine, seed, Some(&cache), &|| false).unwrap();
+    assert!(!replayed, "the damaged entry is run, not replayed");
+    assert_eq!(again.instances, first.instances);
+    let (third, replayed) = crate::cached_episode(&engine, seed, Some(&cache), &|| false).unwrap();
+    assert!(replayed, "the rewritten entry replays");
+    assert_eq!(third.instances, first.instances);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
