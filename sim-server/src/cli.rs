@@ -60,7 +60,8 @@ pub struct ServeArgs {
     pub out: Option<PathBuf>,
     /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1
     /// plan, and the other vehicles `non-reactive`ly replay their ground truth or keep their
-    /// routes `reactive`ly (an intelligent-driver speed law); the report then holds every
+    /// routes `reactive`ly (an intelligent-driver speed law), `reserving` their conflict zones
+    /// first if asked; the report then holds every
     /// driver's outcome (src/drive/mod.rs). Default: the paper's open loop.
     #[arg(long, value_name = "OTHERS")]
     pub closed_loop: Option<mate_sim::drive::Others>,

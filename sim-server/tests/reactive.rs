@@ -1,6 +1,8 @@
 //! The reactive others on their own: with no driver, the shipped families' vehicles keep
 //! their routes under the speed law (`mate_sim::drive`, `drive/idm.rs`) and do not collide
-//! among themselves. Seeds from the tuning range (500,000 up), never the suites'.
+//! among themselves; reserving their conflict zones (`drive/reservation.rs`) lets more of
+//! them through CrissCross's open square. Seeds from the tuning range (500,000 up), never the
+//! suites'.
 
 use mate_scenario::Scenario;
 use mate_sim::GroundTruth;
@@ -15,14 +17,14 @@ fn load(name: &str) -> Scenario {
     Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// Over `seeds`: vehicles that collided with one another, that reached their goals, and how
-/// many there were.
-fn background_collisions(name: &str, seeds: std::ops::Range<u64>) -> (usize, usize, usize) {
+/// Over `seeds`, with `others`: vehicles that collided with one another, that reached their
+/// goals, and how many there were.
+fn background(name: &str, seeds: std::ops::Range<u64>, others: Others) -> (usize, usize, usize) {
     let sc = load(name);
     let (mut collided, mut arrived, mut vehicles) = (0, 0, 0);
     for seed in seeds {
         let gt = GroundTruth::generate(&sc, seed).unwrap_or_else(|e| panic!("{e}"));
-        let mut cl = ClosedLoop::new(&gt, &[], Others::Reactive, CLOSED_LOOP_MARGIN_S);
+        let mut cl = ClosedLoop::new(&gt, &[], others, CLOSED_LOOP_MARGIN_S);
         while !cl.finished() {
             cl.advance(&[]);
         }
@@ -31,35 +33,49 @@ fn background_collisions(name: &str, seeds: std::ops::Range<u64>) -> (usize, usi
         arrived += mobile().filter(|a| a.arrival.is_some()).count();
         vehicles += mobile().count();
     }
+    eprintln!("{name} ({others}): of {vehicles} vehicles {collided} collided, {arrived} arrived");
     (collided, arrived, vehicles)
 }
 
-/// At most 1 % collide in every family; at the junctions at least 95 % reach their goals.
-/// CrissCross's open square jams: a vehicle waiting for a crosser stands in a third one's
-/// corridor, and about 60 % of them are still short of their goals when the episode ends
-/// (ARCHITECTURE.md, "Closed loop").
+const FAMILIES: [(&str, std::ops::Range<u64>); 4] = [
+    ("crisscross", 500_000..500_010),
+    ("blind_corner", 500_000..500_010),
+    ("red_light", 500_000..500_010),
+    ("city", 500_000..500_003),
+];
+
+/// At most 1 % collide in every family, either way; at the junctions and in the city at
+/// least 95 % reach their goals. CrissCross's open square jams under the present-speed rule
+/// (about 60 % short of their goals, ARCHITECTURE.md "Closed loop"); reserving, more arrive
+/// and none collide.
 #[test]
 #[cfg_attr(
     debug_assertions,
     ignore = "whole episodes of every family: run with --release"
 )]
 fn reactive_others_alone_do_not_collide_among_themselves() {
-    for (name, seeds, arrive) in [
-        ("crisscross", 500_000..500_010, false),
-        ("blind_corner", 500_000..500_010, true),
-        ("red_light", 500_000..500_010, true),
-        ("city", 500_000..500_003, true),
-    ] {
-        let (collided, arrived, vehicles) = background_collisions(name, seeds);
-        eprintln!("{name}: of {vehicles} vehicles {collided} collided, {arrived} arrived");
-        assert!(
-            100 * collided <= vehicles,
-            "{name}: {collided} of {vehicles} collided"
-        );
-        if arrive {
+    for (name, seeds) in FAMILIES {
+        let yielding = background(name, seeds.clone(), Others::Reactive);
+        let reserving = background(name, seeds, Others::Reserving);
+        for (others, (collided, arrived, vehicles)) in
+            [(Others::Reactive, yielding), (Others::Reserving, reserving)]
+        {
             assert!(
-                100 * arrived >= 95 * vehicles,
-                "{name}: {arrived} of {vehicles} arrived"
+                100 * collided <= vehicles,
+                "{name} ({others}): {collided} of {vehicles} collided"
+            );
+            if name != "crisscross" {
+                assert!(
+                    100 * arrived >= 95 * vehicles,
+                    "{name} ({others}): {arrived} of {vehicles} arrived"
+                );
+            }
+        }
+        if name == "crisscross" {
+            assert_eq!(reserving.0, 0, "{name}: reserving, some collided");
+            assert!(
+                reserving.1 > yielding.1,
+                "{reserving:?} against {yielding:?}"
             );
         }
     }

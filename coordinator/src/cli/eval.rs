@@ -76,7 +76,8 @@ pub struct EvalArgs {
     /// Closed loop (eval/src/closed_loop.rs): every planner (mate, paper-eq6, ego-only,
     /// perfect-forecast, keep-speed and the oracle) drives each suite episode at every n_com,
     /// each communicating mobile vehicle executing the first frame of its top-1 plan; the
-    /// others `non-reactive`ly replay their ground truth or keep their routes `reactive`ly.
+    /// others `non-reactive`ly replay their ground truth, keep their routes `reactive`ly, or
+    /// keep them reactively `reserving` their conflict zones first (traffic that does not jam).
     /// Resumable; writes OUT/closed-loop-<OTHERS>/<family>/ (drive.md|csv, paired.md|csv,
     /// success_vs_ncom.png, at_fault_vs_ncom.png, and paths.png: the first seed driven by mate
     /// at the largest n_com).

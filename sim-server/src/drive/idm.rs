@@ -89,6 +89,37 @@ impl Profile {
         }
     }
 
+    /// The fastest desired speed anywhere along the route, m/s.
+    pub fn top_speed(&self) -> f64 {
+        let speeds = self.arc.windows(2).map(|w| (w[1] - w[0]) / self.dt);
+        speeds.fold(0.0, f64::max).max(MIN_DESIRED)
+    }
+
+    /// The ground truth's arc length at time `t`, seconds (linear between steps).
+    pub fn arc_at(&self, t: f64) -> f64 {
+        let x = (t / self.dt).max(0.0);
+        let k = x.floor() as usize;
+        match (self.arc.get(k), self.arc.get(k + 1)) {
+            (Some(&a), Some(&b)) => a + (b - a) * (x - k as f64),
+            (Some(&a), None) => a,
+            _ => self.arc.last().copied().unwrap_or(0.0),
+        }
+    }
+
+    /// The time at which the ground truth leaves arc length `s` behind, seconds (infinite if
+    /// it never gets past it).
+    pub fn time_leaving(&self, s: f64) -> f64 {
+        let k = self.arc.partition_point(|&a| a <= s);
+        if k == 0 {
+            return 0.0;
+        }
+        if k >= self.arc.len() {
+            return f64::INFINITY;
+        }
+        let (a, b) = (self.arc[k - 1], self.arc[k]);
+        (k as f64 - 1.0 + (s - a) / (b - a)) * self.dt
+    }
+
     /// v0(s): the ground truth's speed over the step in which it passed arc length `s`.
     pub fn desired_speed(&self, s: f64) -> f64 {
         let k = self.arc.partition_point(|&a| a <= s);
@@ -140,6 +171,9 @@ const CLEAR_AFTER_S: f64 = 0.5;
 pub(super) struct Traffic<'a> {
     pub boxes: &'a [Obb],
     pub velocities: &'a [(f64, f64)],
+    /// Whether each agent drives a granted plan (`reservation.rs`): two that do never yield
+    /// to each other by the present-speed rule.
+    pub reserves: &'a [bool],
 }
 
 /// The nearest leader of agent `me`, a `length` × `width` vehicle at arc length `s` of `route`
@@ -230,7 +264,7 @@ fn yield_point(me: &Ahead, traffic: &Traffic) -> Option<Leader> {
         let Some((vj, (ux, uy))) = crosses(traffic.velocities[j], me.direction) else {
             continue;
         };
-        if j == me.me {
+        if j == me.me || (traffic.reserves[j] && traffic.reserves[me.me]) {
             continue;
         }
         let cross = dx * uy - dy * ux;
@@ -266,13 +300,36 @@ fn yield_point(me: &Ahead, traffic: &Traffic) -> Option<Leader> {
     best
 }
 
+/// Whether agent `me` at arc length `s` and speed `v`, driving a reserved plan that will have
+/// it at `v_soon` a second from now, must brake for a leader the plan did not foresee (a
+/// driver, one ahead on its lane, one in the way): it could not stop comfortably behind it
+/// from the faster of the two speeds, or it closes in on it with less than [`PLAN_TTC_S`] to
+/// go.
+pub(super) fn must_brake(
+    me: usize,
+    route: &Route,
+    (s, v, v_soon): (f64, f64, f64),
+    dims: (f64, f64),
+    traffic: &Traffic,
+) -> bool {
+    let fast = v.max(v_soon);
+    leader(me, route, s, fast, dims, traffic).is_some_and(|l| {
+        let room = l.gap - S0;
+        let stopping = (fast * fast - l.speed * l.speed).max(0.0) / (2.0 * B_COMFORT);
+        room < 0.5 * fast + stopping || (fast > l.speed && room / (fast - l.speed) < PLAN_TTC_S)
+    })
+}
+
+/// A plan is given up for a leader it would reach within this many seconds, s.
+const PLAN_TTC_S: f64 = 3.0;
+
 /// One semi-implicit Euler step of agent `me` (a `length` × `width` vehicle) taken from step
 /// `from`: its new (arc length, speed, departed). It waits at its start until its ground truth
 /// departs, then leaves at [`departure_speed`].
 #[allow(clippy::too_many_arguments)]
 pub(super) fn advance(
     p: &Profile,
-    route: &Route,
+    (route, wait): (&Route, Option<f64>),
     me: usize,
     dims: (f64, f64),
     (s, v, departed): (f64, f64, bool),
@@ -280,19 +337,24 @@ pub(super) fn advance(
     traffic: &Traffic,
     dt: f64,
 ) -> (f64, f64, bool) {
+    // A zone it may not enter yet is a stopped leader at the block's entry.
+    let nearest = |v| {
+        let hold = wait.map(|gap| Leader { gap, speed: 0.0 });
+        match (leader(me, route, s, v, dims, traffic), hold) {
+            (Some(l), Some(h)) if h.gap < l.gap => Some(h),
+            (l, h) => l.or(h),
+        }
+    };
     let v = if departed {
         v
     } else if from < p.depart_step {
         return (s, 0.0, false);
     } else {
         let cruise = p.desired_speed(s);
-        departure_speed(cruise, leader(me, route, s, cruise, dims, traffic))
+        departure_speed(cruise, nearest(cruise))
     };
-    let a = acceleration(
-        v,
-        p.desired_speed(s),
-        leader(me, route, s, v, dims, traffic),
-    );
+    let ahead = nearest(v);
+    let a = acceleration(v, p.desired_speed(s), ahead);
     let v1 = (v + a * dt).max(0.0);
     ((s + v1 * dt).min(route.length()), v1, true)
 }

@@ -3,8 +3,9 @@
 //! ([`Others::NonReactive`]: blind, it may hit a driver) or keeps the straight route of its
 //! ground truth with an intelligent-driver-model speed law that also yields at crossings
 //! ([`Others::Reactive`], nuPlan's reactive agents, here pedestrians too; the law is in
-//! `drive/idm.rs`). Static agents never
-//! move. Deterministic.
+//! `drive/idm.rs`), or does so having reserved its way through the conflict zones of its
+//! route first ([`Others::Reserving`], `drive/reservation.rs`). Static agents never move.
+//! Deterministic.
 //!
 //! One frame k → k + 1 is `frame_steps` sim steps. A driver drives from the frame its ground
 //! truth leaves its start (before, it replays its wait). One that planned at k executes its
@@ -53,6 +54,7 @@
 
 mod idm;
 mod outcome;
+mod reservation;
 mod world;
 
 pub use outcome::{Collision, Comfort, Outcome, Summary, summary};
@@ -76,15 +78,19 @@ pub enum Others {
     NonReactive,
     /// Keep the ground truth's route, speed by the intelligent-driver model.
     Reactive,
+    /// As `Reactive`, and reserve their way through the conflict zones of their routes before
+    /// entering them (`drive/reservation.rs`): crossing traffic that does not lock up.
+    Reserving,
 }
 
 impl Others {
-    pub const ALL: [Others; 2] = [Others::NonReactive, Others::Reactive];
+    pub const ALL: [Others; 3] = [Others::NonReactive, Others::Reactive, Others::Reserving];
 
     pub fn name(self) -> &'static str {
         match self {
             Others::NonReactive => "non-reactive",
             Others::Reactive => "reactive",
+            Others::Reserving => "reserving",
         }
     }
 }
@@ -97,7 +103,9 @@ impl std::fmt::Display for Others {
 
 /// A name that is not one of [`Others::ALL`].
 #[derive(Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown behaviour of the others `{0}`: expected `non-reactive` or `reactive`")]
+#[error(
+    "unknown behaviour of the others `{0}`: expected `non-reactive`, `reactive` or `reserving`"
+)]
 pub struct UnknownOthers(pub String);
 
 impl std::str::FromStr for Others {
@@ -223,7 +231,7 @@ impl ClosedLoop {
         chosen.sort_unstable();
         chosen.dedup();
         let routes: Vec<Route> = base.agents.iter().map(|a| Route::of(a, base.dt)).collect();
-        let roles = base
+        let roles: Vec<Role> = base
             .agents
             .iter()
             .zip(&routes)
@@ -235,17 +243,22 @@ impl ClosedLoop {
                 } else {
                     match others {
                         Others::NonReactive => Role::Replay,
-                        Others::Reactive => {
+                        Others::Reactive | Others::Reserving => {
                             Role::Reactive(idm::Profile::new(&a.poses, route, base.dt))
                         }
                     }
                 }
             })
             .collect();
+        let zones = match others {
+            Others::Reserving => reservation::Zones::new(&reservers(&base, &roles, &routes)),
+            Others::NonReactive | Others::Reactive => reservation::Zones::none(base.agents.len()),
+        };
         let scene = Scene {
             base,
             roles,
             routes,
+            zones,
         };
         let world = World::start(&scene);
         let mut closed = ClosedLoop {
@@ -463,6 +476,26 @@ impl ClosedLoop {
             };
         }
     }
+}
+
+/// The agents that reserve their conflict zones: the reactive ones.
+fn reservers<'a>(
+    base: &GroundTruth,
+    roles: &[Role],
+    routes: &'a [Route],
+) -> Vec<Option<reservation::Reserver<'a>>> {
+    base.agents
+        .iter()
+        .zip(roles)
+        .zip(routes)
+        .map(|((a, role), route)| {
+            matches!(role, Role::Reactive(_)).then_some(reservation::Reserver {
+                route,
+                half_length: a.length / 2.0,
+                half_width: a.width / 2.0,
+            })
+        })
+        .collect()
 }
 
 /// `base` with `margin_s` more seconds (rounded up to end on a frame) in which every agent

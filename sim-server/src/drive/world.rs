@@ -3,6 +3,7 @@
 //! [`super`]).
 
 use super::outcome::{self, Party};
+use super::reservation::{Place, Reservations, Zones};
 use super::{Collision, GOAL_TOLERANCE_M, Route, idm};
 use crate::footprint::Obb;
 use crate::groundtruth::GroundTruth;
@@ -92,6 +93,8 @@ pub(super) struct Scene {
     pub base: GroundTruth,
     pub roles: Vec<Role>,
     pub routes: Vec<Route>,
+    /// The reactive agents' conflict zones.
+    pub zones: Zones,
 }
 
 /// Everyone's state at one step: the actual world, or a copy run on as the prediction.
@@ -99,6 +102,8 @@ pub(super) struct Scene {
 pub(super) struct World {
     pub step: usize,
     pub bodies: Vec<Body>,
+    /// The reactive agents' plans through their conflict zones.
+    pub reservations: Reservations,
 }
 
 impl World {
@@ -148,7 +153,11 @@ impl World {
                 b
             })
             .collect();
-        World { step: 0, bodies }
+        World {
+            step: 0,
+            bodies,
+            reservations: Reservations::new(&scene.zones),
+        }
     }
 
     /// The prediction's starting point: drivers executing a plan coast from here on.
@@ -216,7 +225,7 @@ impl World {
 
     /// The next IDM state of every moving reactive agent (None for everyone else), all from
     /// the poses before this step.
-    fn reactive_steps(&self, scene: &Scene) -> Vec<Option<Motion>> {
+    fn reactive_steps(&mut self, scene: &Scene) -> Vec<Option<Motion>> {
         let n = self.bodies.len();
         let moving_reactive =
             |(b, r): (&Body, &Role)| b.status == Status::Moving && matches!(r, Role::Reactive(_));
@@ -232,27 +241,107 @@ impl World {
             .map(|(b, a)| a.footprint(&b.pose))
             .collect();
         let velocities: Vec<(f64, f64)> = self.bodies.iter().map(|b| b.velocity(dt)).collect();
+        let places = self.places(scene);
+        let now = self.step as f64 * dt;
+        let profiles: Vec<Option<&idm::Profile>> = scene
+            .roles
+            .iter()
+            .map(|r| match r {
+                Role::Reactive(p) => Some(p),
+                _ => None,
+            })
+            .collect();
+        self.reservations
+            .update(&scene.zones, &places, &profiles, now);
+        // Two that drive granted plans keep out of each other's way by them; anyone else,
+        // by the present-speed rule.
+        let reserves: Vec<bool> = (0..n)
+            .map(|i| self.reservations.plan(i).is_some())
+            .collect();
         let traffic = idm::Traffic {
             boxes: &boxes,
             velocities: &velocities,
+            reserves: &reserves,
         };
-        self.bodies
+        let steps: Vec<(Option<Motion>, bool)> = self
+            .bodies
             .iter()
             .zip(&scene.roles)
             .enumerate()
             .map(|(i, (b, role))| match (role, b.status, b.motion) {
                 (Role::Reactive(p), Status::Moving, Motion::Idm { s, v, departed }) => {
+                    let (route, dims) = (&scene.routes[i], (agents[i].length, agents[i].width));
+                    if let Some(plan) = self.reservations.plan(i)
+                        && !idm::must_brake(
+                            i,
+                            route,
+                            (s, v, plan.at(p, now + 1.0, dt).1),
+                            dims,
+                            &traffic,
+                        )
+                    {
+                        let (s, v) = plan.at(p, now + dt, dt);
+                        let s = s.min(route.length());
+                        return (
+                            Some(Motion::Idm {
+                                s,
+                                v,
+                                departed: true,
+                            }),
+                            false,
+                        );
+                    }
+                    let wait = self.reservations.stop(i);
                     let (s, v, departed) = idm::advance(
                         p,
-                        &scene.routes[i],
+                        (route, wait),
                         i,
-                        (agents[i].length, agents[i].width),
+                        dims,
                         (s, v, departed),
                         self.step,
                         &traffic,
                         dt,
                     );
-                    Some(Motion::Idm { s, v, departed })
+                    let gave_up = self.reservations.plan(i).is_some();
+                    (Some(Motion::Idm { s, v, departed }), gave_up)
+                }
+                _ => (None, false),
+            })
+            .collect();
+        for (i, &(_, gave_up)) in steps.iter().enumerate() {
+            if gave_up {
+                self.reservations.give_up(i);
+            }
+        }
+        steps.into_iter().map(|(m, _)| m).collect()
+    }
+
+    /// Where each reactive agent is on its route, for the reservations.
+    pub(super) fn places(&self, scene: &Scene) -> Vec<Option<Place>> {
+        self.bodies
+            .iter()
+            .zip(&scene.roles)
+            .zip(&scene.routes)
+            .map(|((b, role), route)| match (role, b.motion) {
+                (Role::Reactive(p), Motion::Idm { s, v, departed }) => {
+                    let moving = b.status == Status::Moving;
+                    Some(Place {
+                        s: if b.status == Status::Parked {
+                            route.length()
+                        } else {
+                            s
+                        },
+                        // One still at its start leaves at its desired speed, as its ground
+                        // truth does.
+                        v: if departed && s > 0.0 {
+                            v
+                        } else {
+                            p.desired_speed(s)
+                        },
+                        cruise: route.cruise_speed.max(p.desired_speed(s)),
+                        top: p.top_speed(),
+                        departing: moving && (departed || self.step >= p.depart_step),
+                    })
                 }
                 _ => None,
             })
