@@ -13,7 +13,8 @@
 //! last. Once it is within its request reach of the crossing (`max(10 m, 4 s · v, v²/(2b) +
 //! s0)`, so that it can still stop) it asks for a *plan* to the crossing's end, trying in turn:
 //! its ground truth's progress from where it is (as late as it now is), then from its speed to
-//! its desired speed at [`PLAN_ACCEL`], then to a quarter more (capped at its top speed). A
+//! its desired speed at [`PLAN_ACCEL`], then to a quarter more (capped at its top speed); one
+//! still waiting at its start asks only for its ground truth's, departure included. A
 //! plan gives the time window in which the vehicle is in each zone (to the end of the episode
 //! for a zone it parks in); the first plan whose windows all keep [`BUFFER_S`] clear of the
 //! windows granted to each zone's other vehicle, where that one does not stand in the zone
@@ -196,9 +197,11 @@ pub(super) struct Place {
     /// Its desired speed there, and its top desired speed, m/s.
     pub cruise: f64,
     pub top: f64,
-    /// It moves or leaves its start this step: it may ask for a plan. One that waits for its
-    /// departure, has parked or has collided does not, but it stands where it stands.
+    /// It moves or leaves its start this step: it may ask for any plan. One that waits for
+    /// its departure may ask for its ground truth's; one that has parked or collided asks for
+    /// none, but it stands where it stands.
     pub departing: bool,
+    pub waiting: bool,
 }
 
 /// A granted plan, until arc length `until`.
@@ -331,7 +334,7 @@ impl Reservations {
     ) {
         for (i, p) in places.iter().enumerate() {
             self.stops[i] = None;
-            let Some(p) = p.filter(|p| p.departing) else {
+            let Some(p) = p.filter(|p| p.departing || p.waiting) else {
                 self.plans[i] = None;
                 continue;
             };
@@ -351,12 +354,14 @@ impl Reservations {
             }
             let until = ahead.iter().map(|z| z.exit).fold(p.s, f64::max);
             // Its ground truth's progress from here, else its desired speed, else faster up to
-            // its top speed: the first plan whose windows fit.
+            // its top speed: the first plan whose windows fit. One waiting at its start asks
+            // for its ground truth's, departure included, and for nothing else.
             let Some(profile) = profiles[i] else { continue };
-            let lag = now - profile.time_leaving(p.s);
+            let lag = (now - profile.time_leaving(p.s)).max(0.0);
+            let speeds = if p.departing { &PLAN_SPEEDS[..] } else { &[] };
             let hows = std::iter::once(How::Replay { lag })
                 .filter(|_| lag.is_finite())
-                .chain(PLAN_SPEEDS.iter().map(|&f| {
+                .chain(speeds.iter().map(|&f| {
                     How::Speed(SpeedPlan::new(
                         now,
                         &p,
@@ -375,7 +380,7 @@ impl Reservations {
                     self.windows[pair].push((i, t_in, t_out));
                 }
                 self.plans[i] = Some(plan);
-            } else {
+            } else if p.departing {
                 // Before the next zone it is not in yet: stopping inside one blocks its other
                 // vehicle for good.
                 self.stops[i] = ahead
@@ -483,6 +488,7 @@ mod tests {
             cruise: 10.0,
             top: 10.0,
             departing: true,
+            waiting: false,
         })
     }
 
@@ -568,7 +574,7 @@ mod tests {
         assert!(late.plan(0).is_some());
     }
 
-    /// One standing in a zone without a plan (here waiting at its start) keeps every plan out
+    /// One standing in a zone without a plan (here stopped at its start) keeps every plan out
     /// of the zone; a vehicle that parks in a zone holds it to the end of the episode.
     #[test]
     fn a_vehicle_standing_or_parking_in_a_zone_keeps_it() {
@@ -588,6 +594,7 @@ mod tests {
             let there = if waiting {
                 Some(Place {
                     departing: false,
+                    waiting: false,
                     ..at(0.0, 10.0).unwrap()
                 })
             } else {

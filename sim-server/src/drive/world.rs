@@ -341,6 +341,7 @@ impl World {
                         cruise: route.cruise_speed.max(p.desired_speed(s)),
                         top: p.top_speed(),
                         departing: moving && (departed || self.step >= p.depart_step),
+                        waiting: moving && !departed && self.step < p.depart_step,
                     })
                 }
                 _ => None,
