@@ -337,7 +337,7 @@ pub(super) fn advance(
     traffic: &Traffic,
     dt: f64,
 ) -> (f64, f64, bool) {
-    // A zone it may not enter yet is a stopped leader at the block's entry.
+    // A zone it may not enter yet (reservation.rs) is a stopped leader at its entry.
     let nearest = |v| {
         let hold = wait.map(|gap| Leader { gap, speed: 0.0 });
         match (leader(me, route, s, v, dims, traffic), hold) {
