@@ -162,6 +162,7 @@ fn since(started: Instant) -> f64 {
     started.elapsed().as_secs_f64()
 }
 
+#[derive(Clone)]
 struct Current {
     at: FrameId,
     /// The episode's seed (link draws).
@@ -174,7 +175,10 @@ struct Current {
     route: Option<Route>,
 }
 
-/// One vehicle: its pose history, forecaster, maps and the exchange arithmetic.
+/// One vehicle: its pose history, forecaster, maps and the exchange arithmetic. A clone is the
+/// same vehicle in a copy of its world (the evaluation branches a closed loop where drivers'
+/// choices part); it shares the forecaster.
+#[derive(Clone)]
 pub struct Vehicle {
     id: u32,
     cfg: VehicleConfig,

@@ -366,6 +366,7 @@ fn drive_table(s: &Summary, others: mate_sim::drive::Others) -> String {
     let mut t = Table::new(&[
         "n_com",
         "drivers",
+        "driving score",
         "collided",
         "at fault",
         "success",
@@ -388,6 +389,7 @@ fn drive_table(s: &Summary, others: mate_sim::drive::Others) -> String {
         t.push(vec![
             c.n_com.to_string(),
             d.drivers.to_string(),
+            format!("{:.3}", d.mean_score),
             pct(d.collisions),
             pct(d.at_fault_collisions),
             pct(d.successes),

@@ -1,19 +1,22 @@
 //! `coordinator eval --closed-loop OTHERS`: every family's suite driven closed-loop by every
 //! [`Driver`] at every n_com of its sweep ([`super::drive`]). One [`DriveEpisode`] per seed
-//! goes to `OUT/closed-loop-<others>/<family>/episodes.jsonl` as it finishes (resumable, as
+//! goes to `OUT/<rules>/<family>/episodes.jsonl` as it finishes (`closed-loop-<others>`, with
+//! `-route-off` for the route ablation, [`DriveRules::dir_name`]; resumable, as
 //! the open-loop store, [`super::store`]); then the tables (`drive.md|csv`: every planner at
 //! every n_com; `paired.md|csv`: `mate` against each other planner on the same drivers at the
-//! largest n_com), the plots (`success_vs_ncom.png`, `at_fault_vs_ncom.png`) and the first
+//! largest n_com), the plots (`score_vs_ncom.png`, `success_vs_ncom.png`,
+//! `at_fault_vs_ncom.png`) and the first
 //! seed driven by `mate` at the largest n_com (`paths.png`, [`super::paths`]).
 
-use super::drive::{DriveRun, Driver};
+use super::bootstrap;
+use super::drive::{DriveRules, DriveRun, Driver, Sharing};
 use super::planner::Planner;
 use super::plot::{CollisionChart, Series, n_com_label};
 use super::report::{Table, mcnemar_p};
 use super::store::{self, Record, Store};
 use super::{EvalOptions, Interrupted, Stop};
 use crate::error::{At, EvalError, OnFile, Result};
-use mate_sim::drive::{Others, Outcome, Summary, summary};
+use mate_sim::drive::{CollisionKind, Outcome, Summary, summary};
 use plotters::style::RGBColor;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -26,6 +29,9 @@ pub struct DriveEpisode {
     pub runs: Vec<DriveRun>,
     /// Wall time of all of them, seconds.
     pub seconds: f64,
+    /// How many of their frames were stepped once for several planners (`Engine::drive_all`).
+    #[serde(default)]
+    pub sharing: Sharing,
 }
 
 impl Record for DriveEpisode {
@@ -38,7 +44,9 @@ impl Record for DriveEpisode {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FamilyDrive {
     pub family: String,
-    pub others: Others,
+    /// The others' behaviour and the route rule (`others`, `route` in result.json).
+    #[serde(flatten)]
+    pub rules: DriveRules,
     /// First and last seed.
     pub seeds: [u64; 2],
     pub episodes: usize,
@@ -49,6 +57,8 @@ pub struct FamilyDrive {
     /// Sum of the episodes' wall times, seconds (the run's own wall time is shorter with
     /// threads).
     pub seconds: f64,
+    /// Frames stepped against frames driven, over all episodes.
+    pub sharing: Sharing,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -56,9 +66,22 @@ pub struct DriveRow {
     pub n_com: usize,
     pub driver: Driver,
     pub summary: Summary,
+    /// 95 % interval of the mean driving score, resampling episodes ([`bootstrap`]).
+    pub score_interval: Option<[f64; 2]>,
+    /// The drivers' first collisions by class (their side of it), in [`KINDS`] order.
+    pub kinds: [usize; KINDS.len()],
     /// Others that collided with one another, over all episodes.
     pub background_collisions: usize,
 }
+
+/// The collision classes in the order of the tables: the at-fault ones first.
+pub const KINDS: [CollisionKind; 5] = [
+    CollisionKind::ActiveFront,
+    CollisionKind::StoppedTrack,
+    CollisionKind::ActiveLateral,
+    CollisionKind::ActiveRear,
+    CollisionKind::StoppedEgo,
+];
 
 /// `mate` and `other` on the same drivers (seed, vehicle): in how many only one of them
 /// collided at fault, and only one succeeded.
@@ -71,14 +94,70 @@ pub struct Paired {
     pub at_fault_only_other: u64,
     pub success_only_mate: u64,
     pub success_only_other: u64,
+    /// Mean over the drivers of mate's driving score minus the other's, and its 95 % interval
+    /// resampling episodes.
+    pub score_difference: f64,
+    pub score_difference_interval: Option<[f64; 2]>,
 }
 
-/// Drives every family of `opts` with the others behaving as `others`; writes
-/// `OUT/closed-loop-<others>/<family>/`. Once `stop` holds it returns [`Interrupted`], every
+impl Paired {
+    /// `mate`'s and `other`'s outcomes, per seed, matched by seed and vehicle.
+    fn of(
+        other: Driver,
+        n_com: usize,
+        mate: &[(u64, Vec<&Outcome>)],
+        theirs: &[(u64, Vec<&Outcome>)],
+    ) -> Paired {
+        let mut p = Paired {
+            n_com,
+            other,
+            drivers: 0,
+            at_fault_only_mate: 0,
+            at_fault_only_other: 0,
+            success_only_mate: 0,
+            success_only_other: 0,
+            score_difference: 0.0,
+            score_difference_interval: None,
+        };
+        let fault = |o: &Outcome| o.collision.is_some_and(|c| c.at_fault);
+        let mut differences = Vec::new();
+        for (seed, ours) in mate {
+            let Some((_, theirs)) = theirs.iter().find(|(s, _)| s == seed) else {
+                continue;
+            };
+            let mut episode = Vec::new();
+            for a in ours {
+                let Some(b) = theirs.iter().find(|b| b.agent == a.agent) else {
+                    continue;
+                };
+                p.drivers += 1;
+                match (fault(a), fault(b)) {
+                    (true, false) => p.at_fault_only_mate += 1,
+                    (false, true) => p.at_fault_only_other += 1,
+                    _ => {}
+                }
+                match (a.success, b.success) {
+                    (true, false) => p.success_only_mate += 1,
+                    (false, true) => p.success_only_other += 1,
+                    _ => {}
+                }
+                episode.push(a.score() - b.score());
+            }
+            differences.push(episode);
+        }
+        if p.drivers > 0 {
+            p.score_difference = differences.iter().flatten().sum::<f64>() / p.drivers as f64;
+        }
+        p.score_difference_interval = bootstrap::mean_interval(&differences);
+        p
+    }
+}
+
+/// Drives every family of `opts` by `rules`; writes `OUT/<rules' dir_name>/<family>/`. Once `stop` holds it returns [`Interrupted`], every
 /// finished seed kept.
 pub fn evaluate(
     opts: &EvalOptions,
-    others: Others,
+    rules: DriveRules,
     stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<FamilyDrive>> {
@@ -86,13 +165,12 @@ pub fn evaluate(
     let mut results = Vec::new();
     for path in &opts.scenarios {
         let (sc, seeds, engine) = super::family_engine(opts, path)?;
-        let dir = opts
-            .out
-            .join(format!("closed-loop-{others}"))
-            .join(&sc.name);
+        let dir = opts.out.join(rules.dir_name()).join(&sc.name);
         let header = store::Header {
-            closed_loop: Some(others),
+            closed_loop: Some(rules.others),
+            route_rule: Some(rules.route),
             drivers: Driver::ALL.to_vec(),
+            drive_rules: Some(store::DRIVE_RULES),
             ..super::store_header(opts, path, &engine, &model_hash)?
         };
         let mut store: Store<DriveEpisode> = Store::open(&dir.join("episodes.jsonl"), &header)?;
@@ -109,19 +187,27 @@ pub fn evaluate(
         }
         let drive_seed = |seed: u64| -> Result<DriveEpisode> {
             let started = Instant::now();
-            let mut runs = Vec::new();
+            let (mut runs, mut sharing) = (Vec::new(), Sharing::default());
             for &n in &engine.sweep {
-                for driver in Driver::ALL {
-                    if stop() {
-                        return Err(EvalError::Stopped);
-                    }
-                    runs.push(engine.drive(seed, n, driver, others)?);
+                if stop() {
+                    return Err(EvalError::Stopped);
+                }
+                let groups: Vec<&[Driver]> = if opts.share_frames {
+                    vec![&Driver::ALL]
+                } else {
+                    Driver::ALL.iter().map(std::slice::from_ref).collect()
+                };
+                for drivers in groups {
+                    let (driven, shared) = engine.drive_all(seed, n, drivers, rules)?;
+                    runs.extend(driven);
+                    sharing += shared;
                 }
             }
             Ok(DriveEpisode {
                 seed,
                 runs,
                 seconds: started.elapsed().as_secs_f64(),
+                sharing,
             })
         };
         let mut done = 0;
@@ -129,7 +215,7 @@ pub fn evaluate(
             store.append(&record)?;
             done += 1;
             progress(&format!(
-                "{} closed loop ({others}): seed {} done ({}/{}, {:.0} s)",
+                "{} closed loop ({rules}): seed {} done ({}/{}, {:.0} s)",
                 sc.name,
                 record.seed,
                 done,
@@ -148,15 +234,15 @@ pub fn evaluate(
             }
             .into());
         }
-        let result = FamilyDrive::of(&sc.name, others, &engine.sweep, &store.records(&seeds)?);
+        let result = FamilyDrive::of(&sc.name, rules, &engine.sweep, &store.records(&seeds)?);
         write_family(&dir, &result)?;
         if let (Some(&seed), Some(&n)) = (seeds.first(), engine.sweep.last()) {
-            let (run, driven) = engine.drive_with_paths(seed, n, Driver::MATE, others)?;
+            let (run, driven) = engine.drive_with_paths(seed, n, Driver::MATE, rules)?;
             let base = mate_sim::GroundTruth::generate(&engine.scenario, seed)?;
             let drivers: Vec<usize> = run.outcomes.iter().map(|o| o.agent).collect();
             super::paths::driven_paths(
                 &format!(
-                    "{}: seed {seed} driven by mate at n_com = {n}, the others {others}",
+                    "{}: seed {seed} driven by mate at n_com = {n}, {rules}",
                     sc.name
                 ),
                 &base,
@@ -178,15 +264,17 @@ pub fn evaluate(
 
 impl FamilyDrive {
     /// Aggregates `records` (one per seed) over the drivers of every (n_com, planner).
-    pub fn of(family: &str, others: Others, sweep: &[usize], records: &[DriveEpisode]) -> Self {
-        let outcomes = |n: usize, d: Driver| -> Vec<(u64, &Outcome)> {
+    pub fn of(family: &str, rules: DriveRules, sweep: &[usize], records: &[DriveEpisode]) -> Self {
+        // Per seed, the outcomes of (n, d)'s drivers.
+        let by_seed = |n: usize, d: Driver| -> Vec<(u64, Vec<&Outcome>)> {
             records
                 .iter()
-                .flat_map(|r| {
-                    r.runs
+                .map(|r| {
+                    let runs = r
+                        .runs
                         .iter()
-                        .filter(move |run| run.n_com == n && run.driver == d)
-                        .flat_map(move |run| run.outcomes.iter().map(move |o| (r.seed, o)))
+                        .filter(|run| run.n_com == n && run.driver == d);
+                    (r.seed, runs.flat_map(|run| &run.outcomes).collect())
                 })
                 .collect()
         };
@@ -194,14 +282,25 @@ impl FamilyDrive {
             .iter()
             .flat_map(|&n| Driver::ALL.into_iter().map(move |driver| (n, driver)))
             .map(|(n_com, driver)| {
-                let list: Vec<Outcome> = outcomes(n_com, driver)
-                    .into_iter()
-                    .map(|(_, o)| o.clone())
+                let seeds = by_seed(n_com, driver);
+                let list: Vec<Outcome> = seeds
+                    .iter()
+                    .flat_map(|(_, os)| os.iter().map(|&o| o.clone()))
+                    .collect();
+                let scores: Vec<Vec<f64>> = seeds
+                    .iter()
+                    .map(|(_, os)| os.iter().map(|o| o.score()).collect())
                     .collect();
                 DriveRow {
                     n_com,
                     driver,
                     summary: summary(&list),
+                    score_interval: bootstrap::mean_interval(&scores),
+                    kinds: KINDS.map(|k| {
+                        list.iter()
+                            .filter(|o| o.collision.is_some_and(|c| c.kind == k))
+                            .count()
+                    }),
                     background_collisions: records
                         .iter()
                         .flat_map(|r| &r.runs)
@@ -212,45 +311,15 @@ impl FamilyDrive {
             })
             .collect();
         let largest = sweep.iter().copied().max().unwrap_or(0);
-        let mate = outcomes(largest, Driver::MATE);
+        let mate = by_seed(largest, Driver::MATE);
         let paired = Driver::ALL
             .into_iter()
             .filter(|&d| d != Driver::MATE)
-            .map(|other| {
-                let theirs = outcomes(largest, other);
-                let mut p = Paired {
-                    n_com: largest,
-                    other,
-                    drivers: 0,
-                    at_fault_only_mate: 0,
-                    at_fault_only_other: 0,
-                    success_only_mate: 0,
-                    success_only_other: 0,
-                };
-                for (seed, a) in &mate {
-                    let Some((_, b)) = theirs.iter().find(|(s, b)| s == seed && b.agent == a.agent)
-                    else {
-                        continue;
-                    };
-                    p.drivers += 1;
-                    let fault = |o: &Outcome| o.collision.is_some_and(|c| c.at_fault);
-                    match (fault(a), fault(b)) {
-                        (true, false) => p.at_fault_only_mate += 1,
-                        (false, true) => p.at_fault_only_other += 1,
-                        _ => {}
-                    }
-                    match (a.success, b.success) {
-                        (true, false) => p.success_only_mate += 1,
-                        (false, true) => p.success_only_other += 1,
-                        _ => {}
-                    }
-                }
-                p
-            })
+            .map(|other| Paired::of(other, largest, &mate, &by_seed(largest, other)))
             .collect();
         Self {
             family: family.to_string(),
-            others,
+            rules,
             seeds: [
                 records.first().map_or(0, |r| r.seed),
                 records.last().map_or(0, |r| r.seed),
@@ -259,6 +328,10 @@ impl FamilyDrive {
             rows,
             paired,
             seconds: records.iter().map(|r| r.seconds).sum(),
+            sharing: records.iter().fold(Sharing::default(), |mut sum, r| {
+                sum += r.sharing;
+                sum
+            }),
         }
     }
 
@@ -275,8 +348,11 @@ impl FamilyDrive {
             "n_com",
             "planner",
             "drivers",
+            "score",
+            "score 95 % interval",
             "collided %",
             "at fault %",
+            "front / stopped-track / lateral / rear / stopped-ego",
             "success %",
             "route completion %",
             "mean delay s",
@@ -291,8 +367,11 @@ impl FamilyDrive {
                 r.n_com.to_string(),
                 r.driver.to_string(),
                 s.drivers.to_string(),
+                score(s.drivers, s.mean_score),
+                interval(r.score_interval),
                 pct(s.collisions, s.drivers),
                 pct(s.at_fault_collisions, s.drivers),
+                r.kinds.map(|k| k.to_string()).join(" / "),
                 pct(s.successes, s.drivers),
                 format!("{:.1}", 100.0 * s.mean_route_completion),
                 s.mean_delay_s.map_or("–".into(), |d| format!("{d:.2}")),
@@ -327,6 +406,10 @@ impl FamilyDrive {
             "it %",
             "only mate / only it",
             "McNemar p",
+            "score: mate",
+            "it",
+            "mate − it",
+            "95 % interval",
         ]);
         for p in &self.paired {
             let (Some(mate), Some(other)) =
@@ -346,6 +429,10 @@ impl FamilyDrive {
                 pct(other.successes, other.drivers),
                 format!("{} / {}", p.success_only_mate, p.success_only_other),
                 p_value(p.success_only_mate, p.success_only_other),
+                score(mate.drivers, mate.mean_score),
+                score(other.drivers, other.mean_score),
+                score(p.drivers, p.score_difference),
+                interval(p.score_difference_interval),
             ]);
         }
         t
@@ -393,18 +480,25 @@ impl FamilyDrive {
             .collect()
     }
 
-    fn plot(&self, what: &str, rate: &dyn Fn(&Summary) -> f64, path: &Path) -> Result<()> {
+    /// `what` (its axis `y_desc`, the value × 100) against n_com, one line per planner.
+    fn plot(
+        &self,
+        what: &str,
+        y_desc: &str,
+        rate: &dyn Fn(&Summary) -> f64,
+        path: &Path,
+    ) -> Result<()> {
         let chart = CollisionChart {
             caption: format!(
-                "{}: closed loop, others {}: {what} vs n_com (seeds {}–{})",
-                self.family, self.others, self.seeds[0], self.seeds[1]
+                "{}: closed loop, {}: {what} vs n_com (seeds {}–{})",
+                self.family, self.rules, self.seeds[0], self.seeds[1]
             ),
             x_desc: "n_com (communicating vehicles)".into(),
             x_label: &n_com_label,
             x_labels: None,
             min_pad: 0.5,
         };
-        chart.draw_series(&self.series(rate), &format!("{what} (%)"), path)
+        chart.draw_series(&self.series(rate), y_desc, path)
     }
 }
 
@@ -422,6 +516,19 @@ fn pct(count: usize, of: usize) -> String {
     } else {
         format!("{:.1}", 100.0 * rate(count, of))
     }
+}
+
+/// A mean driving score, to three places ("–" over no driver).
+fn score(drivers: usize, mean: f64) -> String {
+    if drivers == 0 {
+        "–".into()
+    } else {
+        format!("{mean:.3}")
+    }
+}
+
+fn interval(i: Option<[f64; 2]>) -> String {
+    i.map_or("–".into(), |[lo, hi]| format!("[{lo:.3}, {hi:.3}]"))
 }
 
 fn p_value(b: u64, c: u64) -> String {
@@ -444,12 +551,20 @@ fn write_family(dir: &Path, r: &FamilyDrive) -> Result<()> {
     }
     write("result.json", serde_json::to_string_pretty(r)?)?;
     r.plot(
+        "driving score",
+        "mean driving score (× 100)",
+        &|s| s.mean_score,
+        &dir.join("score_vs_ncom.png"),
+    )?;
+    r.plot(
         "success rate",
+        "success rate (%)",
         &|s| rate(s.successes, s.drivers),
         &dir.join("success_vs_ncom.png"),
     )?;
     r.plot(
         "at-fault collision rate",
+        "at-fault collision rate (%)",
         &|s| rate(s.at_fault_collisions, s.drivers),
         &dir.join("at_fault_vs_ncom.png"),
     )
@@ -466,6 +581,11 @@ mod tests {
             collision: at_fault.map(|at_fault| Collision {
                 time_s: 3.0,
                 other: 9,
+                kind: if at_fault {
+                    CollisionKind::ActiveFront
+                } else {
+                    CollisionKind::ActiveRear
+                },
                 at_fault,
             }),
             success,
@@ -502,6 +622,7 @@ mod tests {
                     ),
                 ],
                 seconds: 1.0,
+                sharing: Sharing::default(),
             },
             DriveEpisode {
                 seed: 1,
@@ -513,9 +634,10 @@ mod tests {
                     ),
                 ],
                 seconds: 2.0,
+                sharing: Sharing::default(),
             },
         ];
-        let f = FamilyDrive::of("two", Others::Reactive, &[2], &records);
+        let f = FamilyDrive::of("two", DriveRules::default(), &[2], &records);
         let mate = f.row(2, Driver::MATE).unwrap();
         assert_eq!(
             (
@@ -539,10 +661,18 @@ mod tests {
         assert_eq!(oracle.drivers, 0);
         assert_eq!(f.row(2, Driver::Oracle).unwrap().drivers, 0);
         assert_eq!(f.seconds, 3.0);
+        // Scores: the clean success 1, the at-fault crash 0, the one hit from behind at half
+        // way (5 · 0.5 + 5 + 2) / 12; ego-only's clean success in seed 1 against it. Resampling
+        // the two seeds gives means of 1/2 (seed 0 twice), 1.79/3 or 0.79 (seed 1 twice).
+        let hit_behind = (5.0 * 0.5 + 5.0 + 2.0) / 12.0;
+        assert!((mate.mean_score - (1.0 + hit_behind) / 3.0).abs() < 1e-12);
+        assert!((vs.score_difference - (1.0 + 0.0 + hit_behind - 1.0) / 3.0).abs() < 1e-12);
+        let table = f.drive_table().markdown();
         assert!(
-            f.drive_table()
-                .markdown()
-                .contains("| 2 | mate | 3 | 66.7 | 33.3 | 33.3 |")
+            table.contains(
+                "| 2 | mate | 3 | 0.597 | [0.500, 0.792] | 66.7 | 33.3 | 1 / 0 / 0 / 1 / 0 | 33.3 |"
+            ),
+            "{table}"
         );
     }
 }

@@ -3,23 +3,29 @@
 //! own, since where the vehicles are depends on what they chose. Each communicating mobile
 //! vehicle executes the first frame of its top-1 plan (`mate_sim::drive`), the others replay
 //! their ground truth or react to the drivers, and the outcome is per driver and episode:
-//! collision (any, at fault), success, route completion, delay, time-to-collision, comfort.
+//! collision (its nuPlan class, at fault), success, route completion, delay,
+//! time-to-collision, comfort and the driving score.
 //!
 //! The stages are [`Engine`]'s own (observe, perfect maps, exchange, link, fusion); only the
 //! top-1 is taken, re-ranked among its near ties toward the driver's route
-//! (`mate_planner::route`), and the world advances. The oracle plans on the closed loop's
-//! truth, which after the current frame is a prediction (`mate_sim::drive`'s module doc).
+//! (`mate_planner::route`, unless [`DriveRules::route`] is off), and the world advances. The
+//! oracle plans on the closed loop's truth, which after the current frame is a prediction
+//! (`mate_sim::drive`'s module doc).
+//!
+//! The planners' episodes of one seed and n_com start alike, and stay alike for as long as
+//! their drivers choose the same plans: [`Engine::drive_all`] steps them as one [`Branch`],
+//! sensing and forecasting once, and copies the world where their choices part.
 
-use super::engine::{Engine, EngineError, Episode};
+use super::engine::{Engine, EngineError, Episode, Observed};
 use super::exchange::{SendBudget, Wanted};
 use super::planner::Planner;
 use super::record::ReplyTally;
-use mate_exchange::choice::toward_route;
+use mate_exchange::choice::{RouteRule, toward_route};
 use mate_planner::distance::DistanceTransform;
 use mate_planner::{Dictionary, DictionaryId, Responder};
 use mate_sim::GroundTruth;
 use mate_sim::drive::{Others, Outcome};
-use mate_wire::message::FrameId;
+use mate_wire::message::{self, Query};
 use serde::{Deserialize, Serialize};
 
 /// A planner that drives: one of the evaluation's, or the oracle. Written by name (`mate`,
@@ -102,6 +108,33 @@ impl<'de> Deserialize<'de> for Driver {
     }
 }
 
+/// The rules of a closed-loop evaluation: what the others do, and whether every driver takes
+/// its near ties toward its route.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct DriveRules {
+    pub others: Others,
+    pub route: RouteRule,
+}
+
+impl DriveRules {
+    /// The evaluation's folder under OUT: `closed-loop-<others>`, `-route-off` for the ablation.
+    pub fn dir_name(self) -> String {
+        match self.route {
+            RouteRule::Prefer => format!("closed-loop-{}", self.others),
+            RouteRule::Off => format!("closed-loop-{}-route-off", self.others),
+        }
+    }
+}
+
+impl std::fmt::Display for DriveRules {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.route {
+            RouteRule::Prefer => write!(f, "the others {}", self.others),
+            RouteRule::Off => write!(f, "the others {}, no route preference", self.others),
+        }
+    }
+}
+
 /// One closed-loop episode of one (driver, n_com).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DriveRun {
@@ -114,17 +147,42 @@ pub struct DriveRun {
     pub background_collisions: usize,
 }
 
+/// A driver's choice at one frame: each planning ego's (agent id, dictionary, top-1).
+type Choices = Vec<(usize, DictionaryId, usize)>;
+
+/// Drivers whose episodes have been the same so far: one world for all of them.
+struct Branch {
+    drivers: Vec<Driver>,
+    episode: Episode,
+}
+
+/// How much driving the drivers of one seed and n_com shared.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Sharing {
+    /// Frames each driver's episode has (frames × drivers).
+    pub driver_frames: usize,
+    /// Frames stepped: one per branch and frame.
+    pub stepped_frames: usize,
+}
+
+impl std::ops::AddAssign for Sharing {
+    fn add_assign(&mut self, other: Sharing) {
+        self.driver_frames += other.driver_frames;
+        self.stepped_frames += other.stepped_frames;
+    }
+}
+
 impl Engine {
-    /// Episode `seed` driven closed-loop by `driver` with `n_com` communicating vehicles, the
-    /// others behaving as `others` says.
+    /// Episode `seed` driven closed-loop by `driver` with `n_com` communicating vehicles, by
+    /// `rules`.
     pub fn drive(
         &self,
         seed: u64,
         n_com: usize,
         driver: Driver,
-        others: Others,
+        rules: DriveRules,
     ) -> Result<DriveRun, EngineError> {
-        Ok(self.drive_with_paths(seed, n_com, driver, others)?.0)
+        Ok(self.drive_with_paths(seed, n_com, driver, rules)?.0)
     }
 
     /// [`Engine::drive`], with the episode as driven: every agent's pose at every step.
@@ -133,120 +191,190 @@ impl Engine {
         seed: u64,
         n_com: usize,
         driver: Driver,
-        others: Others,
+        rules: DriveRules,
     ) -> Result<(DriveRun, GroundTruth), EngineError> {
-        let gt = GroundTruth::generate(&self.scenario, seed)?;
-        let world = mate_sim::episode::Episode::new(gt, n_com, Some(others));
-        let size = world.comm.len();
-        let mut episode = self.start_with(seed, world, vec![size])?;
-        let mut responder = Responder::new();
-        let mut edt = DistanceTransform::new();
-        let mut tally = ReplyTally::default();
-        let mut forecasts = 0;
-        for k in 0..episode.gt().frames() {
-            let chosen = if driver.exchanges() {
-                self.exchange_and_choose(
-                    &mut episode,
-                    k,
-                    driver,
-                    &mut responder,
-                    &mut edt,
-                    &mut tally,
-                    &mut forecasts,
-                )?
-            } else {
-                self.choose_without_maps(&mut episode, k, driver)?
-            };
-            let plans: Vec<(usize, &Dictionary, usize)> = chosen
-                .into_iter()
-                .map(|(vehicle, id, top)| Ok((vehicle, self.set.get(id)?, top)))
-                .collect::<Result<_, mate_planner::Error>>()?;
-            episode.world.advance(&plans);
-        }
-        let run = DriveRun {
-            n_com,
-            driver,
-            outcomes: episode.world.outcome().unwrap_or_default(),
-            background_collisions: episode.world.background_collisions(),
-        };
-        Ok((run, episode.gt().clone()))
+        let (mut branches, _) = self.drive_branches(seed, n_com, &[driver], rules)?;
+        let b = branches.pop().expect("one driver drives one branch");
+        Ok((run_of(&b.episode, n_com, driver), b.episode.gt().clone()))
     }
 
-    /// Frame `k` for a planner that exchanges: every vehicle observes and forecasts, every
-    /// planning ego asks its peers and fuses as `driver` does. Returns each ego's (agent id,
-    /// dictionary, top-1).
-    #[allow(clippy::too_many_arguments)]
-    fn exchange_and_choose(
+    /// Episode `seed` driven by each of `drivers` at `n_com`, in `drivers` order: what
+    /// [`Engine::drive`] gives for each, computed once for as long as their choices agree.
+    /// While every driver has chosen the same plans, their worlds are the same, so the frame
+    /// is sensed and forecast once and only the choices are computed per driver; where they
+    /// part, the world is copied for each group that chose alike.
+    pub fn drive_all(
+        &self,
+        seed: u64,
+        n_com: usize,
+        drivers: &[Driver],
+        rules: DriveRules,
+    ) -> Result<(Vec<DriveRun>, Sharing), EngineError> {
+        let (branches, sharing) = self.drive_branches(seed, n_com, drivers, rules)?;
+        let runs = drivers
+            .iter()
+            .map(|d| {
+                let b = branches
+                    .iter()
+                    .find(|b| b.drivers.contains(d))
+                    .expect("every driver ends in a branch");
+                run_of(&b.episode, n_com, *d)
+            })
+            .collect();
+        Ok((runs, sharing))
+    }
+
+    fn drive_branches(
+        &self,
+        seed: u64,
+        n_com: usize,
+        drivers: &[Driver],
+        rules: DriveRules,
+    ) -> Result<(Vec<Branch>, Sharing), EngineError> {
+        let gt = GroundTruth::generate(&self.scenario, seed)?;
+        let world = mate_sim::episode::Episode::new(gt, n_com, Some(rules.others));
+        let size = world.comm.len();
+        let mut branches = vec![Branch {
+            drivers: drivers.to_vec(),
+            episode: self.start_with(seed, world, vec![size])?,
+        }];
+        let frames = branches[0].episode.gt().frames();
+        let mut sharing = Sharing {
+            driver_frames: frames * drivers.len(),
+            ..Sharing::default()
+        };
+        for k in 0..frames {
+            let mut next = Vec::with_capacity(branches.len());
+            for mut b in branches {
+                sharing.stepped_frames += 1;
+                let chosen = self.choose(&mut b.episode, k, &b.drivers, rules.route)?;
+                // Drivers that chose alike stay together; the last group keeps this world.
+                let mut groups: Vec<(Choices, Vec<Driver>)> = Vec::new();
+                for (driver, choices) in b.drivers.iter().zip(chosen) {
+                    match groups.iter_mut().find(|(c, _)| *c == choices) {
+                        Some((_, ds)) => ds.push(*driver),
+                        None => groups.push((choices, vec![*driver])),
+                    }
+                }
+                let (last_choices, last_drivers) = groups.pop().expect("a branch has drivers");
+                for (choices, drivers) in groups {
+                    let mut episode = b.episode.clone();
+                    self.advance(&mut episode, &choices)?;
+                    next.push(Branch { drivers, episode });
+                }
+                self.advance(&mut b.episode, &last_choices)?;
+                b.drivers = last_drivers;
+                next.push(b);
+            }
+            branches = next;
+        }
+        Ok((branches, sharing))
+    }
+
+    /// Executes each ego's chosen plan for one frame.
+    fn advance(&self, episode: &mut Episode, chosen: &Choices) -> Result<(), EngineError> {
+        let plans: Vec<(usize, &Dictionary, usize)> = chosen
+            .iter()
+            .map(|&(vehicle, id, top)| Ok((vehicle, self.set.get(id)?, top)))
+            .collect::<Result<_, mate_planner::Error>>()?;
+        episode.world.advance(&plans);
+        Ok(())
+    }
+
+    /// Frame `k` of one branch: every vehicle observes once (and forecasts, if a driver
+    /// exchanges), then each driver chooses.
+    fn choose(
         &self,
         episode: &mut Episode,
         k: usize,
-        driver: Driver,
+        drivers: &[Driver],
+        route_rule: RouteRule,
+    ) -> Result<Vec<Choices>, EngineError> {
+        let forecast = drivers.iter().any(|d| d.exchanges());
+        let Observed {
+            observations,
+            queries,
+        } = episode.observe_all(k, forecast)?;
+        if drivers
+            .iter()
+            .any(|d| d.planner().is_some_and(|p| Wanted::For(p).perfect()))
+            && !queries.is_empty()
+        {
+            self.build_perfect_maps(episode, k, &mut DistanceTransform::new())?;
+        }
+        let mut responder = Responder::new();
+        drivers
+            .iter()
+            .map(|&driver| match driver.planner() {
+                Some(planner) if driver.exchanges() => self.exchange_and_choose(
+                    episode,
+                    k,
+                    planner,
+                    &queries,
+                    &mut responder,
+                    route_rule,
+                ),
+                _ => self.choose_without_maps(episode, k, driver, &observations, route_rule),
+            })
+            .collect()
+    }
+
+    /// Frame `k` for a planner that exchanges: every planning ego (`queries`) asks its peers
+    /// and fuses as `planner` does, then takes its near ties toward its route.
+    fn exchange_and_choose(
+        &self,
+        episode: &Episode,
+        k: usize,
+        planner: Planner,
+        queries: &[(usize, Query)],
         responder: &mut Responder,
-        edt: &mut DistanceTransform,
-        tally: &mut ReplyTally,
-        forecasts: &mut u64,
-    ) -> Result<Vec<(usize, DictionaryId, usize)>, EngineError> {
-        let queries = episode.observe(k, forecasts)?;
-        if queries.is_empty() {
-            return Ok(Vec::new());
-        }
-        let Some(planner) = driver.planner() else {
-            return Ok(Vec::new());
-        };
+        route_rule: RouteRule,
+    ) -> Result<Choices, EngineError> {
         let wanted = Wanted::For(planner);
-        if wanted.perfect() {
-            self.build_perfect_maps(episode, k, edt)?;
-        }
         let mut budget = SendBudget::new(k);
         let contributors = episode.contributors(k);
+        let mut tally = ReplyTally::default();
         let mut chosen = Vec::new();
         for (slot, query) in queries {
-            let Some(ego) = &contributors[slot] else {
+            let Some(ego) = &contributors[*slot] else {
                 continue;
             };
             let id = DictionaryId(query.dictionary);
             let dict = self.set.get(id)?;
             let pose = query.pose.pose();
             let mut exchange =
-                self.exchange(dict, slot, &pose, ego, &contributors, responder, wanted);
+                self.exchange(dict, *slot, &pose, ego, &contributors, responder, wanted);
             self.apply_link(&mut exchange, episode.seed, &mut budget);
-            let received = self.as_received(&exchange, k, tally)?;
+            let received = self.as_received(&exchange, k, &mut tally)?;
             let heard = received.heard(episode.comm().len());
             let tolerance = planner.fusion(&self.vehicle_cfg).tolerance;
-            let route = episode.world.route(slot);
+            let route = episode.world.route(*slot);
+            let route = route_rule.route(route.as_ref());
             let top = match self.fuse_one(&received, planner, heard)? {
-                Some(plan) => toward_route(plan, tolerance, dict, &pose, route.as_ref())
+                Some(plan) => toward_route(plan, tolerance, dict, &pose, route)
                     .best()
                     .unwrap_or(0),
                 // Keep speed fuses nothing: the dictionary's first candidate.
                 None => 0,
             };
-            chosen.push((episode.comm()[slot], id, top));
+            chosen.push((episode.comm()[*slot], id, top));
         }
         Ok(chosen)
     }
 
-    /// Frame `k` for keep-speed and the oracle: every vehicle observes (no forecast), every
-    /// planning ego takes the dictionary of its true speed and keeps speed, or plans on the
-    /// truth.
+    /// Frame `k` for keep-speed and the oracle: every planning ego takes the dictionary of its
+    /// odometry speed and keeps speed, or plans on the truth, its exact ties toward its route
+    /// (the oracle's costs are exact: its rank tolerance is 0).
     fn choose_without_maps(
         &self,
-        episode: &mut Episode,
+        episode: &Episode,
         k: usize,
         driver: Driver,
-    ) -> Result<Vec<(usize, DictionaryId, usize)>, EngineError> {
-        let at = FrameId {
-            episode: 0,
-            frame: k as u32,
-        };
+        observations: &[message::Observation],
+        route_rule: RouteRule,
+    ) -> Result<Choices, EngineError> {
         let mut chosen = Vec::new();
-        for slot in 0..episode.comm().len() {
-            let msg = episode.world.observation(
-                &mut episode.sensors,
-                slot,
-                at,
-                &mut episode.observations[slot],
-            );
+        for (slot, msg) in observations.iter().enumerate() {
             if !msg.plan {
                 continue;
             }
@@ -258,7 +386,7 @@ impl Engine {
             let top = match driver {
                 Driver::Oracle => {
                     let plan = self.scorer.oracle_plan(gt, vehicle, k, dict.id())?;
-                    let route = msg.route.as_ref();
+                    let route = route_rule.route(msg.route.as_ref());
                     toward_route(plan, 0.0, dict, &pose, route)
                         .best()
                         .unwrap_or(0)
@@ -268,5 +396,15 @@ impl Engine {
             chosen.push((vehicle, dict.id(), top));
         }
         Ok(chosen)
+    }
+}
+
+/// What `driver`'s episode came to.
+fn run_of(episode: &Episode, n_com: usize, driver: Driver) -> DriveRun {
+    DriveRun {
+        n_com,
+        driver,
+        outcomes: episode.world.outcome().unwrap_or_default(),
+        background_collisions: episode.world.background_collisions(),
     }
 }

@@ -34,7 +34,7 @@ use mate_scenario::Scenario;
 use mate_sim::scoring::{InstanceTruth, Scorer};
 use mate_sim::segmentation::{future_segmentation, future_segmentation_of};
 use mate_sim::{GroundTruth, Observation, Sensors};
-use mate_wire::message::{FrameId, Query};
+use mate_wire::message::{self, FrameId, Query};
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::Instant;
@@ -59,6 +59,7 @@ pub struct Engine {
 }
 
 /// One episode's world and vehicles, advanced a frame at a time (stage 1).
+#[derive(Clone)]
 pub struct Episode {
     pub seed: u64,
     /// The ground truth (or a closed loop's, `super::drive`) and the communicating vehicles
@@ -74,8 +75,17 @@ pub struct Episode {
     pub(super) observations: Vec<Observation>,
 }
 
+/// One frame's observations ([`Episode::observe_all`]).
+pub(super) struct Observed {
+    /// Every communicating vehicle's, by slot.
+    pub observations: Vec<message::Observation>,
+    /// The queries of those that plan (none without forecasts).
+    pub queries: Vec<(usize, Query)>,
+}
+
 /// A vehicle's maps of a perfect forecast of what it sees now: the true future of itself and
 /// the vehicles in its lidar.
+#[derive(Clone)]
 struct PerfectMaps {
     /// The frame they are of.
     at: Option<FrameId>,
@@ -164,7 +174,19 @@ impl Episode {
         k: usize,
         forecasts: &mut u64,
     ) -> Result<Vec<(usize, Query)>, EngineError> {
-        let mut queries = Vec::new();
+        let observed = self.observe_all(k, true)?;
+        *forecasts += observed.observations.iter().filter(|m| m.forecast).count() as u64;
+        Ok(observed.queries)
+    }
+
+    /// Every communicating vehicle observes frame `k`; with `forecast`, it also forecasts and
+    /// builds its maps when the scenario asks it to.
+    pub(super) fn observe_all(
+        &mut self,
+        k: usize,
+        forecast: bool,
+    ) -> Result<Observed, EngineError> {
+        let (mut observations, mut queries) = (Vec::new(), Vec::new());
         for slot in 0..self.world.comm.len() {
             let msg = self.world.observation(
                 &mut self.sensors,
@@ -172,12 +194,15 @@ impl Episode {
                 frame_id(k),
                 &mut self.observations[slot],
             );
-            if let Some(q) = self.vehicles[slot].on_observation(&msg)? {
+            if forecast && let Some(q) = self.vehicles[slot].on_observation(&msg)? {
                 queries.push((slot, q));
             }
-            *forecasts += msg.forecast as u64;
+            observations.push(msg);
         }
-        Ok(queries)
+        Ok(Observed {
+            observations,
+            queries,
+        })
     }
 
     /// Every vehicle with both its maps and its perfect maps of frame `k`, by slot.

@@ -14,6 +14,7 @@
 //!   [`encodings`], [`liars`]; `recording` (feature `record`).
 //! - Output: [`record`], [`store`], [`report`], [`plot`], [`picture`], [`explain`].
 
+pub mod bootstrap;
 pub mod cache;
 pub mod closed_loop;
 pub mod drive;
@@ -277,6 +278,10 @@ pub struct EvalOptions {
     pub cache: Option<std::path::PathBuf>,
     /// `--set` overrides applied to every scenario file.
     pub sets: Vec<mate_scenario::Override>,
+    /// Closed loop: drive the planners of one seed and n_com in shared frames until their
+    /// choices part (`Engine::drive_all`); false drives each in an episode of its own (the
+    /// same outcomes, for measuring what sharing saves).
+    pub share_frames: bool,
 }
 
 /// Runs every family and writes `OUT/<family>/` (episodes.jsonl, result.json, the tables as
@@ -350,6 +355,8 @@ fn store_header(
         reply_encoding: planner.reply_encoding,
         closed_loop: None,
         drivers: Vec::new(),
+        route_rule: None,
+        drive_rules: None,
     })
 }
 

@@ -246,7 +246,7 @@ mod tests {
     use super::*;
     use mate_scenario::{AgentKind, Building};
     use mate_sim::Agent;
-    use mate_sim::drive::{Collision, Comfort};
+    use mate_sim::drive::{Collision, CollisionKind, Comfort};
 
     /// A car at 10 m/s from `(x, y)` along `theta`, `steps` poses, parked after `stop`.
     fn car(id: usize, (x, y, theta): (f64, f64, f64), steps: usize, stop: usize) -> Agent {
@@ -309,6 +309,11 @@ mod tests {
             collision: Some(Collision {
                 time_s: 2.0,
                 other,
+                kind: if at_fault {
+                    CollisionKind::ActiveFront
+                } else {
+                    CollisionKind::ActiveLateral
+                },
                 at_fault,
             }),
             success: false,

@@ -57,7 +57,18 @@ pub struct Header {
     pub closed_loop: Option<mate_sim::drive::Others>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub drivers: Vec<super::drive::Driver>,
+    /// A closed-loop evaluation's route rule (absent before it could be turned off: prefer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_rule: Option<mate_exchange::choice::RouteRule>,
+    /// A closed-loop evaluation's outcome rules, [`DRIVE_RULES`]; absent in stores written
+    /// before the collision classes, whose faults were another rule's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive_rules: Option<u32>,
 }
+
+/// The version of the closed loop's outcome rules (`mate_sim::drive`): changed with them, so
+/// that a closed-loop store scored by other rules is refused instead of mixed in.
+pub const DRIVE_RULES: u32 = 2;
 
 /// A line of a store: one episode's record, known by its seed.
 pub trait Record: Serialize + serde::de::DeserializeOwned + Clone {
@@ -251,6 +262,8 @@ mod tests {
             reply_encoding: Default::default(),
             closed_loop: None,
             drivers: Vec::new(),
+            route_rule: None,
+            drive_rules: None,
         }
     }
 

@@ -9,6 +9,7 @@ use mate_planner::fusion::{Plan, RobustParams, plan_with};
 use mate_planner::route::{Route, route_penalty};
 use mate_planner::{Dictionary, FusionRule, PlannerConfig, Reply};
 use mate_wire::Pose2;
+use serde::{Deserialize, Serialize};
 use std::borrow::Borrow;
 
 /// One way to fuse and rank.
@@ -65,6 +66,58 @@ impl FusionSpec {
             ego,
             route,
         ))
+    }
+}
+
+/// Whether a closed-loop driver takes its near ties toward its route: the same rule for every
+/// planner of the evaluation, `prefer` (what `agent run` does) or `off` (the ablation: each
+/// planner's own ranking alone).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RouteRule {
+    #[default]
+    Prefer,
+    Off,
+}
+
+impl RouteRule {
+    pub const ALL: [RouteRule; 2] = [RouteRule::Prefer, RouteRule::Off];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RouteRule::Prefer => "prefer",
+            RouteRule::Off => "off",
+        }
+    }
+
+    /// The route a driver's choice sees under this rule.
+    pub fn route(self, route: Option<&Route>) -> Option<&Route> {
+        match self {
+            RouteRule::Prefer => route,
+            RouteRule::Off => None,
+        }
+    }
+}
+
+impl std::fmt::Display for RouteRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is not one of [`RouteRule::ALL`].
+#[derive(Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown route rule `{0}`: expected `prefer` or `off`")]
+pub struct UnknownRouteRule(pub String);
+
+impl std::str::FromStr for RouteRule {
+    type Err = UnknownRouteRule;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        RouteRule::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| UnknownRouteRule(s.to_string()))
     }
 }
 

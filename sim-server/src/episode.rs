@@ -16,12 +16,14 @@ use mate_wire::message::{self, FrameId, Route};
 pub const CLOSED_LOOP_MARGIN_S: f64 = 5.0;
 
 /// One episode: who sits in which slot, and its world.
+#[derive(Clone)]
 pub struct Episode {
     /// The communicating vehicles by slot (`comm[slot]` is the agent id).
     pub comm: Vec<usize>,
     world: World,
 }
 
+#[derive(Clone)]
 enum World {
     Open(GroundTruth),
     Closed(Box<ClosedLoop>),

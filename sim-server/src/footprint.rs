@@ -129,6 +129,16 @@ impl Obb {
         (t_max >= t_min.max(0.0)).then_some(t_min.max(0.0))
     }
 
+    /// Whether the segment from `a` to `b` shares any point with the box.
+    pub fn meets_segment(&self, a: (f64, f64), b: (f64, f64)) -> bool {
+        let len = (b.0 - a.0).hypot(b.1 - a.1);
+        if len < 1e-12 {
+            return self.contains(a.0, a.1);
+        }
+        let (dx, dy) = ((b.0 - a.0) / len, (b.1 - a.1) / len);
+        self.ray_entry(a.0, a.1, dx, dy).is_some_and(|t| t <= len)
+    }
+
     /// This box expressed in `frame`'s frame (both given in the same parent frame).
     pub fn relative_to(&self, frame: &Pose2) -> Obb {
         let (x, y) = frame.inverse_transform_point(self.cx, self.cy);

@@ -120,7 +120,6 @@ impl Scorer {
         })
     }
 
-    /// The cost the oracles plan with.
     /// The oracle's plan for `agent` at `frame` with dictionary `id`: the same cost as
     /// [`Scorer::truth`]'s oracle, from the true future of every other vehicle.
     pub fn oracle_plan(

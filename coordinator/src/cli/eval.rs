@@ -79,14 +79,32 @@ pub struct EvalArgs {
     /// others `non-reactive`ly replay their ground truth, keep their routes `reactive`ly, or
     /// keep them reactively `reserving` their conflict zones first (traffic that does not jam).
     /// Resumable; writes OUT/closed-loop-<OTHERS>/<family>/ (drive.md|csv, paired.md|csv,
-    /// success_vs_ncom.png, at_fault_vs_ncom.png, and paths.png: the first seed driven by mate
-    /// at the largest n_com).
+    /// score_vs_ncom.png, success_vs_ncom.png, at_fault_vs_ncom.png, and paths.png: the first
+    /// seed driven by mate at the largest n_com). Each driver is scored per episode: its
+    /// collision's nuPlan class and fault, success, progress, time-to-collision, comfort and
+    /// nuPlan's driving score (sim-server/src/drive/mod.rs).
     #[arg(
         long,
         value_name = "OTHERS",
         conflicts_with_all = ["sweep", "compare_encodings", "compare_liars"]
     )]
     closed_loop: Option<mate_sim::drive::Others>,
+    /// With --closed-loop: whether every driver, whatever its planner, takes the candidate
+    /// that leads back to its route among its near ties (`prefer`, as `agent run` does), or
+    /// the ablation `off`: each planner's ranking alone. `off` writes
+    /// OUT/closed-loop-<OTHERS>-route-off/.
+    #[arg(
+        long,
+        value_name = "RULE",
+        default_value_t = mate_exchange::choice::RouteRule::Prefer,
+        requires = "closed_loop"
+    )]
+    route_rule: mate_exchange::choice::RouteRule,
+    /// With --closed-loop: drive each planner in an episode of its own instead of sharing
+    /// the frames in which every planner's drivers chose alike. The outcomes are the same;
+    /// it is slower, and there to measure what sharing saves.
+    #[arg(long, requires = "closed_loop")]
+    unshared_frames: bool,
     /// Instead of evaluating, record these seeds of every family for the Rerun viewer, e.g.
     /// `0,7`: one OUT/<family>/recordings/<family>-seed-<S>.rrd each, the episode open-loop
     /// with the world, each ego's lidar, forecast, cost and entropy maps, the exchange with
@@ -198,6 +216,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         oracle_cost: oracle_cost(&a)?,
         cache: (!a.no_cache).then(|| a.cache.clone().unwrap_or_else(|| a.out.clone())),
         sets: a.scenarios.sets.clone(),
+        share_frames: !a.unshared_frames,
     };
     let started = Instant::now();
     let progress = &mut |l: &str| eprintln!("{l}");
@@ -206,10 +225,10 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     let what = mode.name();
     let dir = match mode {
         EvalMode::Record(seeds) => return record::record_seeds(&opts, &seeds, progress),
-        EvalMode::ClosedLoop(others) => {
-            for f in &eval::closed_loop::evaluate(&opts, others, stop, progress)? {
+        EvalMode::ClosedLoop(rules) => {
+            for f in &eval::closed_loop::evaluate(&opts, rules, stop, progress)? {
                 println!(
-                    "\n## {}: closed loop, the others {others} (seeds {}–{})\n\n{}\n{}",
+                    "\n## {}: closed loop, {rules} (seeds {}–{})\n\n{}\n{}",
                     f.family,
                     f.seeds[0],
                     f.seeds[1],
@@ -217,7 +236,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
                     f.paired_table().markdown()
                 );
             }
-            a.out.join(format!("closed-loop-{others}"))
+            a.out.join(rules.dir_name())
         }
         EvalMode::Sweep(sweep) => {
             for f in &eval::sweep::run(&opts, &sweep, stop, progress)? {
@@ -279,7 +298,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
 /// one conflict with each other (clap refuses two), so at most one is set.
 enum EvalMode {
     Suites,
-    ClosedLoop(mate_sim::drive::Others),
+    ClosedLoop(eval::drive::DriveRules),
     Sweep(eval::sweep::Joint),
     Liars(eval::liars::LiarSpec),
     Encodings(Vec<mate_planner::ReplyEncoding>),
@@ -291,7 +310,10 @@ impl EvalMode {
         Ok(if !a.record.is_empty() {
             Self::Record(a.record.clone())
         } else if let Some(others) = a.closed_loop {
-            Self::ClosedLoop(others)
+            Self::ClosedLoop(eval::drive::DriveRules {
+                others,
+                route: a.route_rule,
+            })
         } else if !a.sweep.is_empty() {
             let sweep = eval::sweep::Joint::new(a.sweep.clone()).map_err(anyhow::Error::msg)?;
             Self::Sweep(sweep)

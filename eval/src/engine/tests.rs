@@ -2,9 +2,11 @@
 //! four cars and a fixed forecast.
 
 use super::*;
+use crate::drive::DriveRules;
 use crate::explain::{self, Decision, InstanceKey};
 use crate::record::ReplyTally;
 use mate_agent::forecaster::ForecasterError;
+use mate_exchange::choice::RouteRule;
 use mate_sim::scoring::ORACLE_COST;
 use mate_wire::Pose2;
 use mate_wire::{BevGrid, Class};
@@ -461,18 +463,32 @@ fn driving_mate_here_drives_the_reference_run_and_every_planner_drives() {
         let reference =
             crate::reference::run_until(&run, &engine.vehicle_cfg, model(), &|| false, &mut |_| {})
                 .unwrap();
-        let ours = engine.drive(seed, 3, Driver::MATE, others).unwrap();
+        let rules = DriveRules {
+            others,
+            route: RouteRule::Prefer,
+        };
+        let ours = engine.drive(seed, 3, Driver::MATE, rules).unwrap();
         assert_eq!(reference.drives.len(), 1);
         assert_eq!(ours.outcomes, reference.drives[0].outcomes, "{others}");
         assert_eq!(ours.outcomes.len(), 3, "three mobile drivers");
-        for driver in Driver::ALL {
-            let run = engine.drive(seed, 3, driver, others).unwrap();
+        let (shared, sharing) = engine.drive_all(seed, 3, &Driver::ALL, rules).unwrap();
+        for (driver, together) in Driver::ALL.into_iter().zip(&shared) {
+            let run = engine.drive(seed, 3, driver, rules).unwrap();
             assert_eq!(run.outcomes.len(), 3, "{driver}");
             for o in &run.outcomes {
                 assert!((0.0..=1.0).contains(&o.route_completion), "{driver}: {o:?}");
                 assert!(o.route_completion > 0.0, "{driver} drove: {o:?}");
             }
+            // Driving every planner at once in shared frames changes nothing for any of them.
+            assert_eq!(together, &run, "{others}: {driver}");
         }
+        let gt = mate_sim::GroundTruth::generate(&sc, seed).unwrap();
+        let frames = mate_sim::episode::Episode::new(gt, 3, Some(others)).frames();
+        assert_eq!(sharing.driver_frames, Driver::ALL.len() * frames);
+        assert!(
+            sharing.stepped_frames < sharing.driver_frames,
+            "{others}: the drivers share their first frames ({sharing:?})"
+        );
     }
 }
 

@@ -33,13 +33,15 @@
 //! when it parks in it (None if it does not).
 //!
 //! # Collisions and fault
-//! At the first overlap step of A and B, each party X is *at fault* if it was moving (0.3 m/s
-//! or more over that step) and ran into the other: the other stood still (stopped, parked or
-//! static), or its centre lies within 60° of X's heading, so X's front met it (nuPlan's
-//! stopped-track and active front collisions). A party standing still, or one hit in the side
-//! (nuPlan's lateral collision) or from behind (rear) by a moving one, is not. Both
-//! can be at fault (head-on, or two fronts meeting at a crossing). Each agent keeps its first
-//! collision.
+//! At the first overlap step of A and B, each party X's side of it takes one of nuPlan's
+//! classes ([`CollisionKind`]), tested in this order: *stopped ego* (X stood still: stopped,
+//! parked, static, or under 0.3 m/s over that step), *stopped track* (X moved, the other stood
+//! still), *active front* (X's front bumper, the segment between its front corners, meets the
+//! other's footprint), *active rear* (its rear bumper does), else *active lateral*. X is at
+//! fault for stopped track and active front, and for active lateral only if it had left its
+//! route's corridor (any corner of its footprint more than [`CORRIDOR_HALF_WIDTH_M`] from the
+//! route's line: out of the one lane the route keeps). Both can be at fault (head-on, or two
+//! fronts meeting at a crossing). Each agent keeps its first collision.
 //!
 //! # Metrics
 //! [`Outcome`], per driver: first collision and its fault; success (parked at its goal with no
@@ -51,13 +53,17 @@
 //! from a driver's first plan until it stops: the ground-truth replay before is not its driving.
 //! A replan restarts at the speed bin's centre (`DictionarySet::for_speed`), which can jump the
 //! speed by up to 0.5 m/s; that is part of the model and shows in the jerk.
+//!
+//! The driving score ([`Outcome::score`]), nuPlan's closed-loop score without its speed-limit
+//! term: zero for an at-fault collision or under 20 % of the route, else the weighted mean of
+//! route completion (5), a time-to-collision never under 0.95 s (5) and no hard brake (2).
 
 mod idm;
 mod outcome;
 mod reservation;
 mod world;
 
-pub use outcome::{Collision, Comfort, Outcome, Summary, summary};
+pub use outcome::{Collision, CollisionKind, Comfort, Outcome, Summary, summary};
 
 use crate::groundtruth::{Agent, GroundTruth};
 use mate_planner::dictionary::{Dictionary, HORIZON_S};
@@ -68,6 +74,8 @@ use world::{Motion, Role, Scene, Status, World};
 
 /// A driver this close to its goal parks there, metres.
 pub const GOAL_TOLERANCE_M: f64 = 1.5;
+/// Half the width of a route's corridor: one 3.5 m lane centred on the route's line, metres.
+pub const CORRIDOR_HALF_WIDTH_M: f64 = 1.75;
 
 /// What everybody but the drivers does.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -172,6 +180,16 @@ impl Route {
     pub fn progress(&self, pose: &Pose2) -> f64 {
         let (dx, dy) = self.direction();
         (pose.x - self.start.x) * dx + (pose.y - self.start.y) * dy
+    }
+
+    /// Whether all of `footprint` lies in the route's corridor: within
+    /// [`CORRIDOR_HALF_WIDTH_M`] of the route's line on either side.
+    pub fn holds(&self, footprint: &crate::footprint::Obb) -> bool {
+        let (dx, dy) = self.direction();
+        footprint.corners().iter().all(|&(x, y)| {
+            let lateral = (y - self.start.y) * dx - (x - self.start.x) * dy;
+            lateral.abs() <= CORRIDOR_HALF_WIDTH_M
+        })
     }
 
     /// Progress over length, in [0, 1] (1 for a route of no length).

@@ -397,6 +397,7 @@ fn collide(a: Vec<Pose2>, b: Vec<Pose2>) -> [Outcome; 2] {
 
 #[test]
 fn attribution_of_constructed_collisions() {
+    use super::CollisionKind::*;
     let steps = 101;
     let east = |x: f64, speed: f64, depart: f64| {
         constant(Pose2::new(x, 0.0, 0.0), speed, depart, 150.0, steps)
@@ -405,6 +406,7 @@ fn attribution_of_constructed_collisions() {
     let [hitter, hit] = collide(east(0.0, 10.0, 0.0), east(20.0, 3.0, 0.0));
     let (ch, cv) = (hitter.collision.unwrap(), hit.collision.unwrap());
     assert!(ch.at_fault && !cv.at_fault, "{ch:?} {cv:?}");
+    assert_eq!((ch.kind, cv.kind), (ActiveFront, ActiveRear));
     assert_eq!((ch.other, cv.other), (1, 0));
     assert!((ch.time_s - 2.3).abs() < 1e-9 && ch.time_s == cv.time_s);
     assert!(!hitter.success && !hit.success);
@@ -417,7 +419,9 @@ fn attribution_of_constructed_collisions() {
         steps,
     );
     let [side, stopped] = collide(east(0.0, 10.0, 0.0), waiting);
-    assert!(side.collision.unwrap().at_fault && !stopped.collision.unwrap().at_fault);
+    let (cs, cw) = (side.collision.unwrap(), stopped.collision.unwrap());
+    assert!(cs.at_fault && !cw.at_fault);
+    assert_eq!((cs.kind, cw.kind), (StoppedTrack, StoppedEgo));
     // T-bone at a crossing, both moving: both at fault.
     let north = constant(
         Pose2::new(0.0, -30.0, std::f64::consts::FRAC_PI_2),
@@ -428,10 +432,13 @@ fn attribution_of_constructed_collisions() {
     );
     let [a, b] = collide(east(-30.0, 10.0, 0.0), north.clone());
     assert!(a.collision.unwrap().at_fault && b.collision.unwrap().at_fault);
-    // The eastbound car is through the crossing when the northbound one meets its side: only
-    // the one whose front met the other is at fault.
+    assert_eq!(a.collision.unwrap().kind, ActiveFront);
+    // The eastbound car is through the crossing when the northbound one meets its side, in its
+    // lane: only the one whose front met the other is at fault.
     let [through, late] = collide(east(-27.0, 10.0, 0.0), north);
-    assert!(!through.collision.unwrap().at_fault && late.collision.unwrap().at_fault);
+    let (ct, cl) = (through.collision.unwrap(), late.collision.unwrap());
+    assert!(!ct.at_fault && cl.at_fault);
+    assert_eq!((ct.kind, cl.kind), (ActiveLateral, ActiveFront));
 }
 
 #[test]

@@ -373,10 +373,13 @@ impl World {
         let parties: Vec<Party> = self
             .bodies
             .iter()
-            .map(|b| Party {
-                pose: b.pose,
+            .zip(boxes)
+            .zip(&scene.routes)
+            .map(|((b, footprint), route)| Party {
+                footprint,
                 speed: b.speed(dt),
                 stopped: b.status != Status::Moving,
+                off_route: !route.holds(&footprint),
             })
             .collect();
         let time_s = self.step as f64 * dt;
@@ -384,10 +387,12 @@ impl World {
             for (x, y) in [(i, j), (j, i)] {
                 let b = &mut self.bodies[x];
                 if b.collision.is_none() {
+                    let kind = outcome::classify(&parties[x], &parties[y]);
                     b.collision = Some(Collision {
                         time_s,
                         other: y,
-                        at_fault: outcome::at_fault(&parties[x], &parties[y]),
+                        kind,
+                        at_fault: outcome::at_fault(kind, &parties[x]),
                     });
                 }
                 if b.status == Status::Moving {
