@@ -5,7 +5,9 @@
 pub mod reference;
 
 use crate::forecaster::{Forecaster, ForecasterError};
+use crate::kinematic::Kinematic;
 use crate::quality::{Confusion, QualityReport};
+use crate::vehicle::ForecastModel;
 use mate_scenario::Scenario;
 use mate_sim::export::{ExportOptions, visit_episode};
 use mate_sim::{GenerateError, GroundTruth, Sensors};
@@ -60,6 +62,9 @@ pub enum Predictor {
     /// The agents the lidar sees now driven on at their exact speed and yaw rate: what knowing
     /// their motion, not their intent, gives.
     ConstantVelocity,
+    /// No network and no ground truth: the objects of the vehicle's own lidar history tracked
+    /// and rolled out at their estimated velocity (`agent/src/kinematic.rs`).
+    Kinematic,
 }
 
 /// Whose views are scored, and by what.
@@ -72,7 +77,7 @@ pub struct Scoring {
 }
 
 enum Scorer {
-    Model(Box<Forecaster>),
+    Model(Box<dyn ForecastModel>),
     Reference(fn(&GroundTruth, usize, usize, &[usize]) -> Vec<u8>),
 }
 
@@ -97,6 +102,11 @@ pub fn evaluate(
         }
         Predictor::SeenFuture => Scorer::Reference(reference::seen_future),
         Predictor::ConstantVelocity => Scorer::Reference(reference::constant_velocity),
+        Predictor::Kinematic => Scorer::Model(Box::new(Kinematic::new(
+            grid,
+            t_past,
+            scenario.timing.frame_dt,
+        ))),
     };
     let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut confusion = Confusion::new(t_future);
@@ -154,6 +164,7 @@ pub fn table(eval: &Evaluation) -> String {
             Predictor::Model => "",
             Predictor::SeenFuture => " of the seen-future reference",
             Predictor::ConstantVelocity => " of the constant-velocity reference",
+            Predictor::Kinematic => " of the kinematic forecaster (own lidar tracks)",
         },
         eval.scenario,
         eval.seeds[0],
