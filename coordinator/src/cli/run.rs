@@ -43,8 +43,9 @@ pub struct RunArgs {
     /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1 plan,
     /// then observes, forecasts, exchanges and plans again; the other vehicles
     /// `non-reactive`ly replay their ground truth or keep their routes `reactive`ly (an
-    /// intelligent-driver speed law), `reserving` their conflict zones first if asked. Adds the drivers' table: collisions (any and at fault),
-    /// success, route completion, delay, time-to-collision, comfort
+    /// intelligent-driver speed law), `reserving` their conflict zones first if asked. Adds
+    /// the drivers' table: nuPlan's driving score, collisions (any and at fault, by nuPlan's
+    /// collision classes), success, route completion, delay, time-to-collision, comfort
     /// (sim-server/src/drive/mod.rs says how each is defined). Default: the paper's open loop.
     #[arg(long, value_name = "OTHERS")]
     closed_loop: Option<mate_sim::drive::Others>,
