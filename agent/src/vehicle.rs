@@ -129,6 +129,10 @@ pub struct VehicleCounters {
     pub queries_received: u64,
     #[serde(default)]
     pub replies_received: u64,
+    /// Frames it was told to forecast in but declined, its history holding fewer than T⁻
+    /// consecutive frames: the frames after it (re)joined an episode late or missed one.
+    #[serde(default)]
+    pub rebuilding: u64,
 }
 
 /// Wall time of each stage of a vehicle's own pipeline, seconds, summed over its frames: where
@@ -186,6 +190,8 @@ pub struct Vehicle {
     model: Arc<dyn ForecastModel>,
     history: Option<History>,
     episode: Option<u32>,
+    /// The frame of `episode` the history began at.
+    history_from: u32,
     current: Option<Current>,
     input: Vec<f32>,
     edt: DistanceTransform,
@@ -234,6 +240,7 @@ impl Vehicle {
             model,
             history: None,
             episode: None,
+            history_from: 0,
             current: None,
             edt: DistanceTransform::new(),
             responder: Responder::new(),
@@ -304,8 +311,15 @@ impl Vehicle {
     /// to send when this vehicle plans this frame.
     pub fn on_observation(&mut self, obs: &Observation) -> Result<Option<Query>, VehicleError> {
         self.counters.observations += 1;
-        if self.episode != Some(obs.at.episode) || self.history.is_none() {
+        // A history with a gap would put frames at the wrong times: start it again, as an
+        // agent that (re)joins in the middle of an episode does.
+        let follows = self
+            .current
+            .as_ref()
+            .is_some_and(|c| c.at.episode == obs.at.episode && c.at.frame + 1 == obs.at.frame);
+        if self.episode != Some(obs.at.episode) || self.history.is_none() || !follows {
             self.episode = Some(obs.at.episode);
+            self.history_from = obs.at.frame;
             self.first_replies.clear();
             self.history = Some(History::new(
                 self.cfg.grid,
@@ -338,7 +352,14 @@ impl Vehicle {
             sent: SendQueue::default(),
             route: obs.route,
         });
-        if !obs.forecast {
+        // A history begun at an episode's first frame holds all there is; one begun later
+        // holds what the forecaster expects only once it has T⁻ frames. Until then the
+        // vehicle declines: it answers no query and asks none.
+        let complete = self.history_from == 0 || history.is_full();
+        if obs.forecast && !complete {
+            self.counters.rebuilding += 1;
+        }
+        if !obs.forecast || !complete {
             self.times.input += since(started);
             return Ok(None);
         }
@@ -772,5 +793,29 @@ mod tests {
         let mut far_q = q;
         far_q.pose.x = 200.0;
         assert_eq!(v[1].answer(&far_q), Answer::OutOfRange);
+    }
+
+    #[test]
+    fn a_vehicle_that_joins_late_or_misses_a_frame_declines_until_it_has_t_past_frames() {
+        let mut v = vehicles(2);
+        let at = |frame| obs(frame, frame as f64 * 4.0, true);
+        for frame in 0..7 {
+            v[1].on_observation(&at(frame)).unwrap();
+        }
+        // Joined at frame 7 (t_past 5): frames 7..=10 decline, 11 plans.
+        for frame in 7..11 {
+            assert_eq!(v[0].on_observation(&at(frame)).unwrap(), None, "{frame}");
+            let q = v[1].on_observation(&at(frame)).unwrap().unwrap();
+            assert_eq!(v[0].answer(&q), Answer::Stale, "declines peers too");
+        }
+        assert!(v[0].on_observation(&at(11)).unwrap().is_some());
+        assert_eq!(v[0].counters.rebuilding, 4);
+        // A missed frame starts the history again.
+        assert_eq!(v[0].on_observation(&at(13)).unwrap(), None);
+        // A new episode's first frame holds all there is to hold.
+        let mut first = at(0);
+        first.at.episode = 1;
+        assert!(v[0].on_observation(&first).unwrap().is_some());
+        assert_eq!(v[0].counters.rebuilding, 5);
     }
 }

@@ -147,9 +147,11 @@ pub struct NetArgs {
     /// Agents, spatial routing: side of a grid cell, metres. Default: half the radio range.
     #[arg(long, value_name = "METRES", value_parser = parse_positive_length)]
     pub routing_cell_m: Option<f64>,
-    /// This process's `user:password` file from a secure run's credentials directory
-    /// (`coordinator credentials`, or DIR/credentials of `coordinator run --secure`): the
-    /// router then admits it to its role only (mate_net::secure).
+    /// This process's credential from a secure run's credentials directory (`coordinator
+    /// credentials`, or DIR/credentials of `coordinator run --secure`): its certificate
+    /// `<user>.pem` (its key `<user>.key` and the run's `ca.pem` beside it; --connect must
+    /// then be tls/…), or its `<user>.cred` password file. The router then admits it to its
+    /// role only (mate_net::secure).
     #[arg(long, value_name = "FILE")]
     pub credentials: Option<PathBuf>,
 }

@@ -55,6 +55,9 @@ pub struct BenchConfig {
     pub query_deadline: Duration,
     /// How the peers encode their sampled replies (the dense baseline is always f32).
     pub reply_encoding: ReplyEncoding,
+    /// Every session over mutual TLS with a certificate of its own, and the router's access
+    /// control (`--secure`'s links, `mate_net::secure`), instead of plain TCP.
+    pub tls: bool,
 }
 
 /// What the responding peers send.
@@ -81,6 +84,8 @@ impl Mode {
 pub struct BenchReport {
     /// "sampled" or "dense".
     pub mode: Mode,
+    /// Over mutual TLS ([`BenchConfig::tls`]), else plain TCP.
+    pub tls: bool,
     pub agents: usize,
     pub rounds: usize,
     pub replies: u64,
@@ -257,7 +262,9 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
     let fleet = fleet(cfg.reply_encoding)?;
     let Fleet { vcfg, set, model } = &fleet;
     let grid = vcfg.grid;
-    let (router, net) = mate_net::loopback_router(&Default::default()).await?;
+    let links = Links::new(cfg)?;
+    let (router, net) = mate_net::loopback_router(&links.router()).await?;
+    let net = &links.with(net);
     let run = format!("bench{}", std::process::id());
     let observation = |i: usize| observation(grid, cfg.agents, i);
     // Spatial routing's keys (`mate_agent::routing`; these vehicles do not move, hence 1 m of
@@ -272,12 +279,12 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
         (1..cfg.agents).all(|i| rule.served(&observation(i).pose.pose()).contains(&ego_cell))
     );
     let (peers, tasks) =
-        serve_peers(cfg.agents, mode, &fleet, &net, &run, ego_cell, &observation).await?;
+        serve_peers(cfg.agents, mode, &fleet, net, &run, ego_cell, &observation).await?;
     let mut ego = Vehicle::new(0, vcfg.clone(), set.clone(), model.clone())?;
     let query = ego
         .on_observation(&observation(0))?
         .ok_or_else(|| zerr("the ego does not plan"))?;
-    let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
+    let session = zenoh::open(net(0).client_config()?).await.map_err(zerr)?;
     let querier = session
         .declare_querier(keys::eval_cell_query(&run, ego_cell, 0))
         .target(QueryTarget::All)
@@ -338,6 +345,7 @@ pub async fn run_mode(cfg: &BenchConfig, mode: Mode) -> Result<BenchReport, Benc
     }
     Ok(BenchReport {
         mode,
+        tls: cfg.tls,
         agents: cfg.agents,
         rounds: cfg.rounds,
         replies: replies_total,
@@ -395,7 +403,7 @@ async fn serve_peers(
     agents: usize,
     mode: Mode,
     fleet: &Fleet,
-    net: &mate_net::NetSettings,
+    net: &dyn Fn(usize) -> mate_net::NetSettings,
     run: &str,
     ego_cell: mate_agent::routing::Cell,
     observation: &dyn Fn(usize) -> Observation,
@@ -406,7 +414,7 @@ async fn serve_peers(
     for i in 1..agents {
         let mut v = Vehicle::new(i as u32, vcfg.clone(), set.clone(), model.clone())?;
         v.on_observation(&observation(i))?;
-        let session = zenoh::open(net.client_config()?).await.map_err(zerr)?;
+        let session = zenoh::open(net(i).client_config()?).await.map_err(zerr)?;
         let key = keys::eval_cell(run, ego_cell, i as u32);
         let queryable = session.declare_queryable(&key).await.map_err(zerr)?;
         let run = run.to_owned();
@@ -454,6 +462,52 @@ fn reply_contents(mode: Mode) -> String {
             mate_wire::defaults::WAYPOINTS
         ),
         Mode::Dense => format!("{t} × {s} × {s} cost + entropy f32, occupancy bits, postcard"),
+    }
+}
+
+/// The bench's links: plain TCP, or mutual TLS with fresh credentials in a temporary
+/// directory, removed on drop.
+struct Links {
+    credentials: Option<std::path::PathBuf>,
+}
+
+impl Links {
+    fn new(cfg: &BenchConfig) -> Result<Self, BenchError> {
+        if !cfg.tls {
+            return Ok(Self { credentials: None });
+        }
+        let dir = std::env::temp_dir().join(format!("mate-bench-tls-{}", std::process::id()));
+        let auth = mate_net::secure::Auth::Tls;
+        mate_net::secure::write_credentials(&dir, cfg.agents as u32, auth, &[])?;
+        Ok(Self {
+            credentials: Some(dir),
+        })
+    }
+
+    fn router(&self) -> mate_net::NetSettings {
+        mate_net::NetSettings {
+            secure: self.credentials.clone(),
+            ..Default::default()
+        }
+    }
+
+    /// Agent K's session settings, reaching the router of `net`.
+    fn with(&self, net: mate_net::NetSettings) -> impl Fn(usize) -> mate_net::NetSettings {
+        let dir = self.credentials.clone();
+        move |k| mate_net::NetSettings {
+            credential: dir.as_ref().map(|d| {
+                mate_net::secure::credential_file(d, &mate_net::secure::agent_user(k as u32))
+            }),
+            ..net.clone()
+        }
+    }
+}
+
+impl Drop for Links {
+    fn drop(&mut self) {
+        if let Some(dir) = &self.credentials {
+            let _ = std::fs::remove_dir_all(dir);
+        }
     }
 }
 
@@ -510,8 +564,13 @@ pub fn table(r: &BenchReport) -> String {
     ] {
         t.push(vec![what, value]);
     }
+    let link = if r.tls {
+        "loopback mutual TLS"
+    } else {
+        "loopback tcp"
+    };
     format!(
-        "exchange round over Zenoh (loopback tcp, one router), {} vehicles, {} rounds, {} replies\n\n{}",
+        "exchange round over Zenoh ({link}, one router), {} vehicles, {} rounds, {} replies\n\n{}",
         r.agents,
         r.rounds,
         r.mode.name(),
@@ -521,6 +580,31 @@ pub fn table(r: &BenchReport) -> String {
 
 /// Dense over sampled, side by side: the measured bandwidth ratio.
 pub fn comparison(sampled: &BenchReport, dense: &BenchReport) -> String {
+    let title = format!(
+        "dense baseline vs sampled replies, {} vehicles, {} rounds each",
+        sampled.agents, sampled.rounds
+    );
+    side_by_side(&title, ["sampled", "dense"], sampled, dense)
+}
+
+/// TLS over plain TCP, side by side: what encryption costs the round and the wire.
+pub fn tls_comparison(tcp: &BenchReport, tls: &BenchReport) -> String {
+    let title = format!(
+        "mutual TLS vs plain TCP, {} replies, {} vehicles, {} rounds each",
+        tcp.mode.name(),
+        tcp.agents,
+        tcp.rounds
+    );
+    side_by_side(&title, ["tcp", "tls"], tcp, tls)
+}
+
+/// Two reports' figures in columns `names`, with their ratio (second over first).
+fn side_by_side(
+    title: &str,
+    names: [&str; 2],
+    sampled: &BenchReport,
+    dense: &BenchReport,
+) -> String {
     let ratio = |d: f64, s: f64| {
         if s > 0.0 {
             format!("{:.2} ×", d / s)
@@ -530,7 +614,8 @@ pub fn comparison(sampled: &BenchReport, dense: &BenchReport) -> String {
     };
     let per_round = |r: &BenchReport| r.replies as f64 / r.rounds.max(1) as f64;
     let per_round_bytes = |r: &BenchReport, per_reply: f64| per_reply * per_round(r);
-    let mut t = Table::new(&["measured", "sampled", "dense", "dense / sampled"]);
+    let ratio_name = format!("{} / {}", names[1], names[0]);
+    let mut t = Table::new(&["measured", names[0], names[1], &ratio_name]);
     for (what, s, d, unit, digits) in [
         (
             "replies per round",
@@ -589,12 +674,7 @@ pub fn comparison(sampled: &BenchReport, dense: &BenchReport) -> String {
             ratio(d, s),
         ]);
     }
-    format!(
-        "dense baseline vs sampled replies, {} vehicles, {} rounds each\n\n{}",
-        sampled.agents,
-        sampled.rounds,
-        t.markdown()
-    )
+    format!("{title}\n\n{}", t.markdown())
 }
 
 /// One query; every reply that `decode` accepts, and the payload size of the last in `bytes`.

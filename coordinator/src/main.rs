@@ -56,20 +56,22 @@ enum Command {
     ///
     /// The router `run` embeds (router mode, multicast scouting and gossip off), listening on
     /// --listen. Start it where every host can reach it, then `sim-server serve` and each
-    /// `agent run` on any host with `--connect tcp/ROUTER_HOST:PORT` and the same `--run`
+    /// `agent run` on any host with `--connect tcp/ROUTER_HOST:PORT` (tls/… for a secure
+    /// router with certificates) and the same `--run`
     /// (coordinator/README.md, "Agents on several hosts"). Prints `router listening on
     /// ENDPOINT` on stdout once it listens, then routes until SIGINT or SIGTERM (exit status
     /// 130 or 143).
     Router {
         /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (every interface of this host) or
-        /// tcp/10.0.0.5:7447 (one); repeatable.
+        /// tcp/10.0.0.5:7447 (one), tls/0.0.0.0:7447 with certificates; repeatable.
         #[arg(long, value_name = "ENDPOINT", required = true)]
         listen: Vec<String>,
         /// Any other zenoh setting of the router, as KEY:VALUE with a JSON5 value; repeatable.
         #[arg(long, value_name = "KEY:VALUE")]
         cfg: Vec<String>,
-        /// Admit only the users of this credentials directory (`coordinator credentials`),
-        /// each to its role: the sim-server and agents then need `--credentials`.
+        /// Admit only the processes of this credentials directory (`coordinator
+        /// credentials`), each to its role: the sim-server and agents then need
+        /// `--credentials`. With certificates every --listen must be tls/.
         #[arg(long, value_name = "DIR")]
         secure: Option<PathBuf>,
     },
@@ -80,10 +82,15 @@ enum Command {
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },
-    /// Fresh credentials for a secure run on several hosts: DIR/dictionary.txt for
-    /// `coordinator router --secure DIR`, and one `user:password` file per process,
-    /// DIR/sim-server.cred and DIR/agent-K.cred for K in 0..AGENTS, for their `--credentials`
-    /// (directory mode 0700, files 0600; copy each file only to the host of its process).
+    /// Fresh credentials for a secure run on several hosts.
+    ///
+    /// With certificates (the default): the run's authority DIR/ca.pem and, per process, a
+    /// certificate and its key signed by it, valid 30 days: DIR/router.pem|key for
+    /// `coordinator router --secure DIR`, DIR/sim-server.pem|key and DIR/agent-K.pem|key for
+    /// K in 0..AGENTS, for `--credentials DIR/<user>.pem`. The authority's key is not kept.
+    /// With --auth password: DIR/dictionary.txt for the router and DIR/<user>.cred per process
+    /// (not encrypted). Directory mode 0700, keys and passwords 0600; copy to each host the
+    /// files of its process and ca.pem only.
     Credentials {
         /// Directory to write (created; existing credentials are replaced).
         #[arg(value_name = "DIR")]
@@ -91,6 +98,13 @@ enum Command {
         /// Agent slots to make credentials for: 0..AGENTS (the run's largest n_com).
         #[arg(long, value_parser = mate_cli::parse_positive)]
         agents: usize,
+        /// tls (mutual TLS: encrypted and authenticated) or password (authenticated only).
+        #[arg(long, default_value_t = mate_net::secure::Auth::Tls)]
+        auth: mate_net::secure::Auth,
+        /// An address or host name the processes reach the router at (its certificate must
+        /// name it; 127.0.0.1 and localhost always are); repeatable.
+        #[arg(long, value_name = "HOST")]
+        router_host: Vec<String>,
     },
 }
 
@@ -143,10 +157,15 @@ async fn run(cli: Cli) -> Result<()> {
         Command::BenchScale(a) => cli::bench::bench_scale_cmd(a).await,
         Command::BenchFlood(a) => cli::bench::bench_flood_cmd(a).await,
         Command::Recording { file } => cli::record::recording_cmd(&file),
-        Command::Credentials { dir, agents } => {
-            mate_net::secure::write_credentials(&dir, agents as u32)?;
+        Command::Credentials {
+            dir,
+            agents,
+            auth,
+            router_host,
+        } => {
+            mate_net::secure::write_credentials(&dir, agents as u32, auth, &router_host)?;
             println!(
-                "credentials for the sim-server and agents 0..{agents} in {}",
+                "{auth} credentials for the router, the sim-server and agents 0..{agents} in {}",
                 dir.display()
             );
             Ok(())

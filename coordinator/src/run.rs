@@ -43,13 +43,15 @@ pub struct RunOptions {
     /// The run's liars (`--liars K --lie MODE`), already in `agent_args`; recorded in the
     /// summary.
     pub lies: Option<mate_exchange::lie::Lies>,
-    /// Authenticate every child and hold it to its role (`mate_net::secure`): fresh
-    /// credentials in `out/credentials`, and the embedded router's access control.
-    pub secure: bool,
+    /// Authenticate every child, as this says, and hold it to its role (`mate_net::secure`):
+    /// fresh credentials in `out/credentials`, and the embedded router's access control.
+    pub secure: Option<mate_net::secure::Auth>,
     /// The run's flooders (`--flooders`), already in `agent_args`; recorded in the summary.
     pub flood: Option<crate::summary::Flood>,
     /// Closed loop (`mate_sim::drive`): how the vehicles that do not drive their plans behave.
     pub closed_loop: Option<mate_sim::drive::Others>,
+    /// How many times each agent that fails during a distributed run is started again.
+    pub max_restarts: u32,
 }
 
 /// Runs the sweep and writes `summary.json`. `stop` is polled: once it holds, the n_com in
@@ -66,8 +68,8 @@ pub async fn run(
         .context("--model")?;
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let configs = match opts.mode {
-        RunMode::InProcess => in_process(opts, Arc::new(model), stop, progress)?,
+    let (configs, failure) = match opts.mode {
+        RunMode::InProcess => (in_process(opts, Arc::new(model), stop, progress)?, None),
         RunMode::Distributed => {
             drop(model);
             distributed(opts, stop, progress).await?
@@ -81,8 +83,9 @@ pub async fn run(
         mode: opts.mode,
         planner: PlannerSettings::new(&opts.model, &opts.vehicle).with_lies(opts.lies),
         configs,
-        interrupted: stop(),
-        secure: opts.secure && opts.mode == RunMode::Distributed,
+        interrupted: stop() || failure.is_some(),
+        failure,
+        secure: opts.secure.is_some() && opts.mode == RunMode::Distributed,
         flood: opts.flood,
         closed_loop: opts.closed_loop,
     };
@@ -120,17 +123,24 @@ fn in_process(
     Ok(configs)
 }
 
+/// The configs of the sweep, and why it ended early if a sim-server died.
 async fn distributed(
     opts: &RunOptions,
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
-) -> Result<Vec<ConfigSummary>> {
-    let credentials = if opts.secure {
-        let agents = opts.sweep.iter().copied().max().unwrap_or(0) as u32;
-        let dir = opts.out.join("credentials");
-        Some(mate_net::secure::write_credentials(&dir, agents)?)
-    } else {
-        None
+) -> Result<(Vec<ConfigSummary>, Option<String>)> {
+    let credentials = match opts.secure {
+        Some(auth) => {
+            let agents = opts.sweep.iter().copied().max().unwrap_or(0) as u32;
+            let dir = opts.out.join("credentials");
+            Some(mate_net::secure::write_credentials(
+                &dir,
+                agents,
+                auth,
+                &[],
+            )?)
+        }
+        None => None,
     };
     // The router lives as long as this binding.
     let (net, _router) = if opts.net.connect.is_empty() {
@@ -175,10 +185,23 @@ async fn distributed(
                 .flat_map(|o| ["--closed-loop".to_string(), o.to_string()])
                 .collect(),
             credentials: credentials.clone(),
+            max_restarts: opts.max_restarts,
         };
         let outcome = launch::run(&cfg, stop, progress).await?;
         write_json(&opts.out.join(format!("agents-n{n}.json")), &outcome.agents)?;
         let mut c = ConfigSummary::from_reports(&outcome.serve, &outcome.agents, outcome.wall_s);
+        c.restarts = outcome.restarts;
+        if let Some(death) = outcome.sim_death {
+            let at = death.last_frame;
+            let why = format!(
+                "the sim-server of n_com {n} died ({}); the summary holds every frame until \
+                 episode {} frame {} (counted from 0)",
+                death.status, at.episode, at.frame
+            );
+            progress(&why);
+            configs.push(c);
+            return Ok((configs, Some(why)));
+        }
         if outcome.serve.interrupted {
             // Agents stopped by the same signal are not lost.
             configs.push(c);
@@ -193,7 +216,7 @@ async fn distributed(
         c.lost_agents.sort_unstable();
         configs.push(c);
     }
-    Ok(configs)
+    Ok((configs, None))
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {

@@ -4,6 +4,7 @@ use mate_agent::node::NodeReport;
 use mate_agent::vehicle::VehicleConfig;
 use mate_planner::{CostParams, FusionRule, SelfExclusion};
 use mate_sim::serve::ServeReport;
+use mate_wire::message::FrameId;
 use mate_wire::table::Table;
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +25,9 @@ pub struct Summary {
     /// sweep's later n_com did not run.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
+    /// Why the run ended early when not by a signal (a sim-server that died).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
     /// Every process authenticated and held to its role (`--secure`, mate_net::secure).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub secure: bool,
@@ -147,8 +151,15 @@ pub struct ConfigSummary {
     /// declined): what Zenoh would otherwise log as a "Timeout" warning per query.
     #[serde(default)]
     pub timed_out_queries: u64,
-    /// Agent slots that died during the run.
+    /// Agent slots that died during the run (whether or not they were started again).
     pub lost_agents: Vec<u32>,
+    /// Agents started again during the run (`--restart on-failure`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarts: Vec<crate::launch::Restart>,
+    /// Each time an agent's liveliness token disappeared: when it came back, when it planned
+    /// again, and the instances lost in between (`mate_sim::serve::presence`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub absences: Vec<mate_sim::serve::Absence>,
     /// Malformed payloads counted (and dropped) by the sim-server and the agents.
     pub malformed: u64,
     /// Queries, replies and plans whose payload named another agent than their key: dropped.
@@ -263,6 +274,8 @@ impl ConfigSummary {
             missed_deadlines: serve.missed_deadlines,
             timed_out_queries: serve.timed_out_queries,
             lost_agents: serve.lost_agents.clone(),
+            restarts: Vec::new(),
+            absences: serve.absences.clone(),
             malformed: serve.malformed + agents.iter().map(|a| a.malformed).sum::<u64>(),
             impostors: serve.impostor_plans + agents.iter().map(|a| a.impostors).sum::<u64>(),
             rate_limited: agents.iter().map(|a| a.rate_limited).sum(),
@@ -351,8 +364,43 @@ pub fn table(s: &Summary) -> String {
         ]);
     }
     out.push_str(&t.markdown());
+    for c in &s.configs {
+        out.push_str(&absences(c));
+    }
     if let Some(others) = s.closed_loop {
         out.push_str(&drive_table(s, others));
+    }
+    out
+}
+
+/// One line per agent that went away during n_com's run: restarted or not, when it was back
+/// and planned again, and what that cost.
+fn absences(c: &ConfigSummary) -> String {
+    let mut out = String::new();
+    if !c.absences.is_empty() || !c.restarts.is_empty() {
+        out.push_str(&format!(
+            "\nn_com {}: {} restart(s), {} absence(s)\n",
+            c.n_com,
+            c.restarts.len(),
+            c.absences.len()
+        ));
+    }
+    let frame = |f: Option<FrameId>| {
+        f.map_or("never".to_string(), |f| {
+            format!("episode {} frame {}", f.episode, f.frame)
+        })
+    };
+    for a in &c.absences {
+        out.push_str(&format!(
+            "- agent {}: gone at episode {} frame {}, back at {}, planning again at {}; {} \
+             instance(s) lost\n",
+            a.slot,
+            a.gone.episode,
+            a.gone.frame,
+            frame(a.back),
+            frame(a.planning),
+            a.lost_instances
+        ));
     }
     out
 }

@@ -12,9 +12,9 @@
 //! (1.007 × payload on the wire). A client goes through its router by definition, which is
 //! also what agents on several hosts need.
 //!
-//! A secure run ([`secure`]) adds user/password authentication on every link and the router's
-//! access control: [`NetSettings::credential`] for a client, [`NetSettings::secure`] for the
-//! router.
+//! A secure run ([`secure`]) makes every link mutual TLS (or authenticates it by user and
+//! password) and adds the router's access control: [`NetSettings::credential`] for a client,
+//! [`NetSettings::secure`] for the router.
 
 pub mod secure;
 
@@ -54,10 +54,12 @@ pub struct NetSettings {
     pub listen: Vec<String>,
     /// Any other zenoh setting, as `KEY:VALUE` with a JSON5 value.
     pub cfg: Vec<String>,
-    /// A client's `user:password` file ([`secure::Credential`]), for a secure router.
+    /// A client's credential for a secure router: its certificate `<user>.pem` (its key
+    /// beside it as `<user>.key`, the run's authority as `ca.pem` in the same directory), or
+    /// its `user:password` file `<user>.cred` ([`secure::Credential`]).
     pub credential: Option<PathBuf>,
     /// A router's credentials directory ([`secure::write_credentials`]): it then admits only
-    /// the users of its dictionary, each to its role ([`secure::access_control`]).
+    /// the processes of the run, each to its role ([`secure::access_control`]).
     pub secure: Option<PathBuf>,
 }
 
@@ -73,18 +75,27 @@ impl NetSettings {
     pub fn client_config(&self) -> Result<Config, NetError> {
         let mut c = Config::default();
         insert(&mut c, "mode", "\"client\"")?;
-        if let Some(path) = &self.credential {
-            let cred = secure::Credential::read(path)?;
-            insert(
-                &mut c,
-                "transport/auth/usrpwd/user",
-                &json_string(&cred.user),
-            )?;
-            insert(
-                &mut c,
-                "transport/auth/usrpwd/password",
-                &json_string(&cred.password),
-            )?;
+        match &self.credential {
+            Some(path) if path.extension().is_some_and(|e| e == "pem") => {
+                let dir = path.parent().unwrap_or(std::path::Path::new("."));
+                let key = path.with_extension("key");
+                tls_files(&mut c, &dir.join(secure::tls::CA), "connect", (path, &key))?;
+                only_tls(path, "--connect", &self.connect)?;
+            }
+            Some(path) => {
+                let cred = secure::Credential::read(path)?;
+                insert(
+                    &mut c,
+                    "transport/auth/usrpwd/user",
+                    &json_string(&cred.user),
+                )?;
+                insert(
+                    &mut c,
+                    "transport/auth/usrpwd/password",
+                    &json_string(&cred.password),
+                )?;
+            }
+            None => {}
         }
         self.apply(&mut c)?;
         Ok(c)
@@ -96,13 +107,24 @@ impl NetSettings {
         insert(&mut c, "mode", "\"router\"")?;
         if let Some(dir) = &self.secure {
             let slots = secure::agent_slots(dir)?;
-            let dictionary = dir.join(secure::DICTIONARY);
-            insert(
-                &mut c,
-                "transport/auth/usrpwd/dictionary_file",
-                &json_string(&dictionary.display().to_string()),
-            )?;
-            let acl = secure::access_control(&slots).to_string();
+            let auth = secure::auth_of(dir);
+            match auth {
+                secure::Auth::Tls => {
+                    let cert = dir.join(format!("{}.pem", secure::tls::ROUTER));
+                    let key = cert.with_extension("key");
+                    tls_files(&mut c, &dir.join(secure::tls::CA), "listen", (&cert, &key))?;
+                    only_tls(dir, "--listen", &self.listen)?;
+                }
+                secure::Auth::Password => {
+                    let dictionary = dir.join(secure::DICTIONARY);
+                    insert(
+                        &mut c,
+                        "transport/auth/usrpwd/dictionary_file",
+                        &json_string(&dictionary.display().to_string()),
+                    )?;
+                }
+            }
+            let acl = secure::access_control(&slots, auth).to_string();
             insert(&mut c, "access_control", &acl)?;
         }
         self.apply(&mut c)?;
@@ -110,6 +132,15 @@ impl NetSettings {
     }
 
     fn apply(&self, c: &mut Config) -> Result<(), NetError> {
+        // A client whose router went away tries its endpoints again from 0.5 s, backing off
+        // to every 2 s, for as long as the session lives; once back, Zenoh declares its
+        // subscribers, queryables and liveliness tokens again (a restarted `coordinator
+        // router`, tests/tests/supervision.rs).
+        insert(
+            c,
+            "connect/retry",
+            "{period_init_ms: 500, period_max_ms: 2000, period_increase_factor: 2}",
+        )?;
         insert(c, "scouting/multicast/enabled", "false")?;
         insert(c, "scouting/gossip/enabled", "false")?;
         insert(c, "adminspace/enabled", "true")?;
@@ -122,6 +153,49 @@ impl NetSettings {
             insert(c, k, v)?;
         }
         Ok(())
+    }
+}
+
+/// Mutual TLS with the run's authority `ca` and this side's certificate and key, for `side`
+/// `connect` (a client) or `listen` (the router). Links close when a certificate expires.
+fn tls_files(
+    c: &mut Config,
+    ca: &std::path::Path,
+    side: &str,
+    (cert, key): (&std::path::Path, &std::path::Path),
+) -> Result<(), NetError> {
+    let files = [
+        ("root_ca_certificate", ca),
+        (&format!("{side}_certificate"), cert),
+        (&format!("{side}_private_key"), key),
+    ];
+    for (name, path) in files {
+        // Zenoh reads them only when a link opens; a missing one is better said now.
+        if !path.is_file() {
+            return Err(NetError::Credentials {
+                path: path.to_path_buf(),
+                reason: "no such file".into(),
+            });
+        }
+        let value = json_string(&path.display().to_string());
+        insert(c, &format!("transport/link/tls/{name}"), &value)?;
+    }
+    insert(c, "transport/link/tls/enable_mtls", "true")?;
+    insert(c, "transport/link/tls/close_link_on_expiration", "true")
+}
+
+/// A certificate secures `tls/` endpoints only; a `tcp/` one would carry the run in the clear.
+fn only_tls(
+    credentials: &std::path::Path,
+    flag: &str,
+    endpoints: &[String],
+) -> Result<(), NetError> {
+    match endpoints.iter().find(|e| !e.starts_with("tls/")) {
+        Some(e) => Err(NetError::Credentials {
+            path: credentials.to_path_buf(),
+            reason: format!("TLS credentials need {flag} tls/HOST:PORT, not {e}"),
+        }),
+        None => Ok(()),
     }
 }
 
@@ -154,7 +228,14 @@ pub fn free_loopback_endpoint() -> Result<String, NetError> {
 pub async fn loopback_router(
     router: &NetSettings,
 ) -> Result<(zenoh::Session, NetSettings), NetError> {
-    let endpoint = free_loopback_endpoint()?;
+    let mut endpoint = free_loopback_endpoint()?;
+    if router
+        .secure
+        .as_deref()
+        .is_some_and(|d| secure::auth_of(d) == secure::Auth::Tls)
+    {
+        endpoint = endpoint.replacen("tcp/", "tls/", 1);
+    }
     let cfg = NetSettings {
         connect: Vec::new(),
         listen: vec![endpoint.clone()],

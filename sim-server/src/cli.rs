@@ -58,6 +58,11 @@ pub struct ServeArgs {
     /// Write the report (tallies, every instance's ranking and scores) here as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write every finished frame to FILE as it ends (JSON lines), so that the run's
+    /// figures survive a killed sim-server (`mate_sim::serve::replay` reads them back). Removed
+    /// once the report is written.
+    #[arg(long, value_name = "FILE")]
+    pub journal: Option<PathBuf>,
     /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1
     /// plan, and the other vehicles `non-reactive`ly replay their ground truth or keep their
     /// routes `reactive`ly (an intelligent-driver speed law), `reserving` their conflict zones
@@ -186,6 +191,7 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
         startup_timeout: std::time::Duration::from_secs(a.startup_timeout_s),
         net: a.net.settings(),
         closed_loop: a.closed_loop,
+        journal: a.journal.clone(),
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -208,6 +214,9 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
             std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?
         }
         None => println!("{text}"),
+    }
+    if let Some(journal) = &a.journal {
+        let _ = std::fs::remove_file(journal);
     }
     Ok(())
 }

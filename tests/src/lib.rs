@@ -9,7 +9,8 @@
 //! - [`run_with_timeout`]: a child process that is killed at its deadline; [`wait_until`],
 //!   [`retry`]: polling for a condition with a deadline, instead of sleeping and hoping.
 //! - [`scored_rows`], [`scored_eval_store`]: what two runs compare, checked to be there.
-//! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running.
+//! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running;
+//!   [`when_stderr_says`]: when a child reached a point of its run.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
@@ -335,4 +336,25 @@ pub fn is_dead(pid: u32) -> bool {
     stat.rsplit_once(')')
         .and_then(|(_, rest)| rest.split_whitespace().next())
         .is_none_or(|state| state == "Z" || state == "X")
+}
+
+/// Echoes `child`'s stderr (piped) and signals the returned channel once per line that
+/// contains `needle`: a point of its run to act at.
+pub fn when_stderr_says(child: &mut Child, needle: &str) -> std::sync::mpsc::Receiver<()> {
+    use std::io::BufRead;
+    let stderr = child.stderr.take().expect("stderr piped");
+    let needle = needle.to_string();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            eprintln!("{line}");
+            if line.contains(&needle) {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx
 }

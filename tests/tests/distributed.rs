@@ -2,7 +2,6 @@
 
 use mate_e2e::{
     bin_dir, children_matching, is_dead, model, read_json, run_with_timeout, scored_rows, scratch,
-    wait_with_timeout,
 };
 use serde_json::Value;
 use std::time::Duration;
@@ -255,74 +254,6 @@ fn noisy_poses_and_a_degraded_lidar_give_the_in_process_figures() {
     }
 }
 
-#[test]
-fn a_killed_agent_is_reported_and_the_run_completes() {
-    let Some(model) = model() else { return };
-    let out = scratch("kill");
-    let (out_s, model_s) = (out.display().to_string(), model.display().to_string());
-    let mut child = std::process::Command::new(bin_dir().join("coordinator"))
-        .args([
-            "run",
-            SCENARIO,
-            "--episodes",
-            "2",
-            "--seed",
-            "5",
-            "--n-com",
-            "4",
-            "--out",
-            &out_s,
-            "--model",
-            &model_s,
-        ])
-        .current_dir(mate_e2e::workspace())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    // Kill agent 2 the hard way once the first episode is over.
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            eprintln!("{line}");
-            if line.contains("episode 1/2") {
-                let _ = tx.send(());
-            }
-        }
-    });
-    rx.recv_timeout(TIMEOUT)
-        .expect("the first episode never ended");
-    let victim = children_matching(pid, &["run", "--id", "2"]);
-    assert_eq!(victim.len(), 1, "agent 2 of the coordinator not found");
-    let killed = std::process::Command::new("kill")
-        .args(["-9", &victim[0].to_string()])
-        .status();
-    assert!(killed.is_ok_and(|s| s.success()));
-    let o = wait_with_timeout(child, TIMEOUT);
-    assert!(
-        o.status.success(),
-        "the run must complete without the agent: {:?}",
-        o.status
-    );
-    let s = read_json(&out.join("summary.json"));
-    let c = &s["configs"][0];
-    assert_eq!(c["lost_agents"], serde_json::json!([2]), "{c}");
-    assert!(f(c, "instances") > 0.0);
-    let serve = read_json(&out.join("serve-n4.json"));
-    assert!(
-        serve["instances"]
-            .as_array()
-            .is_some_and(|v| v.iter().all(|i| i["slot"] != 2 || i["episode"] == 0)),
-        "no plan of the dead agent after its death"
-    );
-}
-
 #[cfg(target_os = "linux")]
 #[test]
 fn children_die_with_a_coordinator_killed_by_sigkill() {
@@ -347,19 +278,7 @@ fn children_die_with_a_coordinator_killed_by_sigkill() {
         .spawn()
         .unwrap();
     let pid = child.id();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            if line.contains("episode 1/3") {
-                let _ = tx.send(());
-            }
-        }
-    });
+    let rx = mate_e2e::when_stderr_says(&mut child, "episode 1/3");
     rx.recv_timeout(TIMEOUT)
         .expect("the first episode never ended");
     let children = children_matching(pid, &[]);

@@ -101,9 +101,15 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
     let mut nan = obs(4, grid.cells());
     nan.pose.x = f64::NAN;
     put(keys::obs(&run, 1), message::encode(&nan)).await;
-    // A good frame 4, then frame 5.
-    put(keys::obs(&run, 1), message::encode(&obs(4, grid.cells()))).await;
-    put(keys::obs(&run, 1), message::encode(&obs(5, grid.cells()))).await;
+    // Good frames 0 to 5 (an agent answers once its history is whole: every frame of the
+    // episode so far, or the last T⁻).
+    for frame in 0..=5 {
+        put(
+            keys::obs(&run, 1),
+            message::encode(&obs(frame, grid.cells())),
+        )
+        .await;
+    }
 
     // Ego `ego`'s query; each ego asks once, so that none is dropped as a repeat. The timeout
     // is a hang guard: the agent answers, holds (until it has the frame) or drops each query.
@@ -176,6 +182,7 @@ async fn wire_counters_agree_with_a_known_payload() {
         interval: Duration::from_millis(2),
         query_deadline: Duration::from_secs(2),
         reply_encoding: ReplyEncoding::F32,
+        tls: false,
     }))
     .unwrap();
     assert_eq!(r.replies, 200, "{r:?}");
@@ -192,5 +199,27 @@ async fn wire_counters_agree_with_a_known_payload() {
     assert!(
         (1.0..1.05).contains(&rx),
         "ego's rx per reply {rx:.4} × payload: {r:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_exchange_over_mutual_tls_gets_every_reply_at_a_few_more_bytes() {
+    let cfg = |tls| BenchConfig {
+        agents: 3,
+        rounds: 50,
+        interval: Duration::from_millis(2),
+        query_deadline: Duration::from_secs(2),
+        reply_encoding: ReplyEncoding::F32,
+        tls,
+    };
+    let tcp = ztimeout!(bench::run(&cfg(false))).unwrap();
+    let tls = ztimeout!(bench::run(&cfg(true))).unwrap();
+    assert!(tls.tls && !tcp.tls);
+    assert_eq!((tcp.replies, tls.replies), (100, 100), "{tls:?}");
+    assert_eq!(tls.reply_payload_bytes, tcp.reply_payload_bytes);
+    // Zenoh counts its own frames, below TLS: the same bytes either way.
+    assert!(
+        (tls.wire_tx_bytes_per_reply / tcp.wire_tx_bytes_per_reply - 1.0).abs() < 0.01,
+        "{tcp:?} {tls:?}"
     );
 }

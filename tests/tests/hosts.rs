@@ -4,8 +4,10 @@
 //! the sim-server in a second and the agents in a third, R linked to A and to B by veth pairs
 //! on addresses of their own, so that every byte between the sim-server and the agents crosses
 //! the router. Its figures and rankings must equal `coordinator run` of the same case on
-//! loopback. Needs root and `ip netns`: without them it says so and is skipped, and under CI
-//! (`CI` set, run as root) it fails instead.
+//! loopback. A capture of every frame on the router's interfaces (an AF_PACKET socket in R)
+//! must hold the plain run's key expressions and a payload every observation carries, and the
+//! secure run's neither. Needs root and `ip netns`: without them it says so and is skipped,
+//! and under CI (`CI` set, run as root) it fails instead.
 
 use mate_agent::node::NodeReport;
 use mate_coordinator::ConfigSummary;
@@ -31,9 +33,9 @@ const SECTION: &str = "## Agents on several hosts";
 const SECURE_SECTION: &str = "### A secure run";
 const HOST_R: &str = "HOST_R";
 const SLOT: &str = "K";
-/// The secure recipe's credentials directory, and agent K's file in it.
+/// The secure recipe's credentials directory, and the start of agent K's files in it.
 const CREDS: &str = "creds";
-const AGENT_CRED: &str = "agent-K.cred";
+const AGENT_CRED: &str = "agent-K.";
 
 // R–A on 10.213.1.0/30 and R–B on 10.213.2.0/30, inside the namespaces only.
 const R_TO_A: &str = "10.213.1.1";
@@ -141,7 +143,13 @@ impl Recipe {
             recipe.agent.value("--run"),
             "{README}: one run name"
         );
-        let router = format!("tcp/{HOST_R}:{}", recipe.port());
+        let scheme = recipe
+            .router
+            .value("--listen")
+            .split('/')
+            .next()
+            .unwrap_or("tcp");
+        let router = format!("{scheme}/{HOST_R}:{}", recipe.port());
         for line in [&recipe.sim, &recipe.agent] {
             assert_eq!(line.value("--connect"), router, "{README}: {line:?}");
         }
@@ -154,7 +162,7 @@ impl Recipe {
             .unwrap_or_else(|e| panic!("{README}: --n-com {n}: {e}"))
     }
 
-    /// The port of the router's `--listen tcp/ADDR:PORT`.
+    /// The port of the router's `--listen tcp/ADDR:PORT` (or tls/).
     fn port(&self) -> &str {
         let listen = self.router.value("--listen");
         listen
@@ -347,6 +355,104 @@ fn collect(name: String, stdout: Option<impl Read + Send + 'static>) -> JoinHand
     })
 }
 
+/// Every frame on the interfaces of a namespace while it runs, from an AF_PACKET socket
+/// opened inside it by a thread of its own (setns moves only the calling thread).
+struct Capture {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: JoinHandle<Vec<u8>>,
+}
+
+/// At most this much is kept: the recipe's run moves a few MB.
+const CAPTURE_LIMIT: usize = 256 << 20;
+
+impl Capture {
+    fn start(ns: &str) -> Result<Self, String> {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let path = format!("/run/netns/{ns}");
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let stopped = stop.clone();
+        let (tx, rx) = mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let fd = match packet_socket(&path) {
+                Ok(fd) => fd,
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return Vec::new();
+                }
+            };
+            let _ = tx.send(Ok(()));
+            let (mut frames, mut buf) = (Vec::new(), vec![0u8; 1 << 16]);
+            while !stopped.load(Ordering::Acquire) && frames.len() < CAPTURE_LIMIT {
+                // SAFETY: recv(2) into a buffer of the length given, on a socket this thread owns.
+                let n = unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), 0) };
+                if n > 0 {
+                    frames.extend_from_slice(&buf[..n as usize]);
+                }
+            }
+            // SAFETY: closes the socket opened above, once.
+            unsafe { libc::close(fd) };
+            frames
+        });
+        rx.recv_timeout(SHORT)
+            .map_err(|e| format!("the capture did not start: {e}"))??;
+        Ok(Self { stop, thread })
+    }
+
+    /// Everything captured, frames end to end.
+    fn finish(self) -> Vec<u8> {
+        self.stop.store(true, std::sync::atomic::Ordering::Release);
+        self.thread.join().unwrap_or_default()
+    }
+}
+
+/// A raw socket of every protocol on every interface of the namespace at `netns`, with a
+/// 100 ms receive timeout (so that its loop sees the stop) and an 8 MiB buffer.
+fn packet_socket(netns: &str) -> Result<libc::c_int, String> {
+    use std::os::fd::AsRawFd;
+    let ns = std::fs::File::open(netns).map_err(|e| format!("{netns}: {e}"))?;
+    let last = || std::io::Error::last_os_error().to_string();
+    // SAFETY: setns(2) with a namespace file this thread holds open; it moves this thread only.
+    if unsafe { libc::setns(ns.as_raw_fd(), libc::CLONE_NEWNET) } != 0 {
+        return Err(format!("setns {netns}: {}", last()));
+    }
+    let all = (libc::ETH_P_ALL as u16).to_be() as libc::c_int;
+    // SAFETY: socket(2) with constant arguments.
+    let fd = unsafe { libc::socket(libc::AF_PACKET, libc::SOCK_RAW, all) };
+    if fd < 0 {
+        return Err(format!("AF_PACKET socket: {}", last()));
+    }
+    let timeout = libc::timeval {
+        tv_sec: 0,
+        tv_usec: 100_000,
+    };
+    let buffer: libc::c_int = 8 << 20;
+    // SAFETY: setsockopt(2) on the socket above with values of the sizes given.
+    let set = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVTIMEO,
+            (&timeout as *const libc::timeval).cast(),
+            std::mem::size_of::<libc::timeval>() as libc::socklen_t,
+        ) | libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&buffer as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if set != 0 {
+        return Err(format!("setsockopt: {}", last()));
+    }
+    Ok(fd)
+}
+
+/// Whether `needle` occurs in `haystack`.
+fn holds(haystack: &[u8], needle: &[u8]) -> bool {
+    haystack.windows(needle.len()).any(|w| w == needle)
+}
+
 /// What the recipe's run produced.
 struct HostsRun {
     serve: ServeReport,
@@ -373,7 +479,14 @@ fn run_recipe(hosts: &Hosts, recipe: &Recipe, model: &Path, dir: &Path) -> Hosts
             .collect()
     };
     if let Some(line) = &recipe.credentials {
-        let args = in_scratch(line.args.clone());
+        // The router's certificate names both addresses it is reached at.
+        let args: Vec<String> = in_scratch(line.args.clone())
+            .into_iter()
+            .flat_map(|a| match a.as_str() {
+                HOST_R => vec![R_TO_A.into(), "--router-host".into(), R_TO_B.into()],
+                _ => vec![a],
+            })
+            .collect();
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = run_with_timeout(&bins.join(&line.program), &args, SHORT);
         assert!(o.status.success(), "{line:?}: {:?}", o.status);
@@ -413,7 +526,7 @@ fn run_recipe(hosts: &Hosts, recipe: &Recipe, model: &Path, dir: &Path) -> Hosts
     let mut agent_outs = Vec::new();
     for k in 0..recipe.n_com() {
         let k_s = k.to_string();
-        let own_cred = format!("agent-{k}.cred");
+        let own_cred = format!("agent-{k}.");
         let args: Vec<String> = in_scratch(
             recipe
                 .agent
@@ -541,8 +654,34 @@ fn recipe_gives_the_loopback_figures(section: &str, name: &str) {
     };
     let started = Instant::now();
     let dirs: [PathBuf; 2] = [scratch(name), scratch(&format!("{name}-loopback"))];
+    let capture = Capture::start(&hosts.router)
+        .unwrap_or_else(|e| panic!("capturing in {}: {e}", hosts.router));
     let run = run_recipe(&hosts, &recipe, &model, &dirs[0]);
+    let captured = capture.finish();
     drop(hosts);
+    // The run's key expressions, and the scenario digest every observation carries as it
+    // travels (postcard).
+    let run_keys = format!("mate/{}/", recipe.sim.value("--run"));
+    let scenario = mate_scenario::Scenario::load(workspace().join(&recipe.sim.args[1])).unwrap();
+    let digest = mate_wire::message::encode(&scenario.digest());
+    let in_clear = (
+        holds(&captured, run_keys.as_bytes()),
+        holds(&captured, &digest),
+    );
+    eprintln!(
+        "captured {} B on R's interfaces; {run_keys:?} and the digest in the clear: {in_clear:?}",
+        captured.len()
+    );
+    assert!(
+        captured.len() as u64 > run.link_b / 2,
+        "the capture missed the run"
+    );
+    let secure = recipe.credentials.is_some();
+    assert_eq!(
+        in_clear,
+        (!secure, !secure),
+        "secure {secure}: key expressions, payload"
+    );
     eprintln!(
         "recipe over namespaces: {:.0} s",
         started.elapsed().as_secs_f64()
@@ -687,6 +826,119 @@ fn an_agent_without_the_sim_servers_set_flags_refuses_to_run() {
     assert!(
         stderr.contains("the sim-server runs another scenario") && stderr.contains("--set"),
         "{stderr}"
+    );
+    drop(processes);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The recipe on loopback, its router killed (SIGKILL) in the middle of the run and started
+/// again on the same endpoint two seconds later: every process reconnects by itself (Zenoh's
+/// connect retry, `mate_net`), the sim-server waits for the agents to come back, and the run
+/// goes on, losing only the frames around the outage.
+#[test]
+fn a_restarted_router_is_rejoined_and_the_run_loses_only_the_frames_it_was_down() {
+    let Some(model) = model() else { return };
+    let recipe = Recipe::from_readme(SECTION);
+    let endpoint = mate_net::free_loopback_endpoint().unwrap();
+    let (router, line) = loopback_router(&endpoint);
+    assert!(line.is_ok(), "the router did not start: {line:?}");
+    let mut processes = Processes(vec![("router".into(), router)]);
+    let host_port = endpoint.trim_start_matches("tcp/");
+    let port_of_recipe = format!("{HOST_R}:{}", recipe.port());
+    let dir = scratch("router-restart");
+    let (out, model_s) = (dir.join("serve.json"), model.display().to_string());
+    let episodes = 20;
+    let sim = recipe.sim.filled(
+        &port_of_recipe,
+        host_port,
+        &[
+            ("--out", &out.display().to_string()),
+            ("--episodes", &episodes.to_string()),
+        ],
+    );
+    let mut sim_child = Command::new(bin_dir().join("sim-server"))
+        .args(&sim)
+        .current_dir(workspace())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = sim_child.stderr.take().unwrap();
+    processes.0.push(("sim-server".into(), sim_child));
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            eprintln!("sim-server: {line}");
+            if line.contains(&format!("episode 4/{episodes}")) {
+                let _ = tx.send(());
+            }
+        }
+    });
+    let mut reports = Vec::new();
+    for k in 0..recipe.n_com() {
+        let args = recipe.agent.filled(
+            &port_of_recipe,
+            host_port,
+            &[("--id", &k.to_string()), ("--model", &model_s)],
+        );
+        let mut child = Command::new(bin_dir().join("agent"))
+            .args(&args)
+            .current_dir(workspace())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        reports.push(collect(format!("agent {k}"), child.stdout.take()));
+        processes.0.push((format!("agent {k}"), child));
+    }
+    rx.recv_timeout(RUN_TIMEOUT)
+        .expect("the fourth episode never ended");
+    let router = &mut processes.0[0].1;
+    router.kill().unwrap();
+    router.wait().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let (router, line) = loopback_router(&endpoint);
+    assert!(line.is_ok(), "the router did not start again: {line:?}");
+    processes.0[0].1 = router;
+    let status = processes.wait(1, RUN_TIMEOUT);
+    assert!(status.success(), "the sim-server: {status:?}");
+    let serve: ServeReport = serde_json::from_value(read_json(&out)).unwrap();
+    assert!(!serve.interrupted);
+    let agents: Vec<NodeReport> = reports
+        .into_iter()
+        .map(|r| {
+            let text = r.join().unwrap();
+            serde_json::from_str(text.lines().last().unwrap_or_default())
+                .unwrap_or_else(|e| panic!("an agent's report: {e}: {text}"))
+        })
+        .collect();
+    assert!(
+        agents.iter().all(|a| a.completed),
+        "every agent ran to the end"
+    );
+    assert_eq!(
+        serve.lost_agents.len(),
+        recipe.n_com(),
+        "all lost the router"
+    );
+    assert!(
+        serve.absences.iter().all(|a| a.back.is_some()),
+        "{:?}",
+        serve.absences
+    );
+    // The outage's frames and each agent's T⁻ − 1 frames of history after it, not the rest of
+    // the run.
+    assert!(
+        serve.lost_instances * 10 < serve.eligible,
+        "lost {} of {}",
+        serve.lost_instances,
+        serve.eligible
+    );
+    eprintln!(
+        "router down 2 s: {} of {} instances lost, {} scored; absences {:?}",
+        serve.lost_instances, serve.eligible, serve.tally.instances, serve.absences
     );
     drop(processes);
     let _ = std::fs::remove_dir_all(dir);

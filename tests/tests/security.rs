@@ -2,7 +2,9 @@
 //! with the run's credentials and access control on loopback, and a real agent node (in this
 //! process, with a stub forecast so that no model is needed).
 //!
-//! - A client without valid credentials cannot open a session.
+//! - A client without valid credentials cannot open a session: without a certificate, with
+//!   one of another run's authority, with an expired one; by password, with a wrong password
+//!   or another user's. A client with an agent's certificate cannot act as the sim-server.
 //! - A credentialed agent cannot publish an observation or control for the sim-server, read
 //!   another agent's observations, serve or reply on another agent's key, or publish a plan
 //!   for another slot.
@@ -48,11 +50,28 @@ struct SecureRun {
     dir: PathBuf,
 }
 
+/// A fresh scratch directory for `name`.
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mate-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
 impl SecureRun {
+    /// Over mutual TLS, the default.
     async fn start(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("mate-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        secure::write_credentials(&dir, 3).unwrap();
+        let dir = scratch_dir(name);
+        secure::write_credentials(&dir, 3, secure::Auth::Tls, &[]).unwrap();
+        Self::with_credentials(dir).await
+    }
+
+    async fn with_password(name: &str) -> Self {
+        let dir = scratch_dir(name);
+        secure::write_credentials(&dir, 3, secure::Auth::Password, &[]).unwrap();
+        Self::with_credentials(dir).await
+    }
+
+    async fn with_credentials(dir: PathBuf) -> Self {
         let (router, net) = mate_net::loopback_router(&NetSettings {
             secure: Some(dir.clone()),
             ..NetSettings::default()
@@ -96,8 +115,114 @@ fn write(path: &Path, text: &str) -> PathBuf {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_without_a_certificate_of_the_run_cannot_connect() {
+    use secure::tls::{Authority, Validity};
+    let dir = scratch_dir("certs");
+    let ca = Authority::new("the run", Validity::days_from_now(1)).unwrap();
+    secure::write_tls_credentials(&dir, 3, &ca, &[], Validity::days_from_now(1)).unwrap();
+    let run = SecureRun::with_credentials(dir).await;
+    assert!(run.net.connect[0].starts_with("tls/"), "{:?}", run.net);
+    assert!(opens(run.settings(SIM_SERVER).client_config().unwrap()).await);
+    // No certificate: the run's traffic is TLS, and the router asks for one.
+    let mut plain = run.net.client_config().unwrap();
+    let ca_file = run.dir.join(secure::tls::CA).display().to_string();
+    plain
+        .insert_json5(
+            "transport/link/tls/root_ca_certificate",
+            &serde_json::to_string(&ca_file).unwrap(),
+        )
+        .unwrap();
+    assert!(
+        !opens(plain).await,
+        "a client without a certificate connected"
+    );
+    // Each holds the run's authority, so that the client trusts the router, and a
+    // certificate for agent 1.
+    let expired = Validity {
+        not_before: Validity::days_from_now(0).not_before - time::Duration::days(10),
+        not_after: Validity::days_from_now(0).not_before,
+    };
+    let other_run = Authority::new("another run", Validity::days_from_now(1)).unwrap();
+    // The first, the run's own and valid, shows the set-up itself connects.
+    let cases = [
+        ("valid", &ca, Validity::days_from_now(1), true),
+        (
+            "another-authority",
+            &other_run,
+            Validity::days_from_now(1),
+            false,
+        ),
+        ("expired", &ca, expired, false),
+    ];
+    for (case, authority, validity, connects) in cases {
+        let dir = run.dir.join(case);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(run.dir.join(secure::tls::CA), dir.join(secure::tls::CA)).unwrap();
+        let issued = authority.issue(&agent_user(1), &[], validity).unwrap();
+        secure::write_issued(&dir, &agent_user(1), &issued).unwrap();
+        let cfg = NetSettings {
+            credential: Some(dir.join("agent-1.pem")),
+            ..run.net.clone()
+        };
+        assert_eq!(
+            opens(cfg.client_config().unwrap()).await,
+            connects,
+            "{case}"
+        );
+    }
+    run.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_agents_certificate_cannot_act_as_the_sim_server() {
+    let secure = SecureRun::start("as-sim").await;
+    let run = "as-sim";
+    // Agent 2's certificate and key under the sim-server's file names: the router goes by
+    // the certificate's name, not the file's.
+    let dir = secure.dir.join("impostor");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (from, to) in [
+        ("ca.pem", "ca.pem"),
+        ("agent-2.pem", "sim-server.pem"),
+        ("agent-2.key", "sim-server.key"),
+    ] {
+        std::fs::copy(secure.dir.join(from), dir.join(to)).unwrap();
+    }
+    let cfg = NetSettings {
+        credential: Some(dir.join("sim-server.pem")),
+        ..secure.net.clone()
+    };
+    let impostor = ztimeout!(zenoh::open(cfg.client_config().unwrap())).unwrap();
+    let sim = secure.session(SIM_SERVER).await;
+    let victim = secure.session(&agent_user(1)).await;
+    let obs = victim.declare_subscriber(keys::obs(run, 1)).await.unwrap();
+    let control = victim.declare_subscriber(keys::control(run)).await.unwrap();
+    let plans = impostor
+        .declare_subscriber(keys::plan_all(run))
+        .await
+        .unwrap();
+    declared(&sim, &victim, 1).await;
+    declared(&sim, &impostor, 2).await;
+    impostor.put(keys::obs(run, 1), "forged").await.unwrap();
+    impostor.put(keys::control(run), "forged").await.unwrap();
+    fence(&impostor, 2).await;
+    sim.put(keys::obs(run, 1), "real").await.unwrap();
+    sim.put(keys::control(run), "real").await.unwrap();
+    assert_eq!(until(&obs, b"real").await, [b"real".to_vec()]);
+    assert_eq!(until(&control, b"real").await, [b"real".to_vec()]);
+    victim.put(keys::plan(run, 1), "plan").await.unwrap();
+    fence(&victim, 1).await;
+    fence(&impostor, 2).await;
+    assert!(drain(&plans).is_empty(), "the impostor read a plan");
+    for s in [impostor, sim, victim] {
+        let _ = s.close().await;
+    }
+    secure.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_client_without_valid_credentials_cannot_connect() {
-    let run = SecureRun::start("auth").await;
+    let run = SecureRun::with_password("auth").await;
     assert!(opens(run.settings(SIM_SERVER).client_config().unwrap()).await);
     let none = run.net.client_config().unwrap();
     assert!(!opens(none).await, "a client without credentials connected");
@@ -587,6 +712,7 @@ async fn serve_two(impostor: bool) -> mate_sim::serve::ServeReport {
         startup_timeout: Duration::from_secs(30),
         net: secure.settings(SIM_SERVER),
         closed_loop: None,
+        journal: None,
     };
     let agents = [
         scripted_agent(&secure, run, 0, false).await,

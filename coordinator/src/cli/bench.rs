@@ -29,8 +29,16 @@ pub struct BenchArgs {
     dense: bool,
     /// Run the sampled exchange, then the dense baseline, and print both tables and their
     /// ratio (--json then holds {"sampled": …, "dense": …}).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "compare_tls")]
     compare: bool,
+    /// Every session over mutual TLS with a certificate of its own and the router's access
+    /// control, as `run --secure` has them (fresh credentials in a temporary directory).
+    #[arg(long, conflicts_with = "compare_tls")]
+    tls: bool,
+    /// Run the exchange over plain TCP, then over mutual TLS, and print both tables and their
+    /// ratio: what encryption costs (--json then holds {"tcp": …, "tls": …}).
+    #[arg(long)]
+    compare_tls: bool,
     /// How the peers encode their sampled replies (see `run --help`); the dense baseline is
     /// f32 either way.
     #[arg(long, default_value_t = mate_planner::ReplyEncoding::default())]
@@ -69,8 +77,26 @@ pub async fn bench_cmd(a: BenchArgs) -> Result<()> {
         interval: Duration::from_millis(a.interval_ms),
         query_deadline: Duration::from_secs(1),
         reply_encoding: a.reply_encoding,
+        tls: a.tls,
     };
-    let text = if a.compare {
+    let mode = if a.dense {
+        bench::Mode::Dense
+    } else {
+        bench::Mode::Sampled
+    };
+    let text = if a.compare_tls {
+        let tcp = bench::run_mode(&cfg, mode).await?;
+        print!("{}", bench::table(&tcp));
+        let tls = bench::run_mode(&BenchConfig { tls: true, ..cfg }, mode).await?;
+        print!("\n{}", bench::table(&tls));
+        print!("\n{}", bench::tls_comparison(&tcp, &tls));
+        #[derive(serde::Serialize)]
+        struct Both {
+            tcp: bench::BenchReport,
+            tls: bench::BenchReport,
+        }
+        serde_json::to_string_pretty(&Both { tcp, tls })?
+    } else if a.compare {
         let sampled = bench::run_mode(&cfg, bench::Mode::Sampled).await?;
         print!("{}", bench::table(&sampled));
         let dense = bench::run_mode(&cfg, bench::Mode::Dense).await?;
@@ -83,11 +109,6 @@ pub async fn bench_cmd(a: BenchArgs) -> Result<()> {
         }
         serde_json::to_string_pretty(&Both { sampled, dense })?
     } else {
-        let mode = if a.dense {
-            bench::Mode::Dense
-        } else {
-            bench::Mode::Sampled
-        };
         let report = bench::run_mode(&cfg, mode).await?;
         print!("{}", bench::table(&report));
         serde_json::to_string_pretty(&report)?

@@ -9,6 +9,13 @@ use mate_coordinator::run::{self, RunOptions};
 use mate_coordinator::summary::{self, RunMode};
 use std::path::{Path, PathBuf};
 
+/// `--restart`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Restart {
+    OnFailure,
+    Never,
+}
+
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunArgs {
     #[command(flatten)]
@@ -34,12 +41,17 @@ pub struct RunArgs {
     /// Directory of the sim-server and agent executables; defaults to the coordinator's own.
     #[arg(long)]
     bin_dir: Option<PathBuf>,
-    /// Authenticate every process to the embedded router and let each do only its role:
-    /// fresh user/password credentials per run in OUT/credentials (mode 0700/0600) and the
-    /// router's access control (the sim-server alone publishes observations and control,
+    /// Encrypt every link to the embedded router and let each process do only its role:
+    /// mutual TLS with fresh certificates per run in OUT/credentials (an authority, one
+    /// certificate per process; keys mode 0600), and the router's access control keyed on
+    /// the certificates' names (the sim-server alone publishes observations and control,
     /// agent K alone replies on its eval keys and publishes its plan).
     #[arg(long, conflicts_with_all = ["connect", "in_process"])]
     secure: bool,
+    /// How --secure authenticates: tls, or password (Zenoh's user/password: authenticated,
+    /// not encrypted).
+    #[arg(long, requires = "secure", default_value_t = mate_net::secure::Auth::Tls)]
+    auth: mate_net::secure::Auth,
     /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1 plan,
     /// then observes, forecasts, exchanges and plans again; the other vehicles
     /// `non-reactive`ly replay their ground truth or keep their routes `reactive`ly (an
@@ -49,6 +61,15 @@ pub struct RunArgs {
     /// (sim-server/src/drive/mod.rs says how each is defined). Default: the paper's open loop.
     #[arg(long, value_name = "OTHERS")]
     closed_loop: Option<mate_sim::drive::Others>,
+    /// What to do with an agent that fails (exits with an error or is killed) during a
+    /// distributed run: start it again, at most --max-restarts times, and it rejoins at the
+    /// next frame, declining until it has T⁻ frames of history; or `never`, and the run goes
+    /// on without it. The summary lists each restart and absence with the instances lost.
+    #[arg(long, value_enum, default_value_t = Restart::OnFailure)]
+    restart: Restart,
+    /// Restarts per agent under --restart on-failure.
+    #[arg(long, default_value_t = 3)]
+    max_restarts: u32,
     #[command(flatten, next_help_heading = "A flooding peer (bench-flood)")]
     pub(super) flood: mate_cli::FloodArgs,
     #[command(
@@ -157,8 +178,12 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
         frame_deadline_ms: a.frame_deadline_ms,
         query_deadline_ms: a.query_deadline_ms,
         lies,
-        secure: a.secure,
+        secure: a.secure.then_some(a.auth),
         closed_loop: a.closed_loop,
+        max_restarts: match a.restart {
+            Restart::OnFailure => a.max_restarts,
+            Restart::Never => 0,
+        },
         flood: a.flood.any().then_some(summary::Flood {
             flooders: a.flood.flooders,
             factor: a.flood.flood_factor,
@@ -176,6 +201,10 @@ pub async fn run_cmd(a: RunArgs) -> Result<()> {
     let opts = run_options(a)?;
     let summary = run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?;
     print!("{}", summary::table(&summary));
+    if let Some(why) = &summary.failure {
+        eprintln!("wrote {}", opts.out.join("summary.json").display());
+        bail!("{why}");
+    }
     if summary.interrupted {
         let last = summary.configs.last().map_or(0, |c| c.instances);
         eprintln!(

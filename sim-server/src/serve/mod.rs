@@ -1,24 +1,36 @@
 //! `sim-server serve`: lockstep frames over Zenoh (docs/design.md, "Processes"). Per frame k
 //! it publishes each live agent's observation, waits for the plan of every live agent that is
 //! a planning instance (or the frame deadline), scores them with [`Scorer`], and advances. Who
-//! is alive comes from the agents' liveliness tokens: a killed agent's token disappears and it
-//! is not waited for again; its instances are counted as lost. Malformed or stale plans are
-//! counted and dropped. Stopped by `shutdown`, it discards the frame in flight, tells the
-//! agents the run is over and returns what it scored so far, marked `interrupted`.
+//! is alive comes from the agents' liveliness tokens ([`presence`]): a killed agent's token
+//! disappears, it is no longer waited for and its instances are counted as lost; a token that
+//! comes back (a restarted agent) takes part again once its history is whole. Malformed or
+//! stale plans are counted and dropped. Stopped by `shutdown`, it discards the frame in
+//! flight, tells the agents the run is over and returns what it scored so far, marked
+//! `interrupted`. With a [`journal`], every finished frame is also on disk as it ends, so
+//! that a killed sim-server's run keeps what it scored.
+
+mod journal;
+pub mod presence;
+
+pub use journal::replay;
+pub use presence::Absence;
 
 use crate::drive::{Others, Outcome};
 use crate::episode::Episode;
 use crate::groundtruth::{GenerateError, GroundTruth};
 use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally};
 use crate::sensors::{Observation, Sensors};
+use journal::Journal;
 use mate_net::{NetError, NetSettings};
 use mate_planner::DictionaryId;
 use mate_scenario::Scenario;
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, PlanMsg};
+use presence::{Presence, Role};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::future::Future;
+use std::path::PathBuf;
 use std::pin::Pin;
 use std::time::{Duration, Instant};
 use tracing::warn;
@@ -47,6 +59,11 @@ pub enum ServeError {
     /// `shutdown` resolved; [`run`] turns it into a report marked `interrupted`.
     #[error("interrupted")]
     Interrupted,
+    #[error("journal {}: {error}", path.display())]
+    Journal {
+        path: PathBuf,
+        error: std::io::Error,
+    },
 }
 
 /// What [`run`] tells its caller as it goes.
@@ -82,6 +99,9 @@ pub struct ServeConfig {
     /// Closed loop (`drive`): the drivers execute their plans, the others behave so; None is
     /// the paper's open loop.
     pub closed_loop: Option<Others>,
+    /// Where to journal every finished frame ([`journal`]); the caller removes it once it
+    /// has the report.
+    pub journal: Option<PathBuf>,
 }
 
 /// One closed-loop episode's outcome for every driver.
@@ -107,8 +127,13 @@ pub struct ServeReport {
     /// Instances without a scored plan: the ego was dead or missed the frame deadline.
     pub lost_instances: u64,
     pub missed_deadlines: u64,
-    /// Slots whose liveliness token disappeared during the run.
+    /// Slots whose liveliness token disappeared during the run (whether or not they came
+    /// back).
     pub lost_agents: Vec<u32>,
+    /// Each time a slot's token disappeared, when it came back and planned again, and the
+    /// instances that cost.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub absences: Vec<Absence>,
     pub malformed: u64,
     /// Plans whose payload names another agent than the key they came on (which, in a secure
     /// run, only that agent may publish on): dropped.
@@ -144,11 +169,11 @@ pub async fn run(
         Err(ServeError::Interrupted) => BTreeSet::new(),
         Err(e) => return Err(e),
     };
-    let mut server = Server::new(&cfg, alive)?;
-    let mut interrupted = server.alive.is_empty();
+    let mut server = Server::new(&cfg, alive, started)?;
+    let mut interrupted = server.presence.alive().is_empty();
     if !interrupted {
         events(ServeEvent::Started {
-            alive: server.alive.len(),
+            alive: server.presence.alive().len(),
         });
     }
     let mut progress = |line: &str| events(ServeEvent::Progress(line));
@@ -165,8 +190,8 @@ pub async fn run(
         }
     }
     endpoints.announce_done(&cfg.run).await?;
+    server.update_presence();
     let mut report = server.report;
-    report.lost_agents = server.lost.into_iter().collect();
     report.wall_s = started.elapsed().as_secs_f64();
     report.interrupted = interrupted;
     let _ = endpoints.session.close().await;
@@ -275,6 +300,8 @@ impl Endpoints {
 
 /// What a run carries from frame to frame: who is alive, the sensors and the report.
 struct Server<'c> {
+    started: Instant,
+    journal: Option<Journal>,
     cfg: &'c ServeConfig,
     scorer: Scorer,
     sensors: Sensors,
@@ -282,24 +309,33 @@ struct Server<'c> {
     observations: Vec<Observation>,
     /// `Scenario::digest` of the run's scenario, sent with every observation.
     digest: u64,
-    /// Slots whose liveliness token is present.
-    alive: BTreeSet<u32>,
-    /// Slots never waited for again: not alive at the start, or whose token disappeared.
-    lost: BTreeSet<u32>,
+    presence: Presence,
     report: ServeReport,
 }
 
 impl<'c> Server<'c> {
-    fn new(cfg: &'c ServeConfig, alive: BTreeSet<u32>) -> Result<Self, ServeError> {
+    fn new(
+        cfg: &'c ServeConfig,
+        alive: BTreeSet<u32>,
+        started: Instant,
+    ) -> Result<Self, ServeError> {
         let n = cfg.n_com;
+        let journal = match &cfg.journal {
+            Some(path) => Some(Journal::create(path).map_err(|error| ServeError::Journal {
+                path: path.clone(),
+                error,
+            })?),
+            None => None,
+        };
         Ok(Self {
+            started,
+            journal,
             cfg,
             scorer: Scorer::new()?,
             sensors: Sensors::with_conditions(&cfg.scenario.sensors, &cfg.scenario.conditions),
             observations: vec![Observation::default(); n],
             digest: cfg.scenario.digest(),
-            lost: (0..n as u32).filter(|i| !alive.contains(i)).collect(),
-            alive,
+            presence: Presence::new(n, cfg.scenario.timing.t_past, alive),
             report: ServeReport {
                 n_com: n,
                 episodes: cfg.episodes,
@@ -328,12 +364,25 @@ impl<'c> Server<'c> {
                 episode: e as u32,
                 frame: k as u32,
             };
+            // Tokens that came and went since the last wait (frames outside the planning
+            // window wait for nothing), so that a slot's absence begins when it began.
+            while let Ok(Some(s)) = endpoints.alive.try_recv() {
+                self.on_liveliness(&s, at, &mut BTreeSet::new(), progress);
+            }
+            if self.presence.alive().is_empty() {
+                self.wait_for_return(endpoints, at, progress, shutdown)
+                    .await?;
+            }
             let expected = self.publish_observations(endpoints, &episode, at).await;
             let scored = self
                 .collect_plans(endpoints, &episode, at, expected, progress, shutdown)
                 .await?;
             self.drive(&mut episode, &scored)?;
             self.tally(scored);
+            if k + 1 == frames {
+                self.record_drives(&episode, e, seed);
+            }
+            self.journal(at)?;
             if k % 10 == 9 {
                 tracing::info!(
                     "n_com {n}: episode {}/{} frame {k}/{frames}",
@@ -341,16 +390,6 @@ impl<'c> Server<'c> {
                     self.cfg.episodes,
                 );
             }
-        }
-        if let Some(outcomes) = episode.outcome()
-            && let Some(others) = self.cfg.closed_loop
-        {
-            self.report.drives.push(DriveRecord {
-                episode: e as u32,
-                seed,
-                others,
-                outcomes,
-            });
         }
         progress(&format!(
             "n_com {n}: episode {}/{} (seed {seed}): {} instances scored, {} lost so far, {:.1} s",
@@ -363,9 +402,75 @@ impl<'c> Server<'c> {
         Ok(())
     }
 
+    /// No agent is alive (all died, or the router is down and every token with it): rather
+    /// than run through the frames with no one to plan them, waits up to the start-up
+    /// timeout for one to come (back).
+    async fn wait_for_return<F: Future<Output = ()>>(
+        &mut self,
+        endpoints: &Endpoints,
+        at: FrameId,
+        progress: &mut dyn FnMut(&str),
+        shutdown: &mut Pin<&mut F>,
+    ) -> Result<(), ServeError> {
+        let secs = self.cfg.startup_timeout.as_secs();
+        progress(&format!(
+            "no agent alive at episode {} frame {}: waiting up to {secs} s for one",
+            at.episode, at.frame
+        ));
+        let until = tokio::time::Instant::now() + self.cfg.startup_timeout;
+        while self.presence.alive().is_empty() {
+            tokio::select! {
+                _ = shutdown.as_mut() => return Err(ServeError::Interrupted),
+                _ = tokio::time::sleep_until(until) => {
+                    progress(&format!("no agent came back within {secs} s: going on without"));
+                    break;
+                }
+                s = endpoints.alive.recv_async() => {
+                    let Ok(s) = s else { break };
+                    self.on_liveliness(&s, at, &mut BTreeSet::new(), progress);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A closed-loop episode's outcomes, once its last frame is driven.
+    fn record_drives(&mut self, episode: &Episode, e: usize, seed: u64) {
+        if let Some(outcomes) = episode.outcome()
+            && let Some(others) = self.cfg.closed_loop
+        {
+            self.report.drives.push(DriveRecord {
+                episode: e as u32,
+                seed,
+                others,
+                outcomes,
+            });
+        }
+    }
+
+    fn update_presence(&mut self) {
+        self.report.lost_agents = self.presence.departed();
+        self.report.absences = self.presence.absences().to_vec();
+        self.report.wall_s = self.started.elapsed().as_secs_f64();
+    }
+
+    /// Writes finished frame `at` to the journal, if there is one.
+    fn journal(&mut self, at: FrameId) -> Result<(), ServeError> {
+        self.update_presence();
+        let Some(journal) = self.journal.as_mut() else {
+            return Ok(());
+        };
+        journal
+            .frame(at, &mut self.report)
+            .map_err(|error| ServeError::Journal {
+                path: journal.path().to_owned(),
+                error,
+            })
+    }
+
     /// Senses every slot's vehicle and sends the live ones their observation; returns the
-    /// slots whose plan is awaited (alive and a planning instance). A dead slot's instances
-    /// count as lost.
+    /// slots whose plan is awaited ([`Role::Plans`]). The instances of a slot away or
+    /// rebuilding its history count as lost.
     async fn publish_observations(
         &mut self,
         endpoints: &Endpoints,
@@ -378,14 +483,21 @@ impl<'c> Server<'c> {
             let mut msg =
                 episode.observation(&mut self.sensors, slot, at, &mut self.observations[slot]);
             msg.scenario = self.digest;
-            if !self.alive.contains(&slot_id) {
-                self.report.eligible += msg.plan as u64;
-                self.report.lost_instances += msg.plan as u64;
-                continue;
+            self.report.eligible += msg.plan as u64;
+            let role = self.presence.role(slot_id, at, msg.plan);
+            match role {
+                Role::Plans => {
+                    expected.insert(slot_id);
+                }
+                Role::Rebuilding => {
+                    self.report.lost_instances += 1;
+                    msg.plan = false;
+                }
+                Role::Away if msg.plan => self.report.lost_instances += 1,
+                _ => {}
             }
-            if msg.plan {
-                self.report.eligible += 1;
-                expected.insert(slot_id);
+            if !role.is_sent() {
+                continue;
             }
             if let Err(err) = endpoints.observations[slot]
                 .put(message::encode(&msg))
@@ -417,6 +529,9 @@ impl<'c> Server<'c> {
                     warn!("episode {} frame {}: no plan from agents {expected:?} by the deadline", at.episode, at.frame);
                     self.report.missed_deadlines += expected.len() as u64;
                     self.report.lost_instances += expected.len() as u64;
+                    for &slot in &expected {
+                        self.presence.charge(slot);
+                    }
                     break;
                 }
                 s = endpoints.alive.recv_async() => {
@@ -434,8 +549,8 @@ impl<'c> Server<'c> {
         Ok(scored)
     }
 
-    /// A token that disappears loses its slot for the rest of the run (and the instance it
-    /// owed); one that appears again is taken back only if it was never lost.
+    /// A token that disappears loses its slot (and the instance it owed) until it appears
+    /// again ([`presence`]).
     fn on_liveliness(
         &mut self,
         s: &Sample,
@@ -447,20 +562,26 @@ impl<'c> Server<'c> {
             return;
         };
         match s.kind() {
-            SampleKind::Delete if self.alive.remove(&id) => {
-                progress(&format!(
-                    "agent {id} is gone (liveliness token lost) at episode {} frame {}",
-                    at.episode, at.frame
-                ));
-                self.lost.insert(id);
-                if expected.remove(&id) {
-                    self.report.lost_instances += 1;
+            SampleKind::Delete => {
+                let owed = expected.remove(&id);
+                if self.presence.gone(id, at, owed) {
+                    progress(&format!(
+                        "agent {id} is gone (liveliness token lost) at episode {} frame {}",
+                        at.episode, at.frame
+                    ));
+                    self.report.lost_instances += owed as u64;
                 }
             }
-            SampleKind::Put if (id as usize) < self.cfg.n_com && !self.lost.contains(&id) => {
-                self.alive.insert(id);
+            SampleKind::Put => {
+                if !self.presence.alive().contains(&id) && (id as usize) < self.cfg.n_com {
+                    progress(&format!(
+                        "agent {id} is alive at episode {} frame {}: it takes part from the \
+                         next frame",
+                        at.episode, at.frame
+                    ));
+                }
+                self.presence.arrived(id);
             }
-            _ => {}
         }
     }
 
@@ -513,10 +634,12 @@ impl<'c> Server<'c> {
             Err(err) => {
                 report.malformed += 1;
                 report.lost_instances += 1;
+                self.presence.charge(plan.agent);
                 warn!("agent {slot}: unscorable plan: {err}");
                 return None;
             }
         };
+        self.presence.planned(plan.agent, at);
         report.timed_out_queries += plan.timed_out as u64;
         report.latencies_us.push(plan.latency_us);
         let reply_bytes = plan.reply_bytes;
