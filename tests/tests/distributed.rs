@@ -179,8 +179,8 @@ fn a_secure_run_gives_the_in_process_figures_with_private_credentials() {
         let creds = secure_dir.join("credentials");
         let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode(&creds), 0o700);
-        for user in ["sim-server", "agent-0", "agent-3"] {
-            assert_eq!(mode(&creds.join(format!("{user}.cred"))), 0o600, "{user}");
+        for user in ["sim-server", "agent-0", "agent-3", "router"] {
+            assert_eq!(mode(&creds.join(format!("{user}.key"))), 0o600, "{user}");
         }
     }
 }
