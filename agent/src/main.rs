@@ -57,6 +57,8 @@ struct RunArgs {
         next_help_heading = "A flooding peer (coordinator bench-flood)"
     )]
     flood: mate_cli::FloodArgs,
+    #[command(flatten, next_help_heading = "A slow agent (coordinator run --clock)")]
+    stall: mate_cli::StallArgs,
     #[command(flatten)]
     model: ModelArgs,
     /// How long this agent waits for its peers' replies, ms.
@@ -243,6 +245,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
         scenario: sc.digest(),
         query_limit: !a.flood.no_query_limit,
         flood: a.flood.copies(a.id),
+        stall: a.stall.of(a.id),
     };
     let routing = routing(&a.net, &sc)?;
     let mut vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;

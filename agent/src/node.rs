@@ -19,12 +19,19 @@
 //! query of the same ego for that frame or an earlier one is dropped unanswered, and at most
 //! one query per ego is held, so a peer that floods queries costs this vehicle a key lookup
 //! per extra query, not a reply.
+//!
+//! On the clock (`sim-server serve --clock`) every observation carries a reply deadline on
+//! the wall clock: the ego fuses what replies have come by then and sends its plan at once;
+//! the replies still in flight are counted and dropped. An observation that arrives after
+//! its deadline (a vehicle that fell behind) only extends the history, so that the vehicle
+//! catches up with the frames instead of planning ever later. Every plan carries the
+//! instance's stamps (`mate_wire::message::Stamps`).
 
 use crate::routing::{self, Incoming, Queryables, Routing};
 use crate::vehicle::{Answer, Vehicle, VehicleCounters, VehicleError, VehicleTimes};
 use mate_net::{NetError, NetSettings, WireStats, wire_stats};
 use mate_wire::keys;
-use mate_wire::message::{self, Control, FrameId, Observation, Query};
+use mate_wire::message::{self, Control, FrameId, Observation, Query, Stamps, now_us};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::future::Future;
@@ -75,6 +82,9 @@ pub struct NodeConfig {
     /// Copies of each of its own queries this agent sends: 1 for an honest agent; more makes it
     /// the flooder of `coordinator bench-flood` (the copies' replies are dropped).
     pub flood: u32,
+    /// How long this agent stalls after taking each observation, before it forecasts: zero
+    /// for an honest agent, more to measure what a slow one costs (`--stalled`).
+    pub stall: Duration,
 }
 
 /// What an agent reports when the run ends (one JSON line on stdout from `agent run`).
@@ -99,6 +109,13 @@ pub struct NodeReport {
     #[serde(default)]
     pub flood_sent: u64,
     pub queries_timed_out: u64,
+    /// On the clock: replies that arrived after their ego's reply deadline, never fused.
+    #[serde(default)]
+    pub late_replies: u64,
+    /// On the clock: observations that arrived after their reply deadline and only extended
+    /// the history (module docs).
+    #[serde(default)]
+    pub late_observations: u64,
     /// Exchange round latencies (query sent → fused ranking), microseconds.
     pub latencies_us: Vec<u64>,
     /// This session's transport counters at the end of the run.
@@ -117,12 +134,31 @@ pub struct NodeReport {
 }
 
 /// One finished exchange: the query and the raw replies that came back before the deadline,
-/// each with the key it came on.
+/// each with the key it came on, and the stamps so far.
 struct Exchange {
     query: Query,
     replies: Vec<(String, Vec<u8>)>,
     started: Instant,
     timed_out: bool,
+    stamps: Stamps,
+}
+
+/// What an exchange task hands the node's loop.
+enum FromExchange {
+    /// The wait is over: fuse and plan.
+    Done(Exchange),
+    /// Replies that came after the reply deadline, once the query closed.
+    Late(u64),
+}
+
+/// One frame's own query, as [`Node::on_observation`] returns it.
+struct Asked {
+    query: Query,
+    /// The frame before was a planning frame of the same episode ([`routing::query_key`]).
+    paced: bool,
+    /// On the clock, when to stop waiting for replies, µs since the Unix epoch.
+    reply_deadline_us: Option<u64>,
+    stamps: Stamps,
 }
 
 /// The agent's Zenoh endpoints for one run.
@@ -283,7 +319,7 @@ pub async fn run_routed(
         answered: BTreeMap::new(),
         last_frame: None,
     };
-    let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<Exchange>();
+    let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel::<FromExchange>();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -297,20 +333,22 @@ pub async fn run_routed(
             sample = ends.observations.recv_async() => {
                 let Ok(sample) = sample else { break };
                 let bytes = sample.payload().to_bytes();
-                if let Some((q, paced)) = node.on_observation(&bytes, &mut ends.queryables).await? {
+                if let Some(asked) = node.on_observation(&bytes, &mut ends.queryables).await? {
                     for _ in 1..node.cfg.flood {
-                        spawn_flood(ends.asker.clone(), q, paced);
+                        spawn_flood(ends.asker.clone(), asked.query, asked.paced);
                         node.report.flood_sent += 1;
                     }
-                    let asked = (ends.asker.clone(), q, paced);
-                    spawn_exchange(asked, node.cfg.query_deadline, done_tx.clone());
+                    spawn_exchange(ends.asker.clone(), asked, node.cfg.query_deadline, done_tx.clone());
                 }
             }
             incoming = ends.queries.recv() => {
                 let Some(incoming) = incoming else { break };
                 node.on_query(incoming, &ends.queryables).await;
             }
-            Some(ex) = done_rx.recv() => node.on_exchange(ex, &ends.plans).await,
+            Some(from) = done_rx.recv() => match from {
+                FromExchange::Done(ex) => node.on_exchange(ex, &ends.plans).await,
+                FromExchange::Late(n) => node.report.late_replies += n,
+            },
         }
     }
     let Node {
@@ -368,34 +406,69 @@ fn spawn_flood(asker: Asker, q: Query, after_planning_frame: bool) {
     });
 }
 
-/// Sends `q` to the peers and hands what came back by the deadline to the node's loop, so
-/// that the vehicle keeps answering its peers meanwhile.
+/// Sends the query to the peers and hands what came back by the deadline to the node's loop,
+/// so that the vehicle keeps answering its peers meanwhile. On the clock the wait also ends
+/// at the reply deadline; what comes after it is counted, not fused.
 fn spawn_exchange(
-    (asker, q, after_planning_frame): (Asker, Query, bool),
+    asker: Asker,
+    asked: Asked,
     deadline: Duration,
-    done: tokio::sync::mpsc::UnboundedSender<Exchange>,
+    done: tokio::sync::mpsc::UnboundedSender<FromExchange>,
 ) {
     tokio::spawn(async move {
+        let Asked {
+            query: q,
+            paced,
+            reply_deadline_us,
+            mut stamps,
+        } = asked;
         let started = Instant::now();
+        stamps.queried_us = now_us();
+        // The wall-clock deadline as a point of the monotonic clock the wait runs on.
+        let until = reply_deadline_us.map(|d| {
+            tokio::time::Instant::now() + Duration::from_micros(d.saturating_sub(now_us()))
+        });
         let mut replies = Vec::new();
-        match asker.ask(&q, after_planning_frame).await {
-            Ok(rx) => {
-                while let Ok(reply) = rx.recv_async().await {
-                    if let Ok(s) = reply.result() {
-                        let key = s.key_expr().as_str().to_string();
-                        replies.push((key, s.payload().to_bytes().into_owned()));
-                    }
+        let mut late = None;
+        match asker.ask(&q, paced).await {
+            Ok(rx) => loop {
+                let next = match until {
+                    Some(t) => match tokio::time::timeout_at(t, rx.recv_async()).await {
+                        Ok(r) => r,
+                        Err(_) => {
+                            late = Some(rx);
+                            break;
+                        }
+                    },
+                    None => rx.recv_async().await,
+                };
+                let Ok(reply) = next else { break };
+                if let Ok(s) = reply.result() {
+                    let key = s.key_expr().as_str().to_string();
+                    replies.push((key, s.payload().to_bytes().into_owned()));
+                    stamps.replies_us.push(started.elapsed().as_micros() as u32);
                 }
-            }
+            },
             Err(e) => warn!(agent = q.ego, "query failed: {e}"),
         }
-        let timed_out = started.elapsed() + Duration::from_millis(2) >= deadline;
-        let _ = done.send(Exchange {
+        stamps.fusing_us = now_us();
+        let timed_out = late.is_some() || started.elapsed() + Duration::from_millis(2) >= deadline;
+        let _ = done.send(FromExchange::Done(Exchange {
             query: q,
             replies,
             started,
             timed_out,
-        });
+            stamps,
+        }));
+        if let Some(rx) = late {
+            let mut n = 0;
+            while let Ok(reply) = rx.recv_async().await {
+                n += reply.result().is_ok() as u64;
+            }
+            if n > 0 {
+                let _ = done.send(FromExchange::Late(n));
+            }
+        }
     });
 }
 
@@ -428,8 +501,9 @@ impl Node {
         &mut self,
         bytes: &[u8],
         queryables: &mut Queryables,
-    ) -> Result<Option<(Query, bool)>, NodeError> {
-        let obs = match Observation::decode(bytes, self.cfg.cells) {
+    ) -> Result<Option<Asked>, NodeError> {
+        let observed_us = now_us();
+        let mut obs = match Observation::decode(bytes, self.cfg.cells) {
             Ok(o) => o,
             Err(e) => {
                 self.report.malformed += 1;
@@ -449,6 +523,15 @@ impl Node {
                 "frame {:?}: cells not (un)declared: {e}", obs.at
             );
         }
+        if !self.cfg.stall.is_zero() {
+            tokio::time::sleep(self.cfg.stall).await;
+        }
+        if obs.reply_deadline_us.is_some_and(|d| now_us() >= d) {
+            // Too late to plan or to answer for this frame: keep the history whole only.
+            self.report.late_observations += 1;
+            obs.forecast = false;
+            obs.plan = false;
+        }
         let query = match self.vehicle.on_observation(&obs) {
             Ok(q) => q,
             Err(e) => {
@@ -463,7 +546,15 @@ impl Node {
             planning && at.episode == obs.at.episode && at.frame + 1 == obs.at.frame
         });
         self.last_frame = Some((obs.at, obs.forecast));
-        Ok(query.map(|q| (q, paced)))
+        Ok(query.map(|query| Asked {
+            query,
+            paced,
+            reply_deadline_us: obs.reply_deadline_us,
+            stamps: Stamps {
+                observed_us,
+                ..Stamps::default()
+            },
+        }))
     }
 
     async fn on_query(&mut self, incoming: Incoming, queryables: &Queryables) {
@@ -573,6 +664,8 @@ impl Node {
                 // Query sent → ranking ready: the exchange's wait and the fusion.
                 plan.latency_us = ex.started.elapsed().as_micros() as u64;
                 plan.timed_out = ex.timed_out;
+                plan.stamps = ex.stamps;
+                plan.stamps.sent_us = now_us();
                 self.report.latencies_us.push(plan.latency_us);
                 if let Err(e) = plans.put(message::encode(&plan)).await {
                     warn!(agent = plan.agent, "plan not sent: {e}");

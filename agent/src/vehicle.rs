@@ -553,6 +553,7 @@ impl Vehicle {
             // Transport: the node stamps them once the plan is ready.
             latency_us: 0,
             timed_out: false,
+            stamps: Default::default(),
         })
     }
 }
@@ -648,6 +649,8 @@ mod tests {
             plan,
             route: None,
             speed: None,
+            sent_us: 0,
+            reply_deadline_us: None,
         }
     }
 

@@ -207,6 +207,93 @@ impl FloodArgs {
     }
 }
 
+/// A deliberately slow agent, for measuring what one costs the others on the clock.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct StallArgs {
+    /// Misbehave, for measurement: the agents of slots 0..K stall for --stall-ms after taking
+    /// each observation, before they forecast (a process starved of CPU). Distributed runs only.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    pub stalled: u32,
+    /// How long a stalled agent stalls per observation, ms.
+    #[arg(long, default_value_t = 1000)]
+    pub stall_ms: u64,
+}
+
+impl StallArgs {
+    pub fn any(&self) -> bool {
+        self.stalled > 0
+    }
+
+    /// How long agent `id` stalls per observation.
+    pub fn of(&self, id: u32) -> std::time::Duration {
+        if id < self.stalled {
+            std::time::Duration::from_millis(self.stall_ms)
+        } else {
+            std::time::Duration::ZERO
+        }
+    }
+
+    /// The flags that are set, for an agent.
+    pub fn to_args(&self) -> Vec<String> {
+        if !self.any() {
+            return Vec::new();
+        }
+        vec![
+            "--stalled".into(),
+            self.stalled.to_string(),
+            "--stall-ms".into(),
+            self.stall_ms.to_string(),
+        ]
+    }
+}
+
+/// Frames on the wall clock instead of in lockstep (`sim-server serve --clock`).
+#[derive(Clone, Copy, Debug, Default, clap::Args)]
+pub struct ClockArgs {
+    /// Publish frames on the wall clock, one every frame period / RATE (1 is real time, 2
+    /// twice as fast), whatever the agents do. Each ego fuses the replies that have come by
+    /// --reply-share of the frame and sends its plan; a plan that misses its frame is counted,
+    /// and the vehicle goes on with its previous plan (closed loop), or the instance is
+    /// scored as that plan's continuation, apart (open loop). Not reproducible: the same seed
+    /// gives the same scenario but not the same outcomes. Default: lockstep.
+    #[arg(long, value_name = "RATE", value_parser = positive_rate)]
+    pub clock: Option<f64>,
+    /// On the clock: the share of the frame after which an ego stops waiting for replies.
+    #[arg(long, default_value_t = 0.8, requires = "clock", value_parser = share)]
+    pub reply_share: f64,
+}
+
+fn positive_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(r) if r.is_finite() && r > 0.0 => Ok(r),
+        _ => Err(format!("`{s}`: a real-time factor above 0, e.g. 1 or 0.5")),
+    }
+}
+
+fn share(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(r) if r > 0.0 && r < 1.0 => Ok(r),
+        _ => Err(format!(
+            "`{s}`: a share of the frame strictly between 0 and 1"
+        )),
+    }
+}
+
+impl ClockArgs {
+    /// The flags that are set, for a sim-server.
+    pub fn to_args(&self) -> Vec<String> {
+        match self.clock {
+            None => Vec::new(),
+            Some(rate) => vec![
+                "--clock".into(),
+                rate.to_string(),
+                "--reply-share".into(),
+                self.reply_share.to_string(),
+            ],
+        }
+    }
+}
+
 /// `--routing`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Routing {

@@ -190,6 +190,8 @@ fn observation(grid: BevGrid, agents: usize, i: usize) -> Observation {
         plan: i == 0,
         route: None,
         speed: None,
+        sent_us: 0,
+        reply_deadline_us: None,
     }
 }
 

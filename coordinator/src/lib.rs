@@ -13,8 +13,11 @@
 //!   over real Zenoh sessions.
 //! - [`router`]: `coordinator router`, the Zenoh router of a run on several hosts (no zenohd).
 //! - [`scale`]: `coordinator bench-scale`, one family at several fleet sizes, per-agent costs.
+//! - [`clock`]: `coordinator bench-clock`, lockstep against frames on the wall clock at several
+//!   real-time factors.
 
 pub mod bench;
+pub mod clock;
 pub mod flood;
 pub mod launch;
 pub mod router;

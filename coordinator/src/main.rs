@@ -52,6 +52,13 @@ enum Command {
     /// counted: exchanges that ran to the deadline, round p50/p99, queries answered and
     /// dropped, CPU. Prints the table and writes OUT/flood.md and OUT/<case>/.
     BenchFlood(cli::bench::BenchFloodArgs),
+    /// Lockstep against frames on the wall clock (`run --clock`, docs/clock.md): one
+    /// distributed run in lockstep, then one per --rates factor, the same seeds and the
+    /// largest n_com each time. Per run: the share of plans on time, replies an ego had by its
+    /// deadline, top-1 collisions (open loop) or drivers at fault (closed loop), the missed
+    /// plans' fallbacks, and observation sent → plan received. Prints the table and writes
+    /// OUT/clock.md, OUT/clock.json and OUT/<run>/.
+    BenchClock(cli::bench::BenchClockArgs),
     /// A Zenoh router for a run on several hosts, so that none needs zenohd.
     ///
     /// The router `run` embeds (router mode, multicast scouting and gossip off), listening on
@@ -156,6 +163,7 @@ async fn run(cli: Cli) -> Result<()> {
         Command::BenchExchange(a) => unless_interrupted(cli::bench::bench_cmd(a)).await,
         Command::BenchScale(a) => cli::bench::bench_scale_cmd(a).await,
         Command::BenchFlood(a) => cli::bench::bench_flood_cmd(a).await,
+        Command::BenchClock(a) => cli::bench::bench_clock_cmd(a).await,
         Command::Recording { file } => cli::record::recording_cmd(&file),
         Command::Credentials {
             dir,

@@ -36,6 +36,8 @@ pub struct RunOptions {
     pub net: NetSettings,
     /// The planner's arguments, passed to every agent.
     pub agent_args: Vec<String>,
+    /// The sim-server's arguments beyond the run's (`--closed-loop`, `--clock`).
+    pub sim_args: Vec<String>,
     /// Where the `sim-server` and `agent` executables are.
     pub bin_dir: PathBuf,
     pub frame_deadline_ms: u64,
@@ -48,6 +50,8 @@ pub struct RunOptions {
     pub secure: Option<mate_net::secure::Auth>,
     /// The run's flooders (`--flooders`), already in `agent_args`; recorded in the summary.
     pub flood: Option<crate::summary::Flood>,
+    /// The run's stalled agents (`--stalled`), already in `agent_args`; recorded in the summary.
+    pub stall: Option<crate::summary::Stall>,
     /// Closed loop (`mate_sim::drive`): how the vehicles that do not drive their plans behave.
     pub closed_loop: Option<mate_sim::drive::Others>,
     /// How many times each agent that fails during a distributed run is started again.
@@ -87,6 +91,7 @@ pub async fn run(
         failure,
         secure: opts.secure.is_some() && opts.mode == RunMode::Distributed,
         flood: opts.flood,
+        stall: opts.stall,
         closed_loop: opts.closed_loop,
     };
     write_json(&out.join("summary.json"), &summary)?;
@@ -179,11 +184,7 @@ async fn distributed(
             frame_deadline_ms: opts.frame_deadline_ms,
             query_deadline_ms: opts.query_deadline_ms,
             agent_args: opts.agent_args.clone(),
-            sim_args: opts
-                .closed_loop
-                .iter()
-                .flat_map(|o| ["--closed-loop".to_string(), o.to_string()])
-                .collect(),
+            sim_args: opts.sim_args.clone(),
             credentials: credentials.clone(),
             max_restarts: opts.max_restarts,
         };

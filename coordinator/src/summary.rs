@@ -34,6 +34,9 @@ pub struct Summary {
     /// Agents that flooded their peers with queries (`--flooders`), if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flood: Option<Flood>,
+    /// Agents stalled on every observation (`--stalled`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall: Option<Stall>,
     /// Closed loop (`--closed-loop`): how the vehicles that do not drive their plans behaved.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closed_loop: Option<mate_sim::drive::Others>,
@@ -65,6 +68,13 @@ pub struct Flood {
     pub factor: u32,
     /// Whether the agents limited each ego to one answer per frame.
     pub query_limit: bool,
+}
+
+/// `--stalled K --stall-ms MS`: slots 0..K stalled MS ms per observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stall {
+    pub stalled: u32,
+    pub stall_ms: u64,
 }
 
 /// The model and the planner settings of a run.
@@ -178,6 +188,125 @@ pub struct ConfigSummary {
     /// Closed loop: the drivers' outcomes over every episode (`mate_sim::drive::summary`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drive: Option<mate_sim::drive::Summary>,
+    /// On the clock (`--clock`): plans on time and what the others came to; None in lockstep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock: Option<ClockSummary>,
+    /// Where the frame's time went, over every scored plan (distributed runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stages: Option<Stages>,
+}
+
+/// A run on the clock: rates are fractions of the planning instances the agents were asked
+/// for (on time + missed).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClockSummary {
+    /// Real-time factor, reply share and the frame period they give.
+    pub rate: f64,
+    pub reply_share: f64,
+    pub period_ms: f64,
+    /// Plans in by the end of their frame (scored as in lockstep), and their share.
+    pub on_time: u64,
+    pub on_time_rate: f64,
+    /// Instances whose plan missed its frame; of them, those that fell back on the previous
+    /// plan, and the fallbacks whose continuation collides (open loop).
+    pub missed: u64,
+    pub fallbacks: u64,
+    pub fallback_collision_rate: f64,
+    /// Plans that came after their frame (counted in `missed` already).
+    pub late_plans: u64,
+    /// Replies that arrived while their ego waited, per plan on time.
+    pub replies_in_time_per_plan: f64,
+    /// Replies that came after their ego's reply deadline, never fused.
+    pub late_replies: u64,
+    /// Observations an agent took after their reply deadline (history only).
+    pub late_observations: u64,
+    /// Frames the sim-server began late.
+    pub late_frames: u64,
+}
+
+impl ClockSummary {
+    fn of(c: &mate_sim::serve::ClockReport, serve: &ServeReport, agents: &[NodeReport]) -> Self {
+        let on_time = serve.tally.instances;
+        let asked = on_time + c.missed_plans;
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+        let replies: u64 = serve.stages.iter().map(|s| s.replies as u64).sum();
+        Self {
+            rate: c.rate,
+            reply_share: c.reply_share,
+            period_ms: 1e3 * c.period_s,
+            on_time,
+            on_time_rate: ratio(on_time as f64, asked as f64),
+            missed: c.missed_plans,
+            fallbacks: c.fallbacks,
+            fallback_collision_rate: ratio(c.fallback_collisions as f64, c.fallbacks as f64),
+            late_plans: c.late_plans,
+            replies_in_time_per_plan: ratio(replies as f64, serve.stages.len() as f64),
+            late_replies: agents.iter().map(|a| a.late_replies).sum(),
+            late_observations: agents.iter().map(|a| a.late_observations).sum(),
+            late_frames: c.late_frames,
+        }
+    }
+}
+
+/// Percentiles of each stage of the frame over a run's scored plans, ms
+/// (`mate_sim::serve::StageTimes`), and each agent's medians.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stages {
+    /// Stage name → [p50, p90, p99].
+    pub percentiles: Vec<(String, [f64; 3])>,
+    /// Per agent slot: [p50 of each stage, in `percentiles`' order].
+    pub per_agent: Vec<(u32, Vec<f64>)>,
+}
+
+/// The stages of [`Stages`], in the order a frame passes them.
+pub const STAGES: [&str; 6] = ["delivery", "forecast", "wait", "fusion", "return", "total"];
+
+impl Stages {
+    fn of(stages: &[mate_sim::serve::StageTimes]) -> Option<Self> {
+        if stages.is_empty() {
+            return None;
+        }
+        let pick = |s: &mate_sim::serve::StageTimes| {
+            [
+                s.delivery_us as u64,
+                s.forecast_us as u64,
+                s.wait_us as u64,
+                s.fusion_us as u64,
+                s.return_us as u64,
+                s.total_us(),
+            ]
+        };
+        let column = |of: &[&mate_sim::serve::StageTimes], i: usize| -> Vec<u64> {
+            of.iter().map(|s| pick(s)[i]).collect()
+        };
+        let all: Vec<_> = stages.iter().collect();
+        let percentiles = STAGES
+            .iter()
+            .enumerate()
+            .map(|(i, name)| {
+                let v = column(&all, i);
+                let q = |q| quantile_ms(&v, q);
+                (name.to_string(), [q(0.5), q(0.9), q(0.99)])
+            })
+            .collect();
+        let mut slots: Vec<u32> = stages.iter().map(|s| s.slot).collect();
+        slots.sort_unstable();
+        slots.dedup();
+        let per_agent = slots
+            .into_iter()
+            .map(|slot| {
+                let mine: Vec<_> = stages.iter().filter(|s| s.slot == slot).collect();
+                let medians = (0..STAGES.len())
+                    .map(|i| quantile_ms(&column(&mine, i), 0.5))
+                    .collect();
+                (slot, medians)
+            })
+            .collect();
+        Some(Self {
+            percentiles,
+            per_agent,
+        })
+    }
 }
 
 /// Per agent and perception frame, the mean over the run's agents: what the routing delivered
@@ -291,6 +420,11 @@ impl ConfigSummary {
                     .collect();
                 mate_sim::drive::summary(&outcomes)
             }),
+            clock: serve
+                .clock
+                .as_ref()
+                .map(|c| ClockSummary::of(c, serve, agents)),
+            stages: Stages::of(&serve.stages),
         }
     }
 }
@@ -318,6 +452,12 @@ pub fn table(s: &Summary) -> String {
     ));
     if !s.sets.is_empty() {
         out.push_str(&format!("with --set {}\n\n", s.sets.join(" ")));
+    }
+    if let Some(st) = s.stall {
+        out.push_str(&format!(
+            "agents 0..{} stalled {} ms on every observation (--stalled)\n\n",
+            st.stalled, st.stall_ms
+        ));
     }
     let mut t = Table::new(&[
         "n_com",
@@ -367,10 +507,91 @@ pub fn table(s: &Summary) -> String {
     for c in &s.configs {
         out.push_str(&absences(c));
     }
+    out.push_str(&clock_table(s));
+    out.push_str(&stage_table(s));
     if let Some(others) = s.closed_loop {
         out.push_str(&drive_table(s, others));
     }
     out
+}
+
+/// On the clock: how many plans made their frame, what replies the egos had by then, and what
+/// the missed instances fell back on.
+fn clock_table(s: &Summary) -> String {
+    let clocked: Vec<(usize, &ClockSummary)> = s
+        .configs
+        .iter()
+        .filter_map(|c| Some((c.n_com, c.clock.as_ref()?)))
+        .collect();
+    let Some((_, first)) = clocked.first() else {
+        return String::new();
+    };
+    let mut out = format!(
+        "\nOn the clock: real-time factor {}, frame period {:.0} ms, replies fused until {:.0} % \
+         of the frame. Not reproducible: the same seeds give the same scenarios, not the same \
+         outcomes.\n\n",
+        first.rate,
+        first.period_ms,
+        100.0 * first.reply_share
+    );
+    let mut t = Table::new(&[
+        "n_com",
+        "plans on time",
+        "missed",
+        "late plans",
+        "fallbacks",
+        "fallback top-1",
+        "replies in time / plan",
+        "late replies",
+        "late observations",
+        "late frames",
+    ]);
+    for (n, c) in clocked {
+        t.push(vec![
+            n.to_string(),
+            format!("{:.1} % ({})", 100.0 * c.on_time_rate, c.on_time),
+            c.missed.to_string(),
+            c.late_plans.to_string(),
+            c.fallbacks.to_string(),
+            format!("{:.1} %", 100.0 * c.fallback_collision_rate),
+            format!("{:.2}", c.replies_in_time_per_plan),
+            c.late_replies.to_string(),
+            c.late_observations.to_string(),
+            c.late_frames.to_string(),
+        ]);
+    }
+    out.push_str(&t.markdown());
+    out
+}
+
+/// Where the frame's time went, per n_com: each stage's p50 / p99 over the scored plans.
+fn stage_table(s: &Summary) -> String {
+    let staged: Vec<(usize, &Stages)> = s
+        .configs
+        .iter()
+        .filter_map(|c| Some((c.n_com, c.stages.as_ref()?)))
+        .collect();
+    if staged.is_empty() {
+        return String::new();
+    }
+    let mut header = vec!["n_com".to_string()];
+    header.extend(STAGES.iter().map(|st| format!("{st} p50 / p99 ms")));
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut t = Table::new(&header);
+    for (n, st) in staged {
+        let mut row = vec![n.to_string()];
+        row.extend(
+            st.percentiles
+                .iter()
+                .map(|(_, [p50, _, p99])| format!("{p50:.1} / {p99:.1}")),
+        );
+        t.push(row);
+    }
+    format!(
+        "\nWhere the frame's time went (observation sent → plan received, by the stamps on \
+         the wire):\n\n{}",
+        t.markdown()
+    )
 }
 
 /// One line per agent that went away during n_com's run: restarted or not, when it was back
@@ -379,7 +600,7 @@ fn absences(c: &ConfigSummary) -> String {
     let mut out = String::new();
     if !c.absences.is_empty() || !c.restarts.is_empty() {
         out.push_str(&format!(
-            "\nn_com {}: {} restart(s), {} absence(s)\n",
+            "\nn_com {}: {} restart(s), {} absence(s); episodes and frames counted from 0\n",
             c.n_com,
             c.restarts.len(),
             c.absences.len()

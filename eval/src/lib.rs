@@ -12,7 +12,8 @@
 //!   what comes after the exchange.
 //! - The comparisons: [`closed_loop`] (with [`drive`] and [`paths`]), [`sweep`] (conditions),
 //!   [`encodings`], [`liars`]; `recording` (feature `record`).
-//! - Output: [`record`], [`store`], [`report`], [`plot`], [`picture`], [`explain`].
+//! - Output: [`record`], [`store`], [`report`], [`plot`], [`picture`], [`explain`]; [`rate_plot`]
+//!   draws `coordinator bench-clock`'s figure.
 
 pub mod bootstrap;
 pub mod cache;
@@ -28,6 +29,7 @@ pub mod paths;
 pub mod picture;
 pub mod planner;
 pub mod plot;
+pub mod rate_plot;
 pub mod record;
 #[cfg(feature = "record")]
 pub mod recording;

@@ -115,6 +115,8 @@ pub fn seeds(decoder: Decoder) -> Vec<Vec<u8>> {
                     plan: i % 2 == 0,
                     route: None,
                     speed: None,
+                    sent_us: 0,
+                    reply_deadline_us: None,
                 })
             })
             .collect(),
@@ -160,6 +162,7 @@ pub fn seeds(decoder: Decoder) -> Vec<Vec<u8>> {
                     reply_bytes: rng.random_range(0..100_000),
                     latency_us: rng.random_range(0..1_000_000),
                     timed_out: i == 2,
+                    stamps: Default::default(),
                 })
             })
             .collect(),

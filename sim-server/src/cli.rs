@@ -63,6 +63,8 @@ pub struct ServeArgs {
     /// once the report is written.
     #[arg(long, value_name = "FILE")]
     pub journal: Option<PathBuf>,
+    #[command(flatten, next_help_heading = "On the clock")]
+    pub clock: mate_cli::ClockArgs,
     /// Closed loop: each communicating mobile vehicle drives the first frame of its top-1
     /// plan, and the other vehicles `non-reactive`ly replay their ground truth or keep their
     /// routes `reactive`ly (an intelligent-driver speed law), `reserving` their conflict zones
@@ -192,6 +194,10 @@ fn serve_cmd(a: ServeArgs) -> Result<()> {
         net: a.net.settings(),
         closed_loop: a.closed_loop,
         journal: a.journal.clone(),
+        clock: a.clock.clock.map(|rate| serve::Clock {
+            rate,
+            reply_share: a.clock.reply_share,
+        }),
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -68,6 +68,8 @@ pub fn observation_message(
         plan: is_instance(gt, slot_vehicle, frame),
         route: None,
         speed: None,
+        sent_us: 0,
+        reply_deadline_us: None,
     }
 }
 

@@ -2,7 +2,7 @@
 //! running a child with a deadline so that a hang fails fast.
 //!
 //! # Layout
-//! - [`workspace`], [`bin_dir`]: paths; `bin_dir` builds the three binaries once (a no-op when
+//! - [`workspace`], [`bin_dir`]: paths; `bin_dir` builds the binaries once (a no-op when
 //!   they are fresh), because `cargo test` only builds the binaries of the package under test.
 //! - [`model`]: the forecaster the tests use (models/forecaster.onnx); [`skip`]: a test that
 //!   cannot run here says so, and fails under CI.
@@ -45,16 +45,11 @@ pub fn bin_dir() -> &'static Path {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
         cmd.current_dir(workspace())
-            .args([
-                "build",
-                "--bins",
-                "-p",
-                "mate-coordinator",
-                "-p",
-                "mate-agent",
-                "-p",
-                "mate-sim",
-            ])
+            // The whole workspace with its test targets: the feature set of
+            // `cargo test --workspace`, whose artifacts this then reuses. Building only the
+            // three packages resolves the dev-dependencies' features apart and compiles zenoh
+            // a second time (about 5 minutes of CI).
+            .args(["build", "--workspace", "--bins", "--tests"])
             .arg("--target-dir")
             .arg(&target);
         if release {

@@ -64,6 +64,7 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         scenario: 0,
         query_limit: true,
         flood: 1,
+        stall: std::time::Duration::ZERO,
     };
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
@@ -90,6 +91,8 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         plan: false,
         route: None,
         speed: None,
+        sent_us: 0,
+        reply_deadline_us: None,
     };
     let put = |key: String, bytes: Vec<u8>| {
         let s = &s;

@@ -72,6 +72,7 @@ impl Line {
 }
 
 /// The three kinds of line of the recipe, by program, and the secure recipe's credentials.
+#[derive(Clone)]
 struct Recipe {
     router: Line,
     sim: Line,
@@ -699,10 +700,12 @@ fn recipe_gives_the_loopback_figures(section: &str, name: &str) {
         "equality needs every deadline met"
     );
     assert!(hosts.instances > 0 && hosts.replies > 0, "{hosts:?}");
-    // Every figure of the table but time, wire bytes (keys and ids differ in length) and the
-    // per-agent costs (CPU, memory, and deliveries, which depend on when each agent declared).
+    // Every figure of the table but time (the stages' too), wire bytes (keys and ids differ
+    // in length) and the per-agent costs (CPU, memory, and deliveries, which depend on when
+    // each agent declared).
     let deterministic = |c: &ConfigSummary| ConfigSummary {
         per_agent: Default::default(),
+        stages: None,
         wire_tx_bytes: 0,
         wire_rx_bytes: 0,
         wire_tx_bytes_per_reply: 0.0,
@@ -736,6 +739,48 @@ fn recipe_gives_the_loopback_figures(section: &str, name: &str) {
     for dir in dirs {
         let _ = std::fs::remove_dir_all(dir);
     }
+    clocked_recipe(&recipe, &model, name, &hosts);
+}
+
+/// The recipe once more with the sim-server on the clock at real time (`--clock 1`,
+/// docs/clock.md); prints its row of the table against the lockstep run `lockstep`.
+fn clocked_recipe(recipe: &Recipe, model: &Path, name: &str, lockstep: &ConfigSummary) {
+    let mut clocked = recipe.clone();
+    clocked
+        .sim
+        .args
+        .extend(["--clock".to_string(), "1".to_string()]);
+    let hosts = Hosts::create(&format!("{name}-clk"))
+        .unwrap_or_else(|e| panic!("the namespaces once more: {e}"));
+    let dir = scratch(&format!("{name}-clock"));
+    let run = run_recipe(&hosts, &clocked, model, &dir);
+    drop(hosts);
+    let c = ConfigSummary::from_reports(&run.serve, &run.agents, run.serve.wall_s);
+    let k = c.clock.clone().expect("the sim-server ran on the clock");
+    let pct = |x: f64| format!("{:.1} %", 100.0 * x);
+    let per_plan = |c: &ConfigSummary| c.replies as f64 / c.instances.max(1) as f64;
+    eprintln!(
+        "| run | plans on time | replies fused / plan | top-1 (on time) | fallbacks | late replies |\n\
+         |---|---|---|---|---|---|\n\
+         | {name}, lockstep | {} ({} of {}) | {:.2} | {} | – | – |\n\
+         | {name}, clock ×1 | {} ({} of {}) | {:.2} | {} | {} | {} |",
+        pct(lockstep.instances as f64
+            / (lockstep.instances + lockstep.lost_instances).max(1) as f64),
+        lockstep.instances,
+        lockstep.instances + lockstep.lost_instances,
+        per_plan(lockstep),
+        pct(lockstep.top1_collision_rate),
+        pct(k.on_time_rate),
+        k.on_time,
+        k.on_time + k.missed,
+        per_plan(&c),
+        pct(c.top1_collision_rate),
+        k.fallbacks,
+        k.late_replies
+    );
+    assert!(k.on_time > 0 && c.instances == k.on_time, "{k:?}");
+    assert_eq!(k.rate, 1.0);
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// `coordinator router --listen endpoint` on loopback, and the first line it printed.

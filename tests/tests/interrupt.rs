@@ -3,8 +3,8 @@
 
 use mate_e2e::{
     bin_dir, model, processes_mentioning, read_json, scratch, wait_until, wait_with_timeout,
+    when_stderr_says,
 };
-use std::io::BufRead;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -23,20 +23,7 @@ fn signal_partway(program: &Path, args: &[&str], ready: &str, signal: &str) -> (
         .stderr(Stdio::piped())
         .spawn()
         .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let needle = ready.to_string();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            eprintln!("{line}");
-            if line.contains(&needle) {
-                let _ = tx.send(());
-            }
-        }
-    });
+    let rx = when_stderr_says(&mut child, ready);
     if rx.recv_timeout(PROGRESS_GUARD).is_err() {
         let _ = child.kill();
         panic!("{args:?}: never reached a line with {ready:?}");

@@ -520,6 +520,7 @@ async fn ego_plan(attack: bool) -> (PlanMsg, NodeReport) {
         scenario: 0,
         query_limit: true,
         flood: 1,
+        stall: std::time::Duration::ZERO,
     };
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
@@ -572,6 +573,8 @@ async fn ego_plan(attack: bool) -> (PlanMsg, NodeReport) {
             plan: frame == 5,
             route: None,
             speed: None,
+            sent_us: 0,
+            reply_deadline_us: None,
         };
         sim.put(keys::obs(run, 0), message::encode(&o))
             .await
@@ -672,6 +675,7 @@ async fn scripted_agent(
                 reply_bytes: 0,
                 latency_us: 1,
                 timed_out: false,
+                stamps: Default::default(),
             })
         };
         let in_order: Vec<u16> = (0..CANDIDATES as u16).collect();
@@ -713,6 +717,7 @@ async fn serve_two(impostor: bool) -> mate_sim::serve::ServeReport {
         net: secure.settings(SIM_SERVER),
         closed_loop: None,
         journal: None,
+        clock: None,
     };
     let agents = [
         scripted_agent(&secure, run, 0, false).await,

@@ -1,7 +1,7 @@
 //! Processes that die in the middle of a `coordinator run`: agents killed with SIGKILL, with
 //! and without `--restart on-failure` (the restarted agent rejoins and plans again once it has
 //! T⁻ frames), and a killed sim-server, which ends the run with the figures of every whole
-//! frame and nothing left running. The figures print with `--nocapture`. (A restarted router
+//! frame and nothing left running, in lockstep and on the clock. The figures print with `--nocapture`. (A restarted router
 //! of the several-hosts recipe: tests/tests/hosts.rs.)
 
 use mate_coordinator::{ConfigSummary, Summary};
@@ -183,9 +183,16 @@ fn a_killed_sim_server_ends_the_run_with_its_whole_frames_and_nothing_left_runni
     if model().is_none() {
         return;
     }
+    // In lockstep, and on the clock at four times real time.
+    for (case, extra) in [("lockstep", &[][..]), ("clock ×4", &["--clock", "4"][..])] {
+        sim_server_killed(case, extra);
+    }
+}
+
+fn sim_server_killed(case: &str, extra: &[&str]) {
     let out = scratch("sim-killed");
-    let (status, secs, run) = run_killing(&out, &[], &[vec!["serve"]]);
-    eprintln!("the run ended {secs:.2} s after the sim-server was killed");
+    let (status, secs, run) = run_killing(&out, extra, &[vec!["serve"]]);
+    eprintln!("{case}: the run ended {secs:.2} s after the sim-server was killed");
     assert!(!status.success(), "a run whose sim-server died fails");
     assert!(secs < 5.0, "ended {secs:.2} s after the kill");
     let (s, c) = summary(&out);

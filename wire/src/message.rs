@@ -70,7 +70,43 @@ pub struct Observation {
     /// plan it chooses is driven from this speed. None: the agent takes the distance between
     /// its last two poses over the frame, as the open-loop figures always have.
     pub speed: Option<f32>,
+    /// When the sim-server sent this frame, µs since the Unix epoch ([`now_us`]).
+    pub sent_us: u64,
+    /// On the clock (`sim-server serve --clock`): the wall-clock time, µs since the Unix
+    /// epoch, at which the ego stops waiting for replies and fuses what it has. None in
+    /// lockstep, where the query deadline alone ends the wait.
+    pub reply_deadline_us: Option<u64>,
 }
+
+/// The wall clock, µs since the Unix epoch: the time base of every stamp on the wire. On the
+/// clock, the processes of a run must share it (one host, or hosts synchronised as vehicles
+/// are by GNSS or PTP); in lockstep the stamps only split the frame's time into stages.
+pub fn now_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// When an ego's planning instance passed each stage, µs since the Unix epoch ([`now_us`]),
+/// stamped by the agent; the sim-server adds when the frame was sent and the plan came back.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stamps {
+    /// The observation arrived.
+    pub observed_us: u64,
+    /// The forecast and maps were done and the query went out.
+    pub queried_us: u64,
+    /// Each reply that arrived while the ego waited, µs after `queried_us`, in arrival order.
+    pub replies_us: Vec<u32>,
+    /// The wait ended (every peer answered, the query deadline or the reply deadline) and
+    /// fusion began.
+    pub fusing_us: u64,
+    /// The plan was sent.
+    pub sent_us: u64,
+}
+
+/// Replies one stamp list may hold: one per agent of the largest fleet measured, with room
+/// to spare (`PlanMsg::decode` refuses more).
+pub const MAX_STAMPED_REPLIES: usize = 4096;
 
 /// A closed-loop driver's route: the straight segment from `start` to `goal` (world metres)
 /// that its ground truth drives, and the speed it cruises at there, m/s.
@@ -146,6 +182,7 @@ pub struct PlanMsg {
     pub latency_us: u64,
     /// The query ended by its deadline rather than by every peer finishing.
     pub timed_out: bool,
+    pub stamps: Stamps,
 }
 
 /// sim-server → agents on `mate/<run>/control`.
@@ -328,6 +365,15 @@ impl PlanMsg {
                 _ => return Err(invalid("plan", "ranking is not a permutation")),
             }
         }
+        if p.stamps.replies_us.len() > MAX_STAMPED_REPLIES {
+            return Err(invalid(
+                "plan",
+                format!(
+                    "{} reply stamps, at most {MAX_STAMPED_REPLIES}",
+                    p.stamps.replies_us.len()
+                ),
+            ));
+        }
         Ok(p)
     }
 }
@@ -446,6 +492,7 @@ mod tests {
             reply_bytes: 0,
             latency_us: 0,
             timed_out: false,
+            stamps: Stamps::default(),
         };
         assert!(PlanMsg::decode(&encode(&plan), 3).is_err());
         let ok = PlanMsg {
@@ -453,5 +500,13 @@ mod tests {
             ..plan
         };
         assert_eq!(PlanMsg::decode(&encode(&ok), 3).unwrap(), ok);
+        let flooded = PlanMsg {
+            stamps: Stamps {
+                replies_us: vec![0; MAX_STAMPED_REPLIES + 1],
+                ..Stamps::default()
+            },
+            ..ok
+        };
+        assert!(PlanMsg::decode(&encode(&flooded), 3).is_err());
     }
 }

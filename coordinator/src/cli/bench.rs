@@ -57,6 +57,20 @@ pub struct BenchScaleArgs {
 }
 
 #[derive(Debug, clap::Args)]
+pub struct BenchClockArgs {
+    /// Real-time factors, comma-separated (1 is real time).
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,2,4")]
+    rates: Vec<f64>,
+    /// Run nothing: tabulate and plot the runs already in --out (OUT/lockstep/, OUT/x<RATE>/).
+    #[arg(long)]
+    from_runs: bool,
+    /// Every option of `coordinator run`; --out is the table's directory (default
+    /// runs/clock-<family>); only the largest --n-com is run, and --clock is set per run.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Debug, clap::Args)]
 pub struct BenchFloodArgs {
     /// Copies of each query the flooder sends, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "10", value_parser = clap::value_parser!(u32).range(2..))]
@@ -147,6 +161,74 @@ pub async fn bench_scale_cmd(a: BenchScaleArgs) -> Result<()> {
     std::fs::create_dir_all(&out)?;
     std::fs::write(out.join("scale.md"), &table)?;
     eprintln!("wrote {}", out.join("scale.md").display());
+    Ok(())
+}
+
+pub async fn bench_clock_cmd(a: BenchClockArgs) -> Result<()> {
+    use mate_coordinator::clock::{ClockRow, table};
+    if let Some(r) = a.rates.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        bail!("--rates {r}: every factor must be above 0");
+    }
+    let sc = a.run.scenario.load()?;
+    let out = a
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("clock-{}", sc.name)));
+    let n = a
+        .run
+        .n_com
+        .iter()
+        .chain(&sc.communication.n_com)
+        .copied()
+        .max()
+        .unwrap_or(0);
+    let mut rows = Vec::new();
+    let cases = std::iter::once(None).chain(a.rates.iter().copied().map(Some));
+    for rate in cases {
+        let name = rate.map_or("lockstep".to_string(), |r| format!("x{r}"));
+        let summary: mate_coordinator::Summary = if a.from_runs {
+            let path = out.join(&name).join("summary.json");
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("--from-runs: reading {}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+        } else {
+            let mut run = a.run.clone();
+            run.clock.clock = rate;
+            run.n_com = vec![n];
+            run.out = Some(out.join(&name));
+            let opts = run_options(run)?;
+            eprintln!("bench-clock: {name}");
+            run::run(&opts, &interrupt::requested, &mut |l| eprintln!("{l}")).await?
+        };
+        if summary.interrupted {
+            bail!("interrupted at {name}");
+        }
+        rows.extend(summary.configs.iter().map(|c| ClockRow::of(rate, c)));
+    }
+    let text = format!(
+        "{} ({} episode(s) from seed {}, n_com {n}{}; model {})\n\n{}",
+        sc.name,
+        a.run.episodes_or_one(),
+        a.run.seed_or(sc.seed),
+        a.run.closed_loop_label(),
+        a.run.model_path().display(),
+        table(&rows)
+    );
+    print!("{text}");
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(out.join("clock.md"), &text)?;
+    std::fs::write(out.join("clock.json"), serde_json::to_string_pretty(&rows)?)?;
+    let caption = format!(
+        "{}, n_com {n}{}: lockstep and on the clock",
+        sc.name,
+        a.run.closed_loop_label()
+    );
+    mate_coordinator::clock::plot(&rows, &caption, &out.join("clock.png"))?;
+    eprintln!(
+        "wrote {}, clock.json and clock.png",
+        out.join("clock.md").display()
+    );
     Ok(())
 }
 

@@ -74,6 +74,13 @@ pub struct RunArgs {
     pub(super) flood: mate_cli::FloodArgs,
     #[command(
         flatten,
+        next_help_heading = "On the clock (docs/clock.md; default: lockstep)"
+    )]
+    pub(super) clock: mate_cli::ClockArgs,
+    #[command(flatten, next_help_heading = "A slow agent (on the clock)")]
+    pub(super) stall: mate_cli::StallArgs,
+    #[command(
+        flatten,
         next_help_heading = "Episodes (default: 1 from the file's `seed`)"
     )]
     episodes: EpisodeArgs,
@@ -98,6 +105,25 @@ pub struct RunArgs {
     /// (docs/record.md). Open loop only. Needs a coordinator built with `--features record`.
     #[arg(long, value_name = "DIR", conflicts_with = "closed_loop")]
     record: Option<PathBuf>,
+}
+
+impl RunArgs {
+    pub(super) fn episodes_or_one(&self) -> usize {
+        self.episodes.episodes.unwrap_or(1)
+    }
+
+    pub(super) fn seed_or(&self, seed: u64) -> u64 {
+        self.episodes.seed.unwrap_or(seed)
+    }
+
+    pub(super) fn closed_loop_label(&self) -> String {
+        self.closed_loop
+            .map_or(String::new(), |o| format!(", closed loop, {o} others"))
+    }
+
+    pub(super) fn model_path(&self) -> &Path {
+        &self.model.model
+    }
 }
 
 /// `coordinator run`'s arguments, checked and resolved against the scenario file.
@@ -131,6 +157,9 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
     let flood_args = a.flood.to_args();
     if a.flood.any() && a.in_process {
         bail!("--flooders, --no-query-limit: the in-process reference has no queries to flood");
+    }
+    if a.in_process && (a.clock.clock.is_some() || a.stall.any()) {
+        bail!("--clock, --stalled: the in-process reference runs in lockstep, without processes");
     }
     let lie_args = lies
         .map(|l| {
@@ -172,6 +201,15 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
             a.net.routing_args(),
             lie_args,
             flood_args,
+            a.stall.to_args(),
+        ]
+        .concat(),
+        sim_args: [
+            a.closed_loop
+                .iter()
+                .flat_map(|o| ["--closed-loop".to_string(), o.to_string()])
+                .collect(),
+            a.clock.to_args(),
         ]
         .concat(),
         bin_dir,
@@ -184,6 +222,10 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
             Restart::OnFailure => a.max_restarts,
             Restart::Never => 0,
         },
+        stall: a.stall.any().then_some(summary::Stall {
+            stalled: a.stall.stalled,
+            stall_ms: a.stall.stall_ms,
+        }),
         flood: a.flood.any().then_some(summary::Flood {
             flooders: a.flood.flooders,
             factor: a.flood.flood_factor,

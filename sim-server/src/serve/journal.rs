@@ -4,7 +4,7 @@
 //! sim-server that is killed writes no report; whoever ran it reads the journal back into one
 //! ([`replay`]) that holds every whole frame. The finished report supersedes it.
 
-use super::{DriveRecord, ServeReport};
+use super::{DriveRecord, ServeReport, StageTimes};
 use crate::scoring::InstanceRecord;
 use mate_wire::message::FrameId;
 use serde::{Deserialize, Serialize};
@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 pub struct Journal {
     path: PathBuf,
     out: BufWriter<File>,
-    /// Instances, latencies and drive records already written.
-    written: (usize, usize, usize),
+    /// Instances, latencies, stage times and drive records already written.
+    written: (usize, usize, usize, usize),
 }
 
 #[derive(Serialize)]
@@ -26,6 +26,7 @@ struct LineRef<'a> {
     counters: &'a ServeReport,
     instances: &'a [InstanceRecord],
     latencies_us: &'a [u64],
+    stages: &'a [StageTimes],
     drives: &'a [DriveRecord],
 }
 
@@ -35,6 +36,8 @@ struct Line {
     counters: ServeReport,
     instances: Vec<InstanceRecord>,
     latencies_us: Vec<u64>,
+    #[serde(default)]
+    stages: Vec<StageTimes>,
     drives: Vec<DriveRecord>,
 }
 
@@ -44,7 +47,7 @@ impl Journal {
         Ok(Self {
             path: path.to_owned(),
             out: BufWriter::new(File::create(path)?),
-            written: (0, 0, 0),
+            written: (0, 0, 0, 0),
         })
     }
 
@@ -58,19 +61,22 @@ impl Journal {
         // only their new entries and no copy is made.
         let instances = std::mem::take(&mut report.instances);
         let latencies = std::mem::take(&mut report.latencies_us);
+        let stages = std::mem::take(&mut report.stages);
         let drives = std::mem::take(&mut report.drives);
-        let (i, l, d) = self.written;
+        let (i, l, s, d) = self.written;
         let line = LineRef {
             at,
             counters: report,
             instances: instances.get(i..).unwrap_or_default(),
             latencies_us: latencies.get(l..).unwrap_or_default(),
+            stages: stages.get(s..).unwrap_or_default(),
             drives: drives.get(d..).unwrap_or_default(),
         };
         let written = serde_json::to_writer(&mut self.out, &line).map_err(std::io::Error::from);
-        self.written = (instances.len(), latencies.len(), drives.len());
+        self.written = (instances.len(), latencies.len(), stages.len(), drives.len());
         report.instances = instances;
         report.latencies_us = latencies;
+        report.stages = stages;
         report.drives = drives;
         written?;
         self.out.write_all(b"\n")?;
@@ -83,19 +89,22 @@ impl Journal {
 /// was killed in the middle of it) ends the journal.
 pub fn replay(path: &Path) -> std::io::Result<Option<(FrameId, ServeReport)>> {
     let mut last: Option<(FrameId, ServeReport)> = None;
-    let (mut instances, mut latencies, mut drives) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut instances, mut latencies, mut stages, mut drives) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for line in BufReader::new(File::open(path)?).lines() {
         let Ok(line) = serde_json::from_str::<Line>(&line?) else {
             break;
         };
         instances.extend(line.instances);
         latencies.extend(line.latencies_us);
+        stages.extend(line.stages);
         drives.extend(line.drives);
         last = Some((line.at, line.counters));
     }
     Ok(last.map(|(at, mut report)| {
         report.instances = instances;
         report.latencies_us = latencies;
+        report.stages = stages;
         report.drives = drives;
         report.interrupted = true;
         (at, report)
@@ -133,6 +142,11 @@ mod tests {
                 report.tally.add(&r.score, r.replies, r.payload_bytes, 7);
                 report.instances.push(r);
                 report.latencies_us.push(frame as u64 * 10 + slot as u64);
+                report.stages.push(StageTimes {
+                    slot,
+                    wait_us: frame,
+                    ..StageTimes::default()
+                });
             }
             report.lost_instances = frame as u64;
             journal.frame(at, &mut report).unwrap();

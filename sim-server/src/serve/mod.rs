@@ -8,24 +8,32 @@
 //! flight, tells the agents the run is over and returns what it scored so far, marked
 //! `interrupted`. With a [`journal`], every finished frame is also on disk as it ends, so
 //! that a killed sim-server's run keeps what it scored.
+//!
+//! With a [`clock`] the frames run on the wall clock instead of waiting for the plans; every
+//! scored plan's stage times ([`StageTimes`]) are kept in either mode.
 
+pub mod clock;
 mod journal;
 pub mod presence;
+mod stages;
 
+pub use clock::{Clock, ClockReport};
 pub use journal::replay;
 pub use presence::Absence;
+pub use stages::StageTimes;
 
 use crate::drive::{Others, Outcome};
 use crate::episode::Episode;
 use crate::groundtruth::{GenerateError, GroundTruth};
 use crate::scoring::{InstanceRecord, ScoreError, Scorer, Tally};
 use crate::sensors::{Observation, Sensors};
+use clock::{LastPlan, Schedule, Slot};
 use journal::Journal;
 use mate_net::{NetError, NetSettings};
 use mate_planner::DictionaryId;
 use mate_scenario::Scenario;
 use mate_wire::keys;
-use mate_wire::message::{self, Control, FrameId, PlanMsg};
+use mate_wire::message::{self, Control, FrameId, PlanMsg, now_us};
 use presence::{Presence, Role};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
@@ -102,6 +110,8 @@ pub struct ServeConfig {
     /// Where to journal every finished frame ([`journal`]); the caller removes it once it
     /// has the report.
     pub journal: Option<PathBuf>,
+    /// Frames on the wall clock ([`clock`]); None is lockstep.
+    pub clock: Option<Clock>,
 }
 
 /// One closed-loop episode's outcome for every driver.
@@ -145,6 +155,12 @@ pub struct ServeReport {
     pub instances: Vec<InstanceRecord>,
     /// Exchange round latency of every scored plan, microseconds.
     pub latencies_us: Vec<u64>,
+    /// Every scored plan's stage times, in the order of `instances`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<StageTimes>,
+    /// On the clock: what it measured beyond the lockstep figures; None in lockstep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clock: Option<ClockReport>,
     pub wall_s: f64,
     /// Stopped before its last episode: the figures cover the frames scored until then.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
@@ -311,6 +327,12 @@ struct Server<'c> {
     digest: u64,
     presence: Presence,
     report: ServeReport,
+    /// On the clock: the frames' times.
+    schedule: Option<Schedule>,
+    /// Each slot's last scored plan, which a plan that misses its frame falls back on.
+    last_plans: Vec<Option<LastPlan>>,
+    /// When each slot's observation of the frame in flight was sent, µs since the epoch.
+    sent_us: Vec<u64>,
 }
 
 impl<'c> Server<'c> {
@@ -340,8 +362,16 @@ impl<'c> Server<'c> {
                 n_com: n,
                 episodes: cfg.episodes,
                 seed: cfg.seed,
+                clock: cfg
+                    .clock
+                    .map(|c| ClockReport::new(c, cfg.scenario.timing.frame_dt)),
                 ..ServeReport::default()
             },
+            schedule: cfg
+                .clock
+                .map(|c| Schedule::new(c, cfg.scenario.timing.frame_dt)),
+            last_plans: vec![None; n],
+            sent_us: vec![0; n],
         })
     }
 
@@ -357,6 +387,10 @@ impl<'c> Server<'c> {
         let gt = GroundTruth::generate(&self.cfg.scenario, seed)?;
         let mut episode = Episode::new(gt, n, self.cfg.closed_loop);
         let frames = episode.frames();
+        // On the clock each episode's frame 0 starts once its world exists.
+        if let Some(s) = self.schedule.as_mut() {
+            s.restart();
+        }
         let episode_start = Instant::now();
         let before = self.report.tally.instances;
         for k in 0..frames {
@@ -372,10 +406,20 @@ impl<'c> Server<'c> {
             if self.presence.alive().is_empty() {
                 self.wait_for_return(endpoints, at, progress, shutdown)
                     .await?;
+                if let Some(s) = self.schedule.as_mut() {
+                    s.restart();
+                }
             }
-            let expected = self.publish_observations(endpoints, &episode, at).await;
+            let slot = self.start_frame(shutdown).await?;
+            let reply_deadline_us = slot.as_ref().map(|s| s.reply_deadline_us);
+            let expected = self
+                .publish_observations(endpoints, &episode, at, reply_deadline_us)
+                .await;
+            let frame_end = slot.as_ref().map(|s| s.end);
             let scored = self
-                .collect_plans(endpoints, &episode, at, expected, progress, shutdown)
+                .collect_plans(
+                    endpoints, &episode, at, expected, frame_end, progress, shutdown,
+                )
                 .await?;
             self.drive(&mut episode, &scored)?;
             self.tally(scored);
@@ -400,6 +444,28 @@ impl<'c> Server<'c> {
             episode_start.elapsed().as_secs_f64()
         ));
         Ok(())
+    }
+
+    /// On the clock, waits for the next frame's start and returns its times; in lockstep,
+    /// None at once.
+    async fn start_frame<F: Future<Output = ()>>(
+        &mut self,
+        shutdown: &mut Pin<&mut F>,
+    ) -> Result<Option<Slot>, ServeError> {
+        let Some(schedule) = self.schedule.as_mut() else {
+            return Ok(None);
+        };
+        let slot = schedule.next();
+        if tokio::time::Instant::now() > slot.start + schedule.slack()
+            && let Some(c) = self.report.clock.as_mut()
+        {
+            c.late_frames += 1;
+        }
+        tokio::select! {
+            _ = shutdown.as_mut() => return Err(ServeError::Interrupted),
+            _ = tokio::time::sleep_until(slot.start) => {}
+        }
+        Ok(Some(slot))
     }
 
     /// No agent is alive (all died, or the router is down and every token with it): rather
@@ -476,6 +542,7 @@ impl<'c> Server<'c> {
         endpoints: &Endpoints,
         episode: &Episode,
         at: FrameId,
+        reply_deadline_us: Option<u64>,
     ) -> BTreeSet<u32> {
         let mut expected = BTreeSet::new();
         for slot in 0..episode.comm.len() {
@@ -483,6 +550,7 @@ impl<'c> Server<'c> {
             let mut msg =
                 episode.observation(&mut self.sensors, slot, at, &mut self.observations[slot]);
             msg.scenario = self.digest;
+            msg.reply_deadline_us = reply_deadline_us;
             self.report.eligible += msg.plan as u64;
             let role = self.presence.role(slot_id, at, msg.plan);
             match role {
@@ -499,6 +567,8 @@ impl<'c> Server<'c> {
             if !role.is_sent() {
                 continue;
             }
+            msg.sent_us = now_us();
+            self.sent_us[slot] = msg.sent_us;
             if let Err(err) = endpoints.observations[slot]
                 .put(message::encode(&msg))
                 .await
@@ -509,23 +579,32 @@ impl<'c> Server<'c> {
         expected
     }
 
-    /// Waits until every `expected` slot has planned, died or missed the frame deadline;
-    /// returns the scored plans with their reply bytes, in arrival order.
+    /// Waits until every `expected` slot has planned, died or missed the frame deadline (in
+    /// lockstep) or the frame's end (`frame_end`, on the clock); returns the scored plans with
+    /// their reply bytes, in arrival order.
+    #[allow(clippy::too_many_arguments)]
     async fn collect_plans<F: Future<Output = ()>>(
         &mut self,
         endpoints: &Endpoints,
         episode: &Episode,
         at: FrameId,
         mut expected: BTreeSet<u32>,
+        frame_end: Option<tokio::time::Instant>,
         progress: &mut dyn FnMut(&str),
         shutdown: &mut Pin<&mut F>,
     ) -> Result<Vec<(u64, InstanceRecord)>, ServeError> {
-        let deadline = tokio::time::Instant::now() + self.cfg.frame_deadline;
+        let deadline =
+            frame_end.unwrap_or_else(|| tokio::time::Instant::now() + self.cfg.frame_deadline);
         let mut scored = Vec::new();
         while !expected.is_empty() {
             tokio::select! {
                 _ = shutdown.as_mut() => return Err(ServeError::Interrupted),
-                _ = tokio::time::sleep_until(deadline) => {
+                _ = tokio::time::sleep_until(deadline), if frame_end.is_some() => {
+                    for slot in std::mem::take(&mut expected) {
+                        self.fall_back(episode, slot, at);
+                    }
+                }
+                _ = tokio::time::sleep_until(deadline), if frame_end.is_none() => {
                     warn!("episode {} frame {}: no plan from agents {expected:?} by the deadline", at.episode, at.frame);
                     self.report.missed_deadlines += expected.len() as u64;
                     self.report.lost_instances += expected.len() as u64;
@@ -612,6 +691,13 @@ impl<'c> Server<'c> {
             );
             return None;
         }
+        if let Some(c) = report.clock.as_mut()
+            && plan.at < at
+        {
+            // On the clock a plan of a frame that is over missed it; it fell back already.
+            c.late_plans += 1;
+            return None;
+        }
         if plan.at != at || !expected.remove(&plan.agent) {
             warn!(
                 "ignored a plan of agent {} for {:?} at {at:?} (exchange {} µs, timed out: {})",
@@ -640,10 +726,50 @@ impl<'c> Server<'c> {
             }
         };
         self.presence.planned(plan.agent, at);
+        if let Some(&top) = plan.ranking.first() {
+            self.last_plans[slot] = Some(LastPlan {
+                at,
+                dictionary: DictionaryId(plan.dictionary),
+                top: top as usize,
+            });
+        }
+        report.stages.push(StageTimes::of(
+            plan.agent,
+            self.sent_us[slot],
+            &plan.stamps,
+            now_us(),
+        ));
         report.timed_out_queries += plan.timed_out as u64;
         report.latencies_us.push(plan.latency_us);
         let reply_bytes = plan.reply_bytes;
         Some((reply_bytes, InstanceRecord::of_plan(plan, vehicle, score)))
+    }
+
+    /// On the clock: `slot`'s plan of frame `at` is not in by the frame's end. It falls back on
+    /// its last plan of the episode ([`clock`]); without one, the instance is lost.
+    fn fall_back(&mut self, episode: &Episode, slot: u32, at: FrameId) {
+        let vehicle = episode.comm[slot as usize];
+        let last = self.last_plans[slot as usize].filter(|l| l.at.episode == at.episode);
+        let outcome = match last {
+            Some(_) if episode.is_closed_loop() => Some(false),
+            Some(l) => self
+                .scorer
+                .dictionary(l.dictionary)
+                .ok()
+                .and_then(|d| clock::continuation_collides(episode.truth(), vehicle, d, l, at)),
+            None => None,
+        };
+        let Some(c) = self.report.clock.as_mut() else {
+            return;
+        };
+        c.missed_plans += 1;
+        match outcome {
+            Some(collides) => {
+                c.fallbacks += 1;
+                c.fallback_collisions += collides as u64;
+            }
+            None => self.report.lost_instances += 1,
+        }
     }
 
     /// Ends the frame: in a closed loop, each scored plan's vehicle drives its top-1 candidate
