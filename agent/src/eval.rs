@@ -4,14 +4,15 @@
 
 pub mod reference;
 
-use crate::forecaster::{Forecaster, ForecasterError};
-use crate::kinematic::Kinematic;
+use crate::forecaster::ForecasterError;
+use crate::forecasters::{self, ForecastShape, ForecasterKind};
 use crate::quality::{Confusion, QualityReport};
 use crate::vehicle::ForecastModel;
 use mate_scenario::Scenario;
 use mate_sim::export::{ExportOptions, visit_episode};
 use mate_sim::{GenerateError, GroundTruth, Sensors};
 use std::path::Path;
+use std::sync::Arc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -65,6 +66,9 @@ pub enum Predictor {
     /// No network and no ground truth: the objects of the vehicle's own lidar history tracked
     /// and rolled out at their estimated velocity (`agent/src/kinematic.rs`).
     Kinematic,
+    /// The model's forecast of the ego and, for the others, its union with the kinematic one
+    /// (`agent run --forecaster combined`, agent/src/forecasters.rs).
+    Combined,
 }
 
 /// Whose views are scored, and by what.
@@ -77,7 +81,7 @@ pub struct Scoring {
 }
 
 enum Scorer {
-    Model(Box<dyn ForecastModel>),
+    Model(Arc<dyn ForecastModel>),
     Reference(fn(&GroundTruth, usize, usize, &[usize]) -> Vec<u8>),
 }
 
@@ -96,17 +100,24 @@ pub fn evaluate(
     let grid = scenario.sensors.raster.grid();
     let (t_past, t_future) = (scenario.timing.t_past, scenario.timing.t_future);
     let views = scoring.views;
+    let shape = ForecastShape {
+        grid,
+        t_past,
+        t_future,
+        frame_dt: scenario.timing.frame_dt,
+    };
     let scorer = match scoring.predictor {
         Predictor::Model => {
-            Scorer::Model(Box::new(Forecaster::load(model, grid, t_past, t_future)?))
+            Scorer::Model(forecasters::open(ForecasterKind::Network, model, shape)?)
         }
         Predictor::SeenFuture => Scorer::Reference(reference::seen_future),
         Predictor::ConstantVelocity => Scorer::Reference(reference::constant_velocity),
-        Predictor::Kinematic => Scorer::Model(Box::new(Kinematic::new(
-            grid,
-            t_past,
-            scenario.timing.frame_dt,
-        ))),
+        Predictor::Kinematic => {
+            Scorer::Model(forecasters::open(ForecasterKind::Kinematic, model, shape)?)
+        }
+        Predictor::Combined => {
+            Scorer::Model(forecasters::open(ForecasterKind::Combined, model, shape)?)
+        }
     };
     let mut sensors = Sensors::with_conditions(&scenario.sensors, &scenario.conditions);
     let mut confusion = Confusion::new(t_future);
@@ -165,6 +176,7 @@ pub fn table(eval: &Evaluation) -> String {
             Predictor::SeenFuture => " of the seen-future reference",
             Predictor::ConstantVelocity => " of the constant-velocity reference",
             Predictor::Kinematic => " of the kinematic forecaster (own lidar tracks)",
+            Predictor::Combined => " of the model combined with the kinematic forecaster",
         },
         eval.scenario,
         eval.seeds[0],

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use mate_agent::Forecaster;
+use mate_agent::forecasters::{self, ForecastShape, ForecasterKind};
 use mate_agent::node::{self, NodeConfig};
 use mate_agent::routing::{Routing, SpatialRouting};
 use mate_agent::vehicle::{Vehicle, VehicleConfig};
@@ -61,6 +61,10 @@ struct RunArgs {
     stall: mate_cli::StallArgs,
     #[command(flatten)]
     model: ModelArgs,
+    /// What this agent plans with: the network (--model), the kinematic roll-out of its own
+    /// lidar tracks, or the two combined (agent/src/forecasters.rs).
+    #[arg(long, value_enum, default_value_t)]
+    forecaster: ForecasterKind,
     /// How long this agent waits for its peers' replies, ms.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     query_deadline_ms: u64,
@@ -219,15 +223,20 @@ fn run_agent(a: RunArgs) -> Result<()> {
     mate_cli::init_logging();
     let sc = a.scenario.load()?;
     let cfg = VehicleConfig::from_scenario(&sc, a.planner.config());
-    let forecaster = Forecaster::load(
-        &a.model.model,
-        cfg.grid,
-        sc.timing.t_past,
-        sc.timing.t_future,
-    )?;
+    let shape = ForecastShape {
+        grid: cfg.grid,
+        t_past: sc.timing.t_past,
+        t_future: sc.timing.t_future,
+        frame_dt: sc.timing.frame_dt,
+    };
+    let forecaster = forecasters::open(a.forecaster, &a.model.model, shape)?;
     // One inference before joining, so the first planning frame does not pay for tract's
     // first-run allocations with every agent at once.
-    forecaster.predict(&vec![0.0; forecaster.input_len()])?;
+    forecaster.predict(&vec![
+        0.0;
+        mate_wire::history::input_channels(shape.t_past)
+            * shape.grid.cells()
+    ])?;
     let set = Arc::new(DictionarySet::new(DictionarySetParams::default())?);
     let d = set.for_speed(0.0);
     // Under link conditions the ego plans with what arrived by the scenario's deadline, as a
@@ -248,7 +257,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
         stall: a.stall.of(a.id),
     };
     let routing = routing(&a.net, &sc)?;
-    let mut vehicle = Vehicle::new(a.id, cfg, set, Arc::new(forecaster))?;
+    let mut vehicle = Vehicle::new(a.id, cfg, set, forecaster)?;
     let lies = a.lie.map(|mode| mate_exchange::lie::Lies {
         liars: a.liars,
         mode,

@@ -5,7 +5,6 @@
 use crate::launch::{self, LaunchConfig};
 use crate::summary::{ConfigSummary, PlannerSettings, RunMode, Summary};
 use anyhow::{Context, Result};
-use mate_agent::Forecaster;
 use mate_agent::vehicle::VehicleConfig;
 use mate_eval::reference;
 use mate_net::NetSettings;
@@ -29,6 +28,8 @@ pub struct RunOptions {
     /// `agents-n<N>.json`.
     pub out: PathBuf,
     pub model: PathBuf,
+    /// What the agents plan with; `--forecaster` is already in `agent_args`.
+    pub forecaster: mate_agent::forecasters::ForecasterKind,
     pub vehicle: VehicleConfig,
     pub mode: RunMode,
     /// Every child's Zenoh session; without `connect` a router is embedded on a free loopback
@@ -68,12 +69,18 @@ pub async fn run(
     // Load the model once here, so that a missing or unusable file fails now, with the
     // agent's own message, and not in every child while the sim-server waits for them.
     let t = &opts.scenario.timing;
-    let model = Forecaster::load(&opts.model, opts.vehicle.grid, t.t_past, t.t_future)
-        .context("--model")?;
+    let shape = mate_agent::forecasters::ForecastShape {
+        grid: opts.vehicle.grid,
+        t_past: t.t_past,
+        t_future: t.t_future,
+        frame_dt: t.frame_dt,
+    };
+    let model =
+        mate_agent::forecasters::open(opts.forecaster, &opts.model, shape).context("--model")?;
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let (configs, failure) = match opts.mode {
-        RunMode::InProcess => (in_process(opts, Arc::new(model), stop, progress)?, None),
+        RunMode::InProcess => (in_process(opts, model, stop, progress)?, None),
         RunMode::Distributed => {
             drop(model);
             distributed(opts, stop, progress).await?
@@ -85,7 +92,9 @@ pub async fn run(
         seed: opts.seed,
         episodes: opts.episodes,
         mode: opts.mode,
-        planner: PlannerSettings::new(&opts.model, &opts.vehicle).with_lies(opts.lies),
+        planner: PlannerSettings::new(&opts.model, &opts.vehicle)
+            .with_lies(opts.lies)
+            .with_forecaster(opts.forecaster),
         configs,
         interrupted: stop() || failure.is_some(),
         failure,
@@ -100,7 +109,7 @@ pub async fn run(
 
 fn in_process(
     opts: &RunOptions,
-    model: Arc<Forecaster>,
+    model: Arc<dyn mate_agent::vehicle::ForecastModel>,
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<ConfigSummary>> {

@@ -96,6 +96,10 @@ pub struct PlannerSettings {
     /// every agent was honest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lies: Option<mate_exchange::lie::Lies>,
+    /// What the agents planned with (`--forecaster`); absent in summaries from before the
+    /// flag, which ran the network.
+    #[serde(default)]
+    pub forecaster: mate_agent::forecasters::ForecasterKind,
 }
 
 fn yes() -> bool {
@@ -117,7 +121,13 @@ impl PlannerSettings {
             pose_uncertainty: cfg.planner.pose_uncertainty,
             reply_encoding: cfg.planner.reply_encoding,
             lies: None,
+            forecaster: Default::default(),
         }
+    }
+
+    /// The same, recording what the agents planned with.
+    pub fn with_forecaster(self, forecaster: mate_agent::forecasters::ForecasterKind) -> Self {
+        Self { forecaster, ..self }
     }
 
     /// The same, recording the run's liars (none when K = 0).

@@ -161,7 +161,7 @@ pub fn evaluate(
     stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<FamilyDrive>> {
-    let model_hash = store::hash_file(&opts.model)?;
+    let model_hash = opts.forecaster_key()?;
     let mut results = Vec::new();
     for path in &opts.scenarios {
         let (sc, seeds, engine) = super::family_engine(opts, path)?;

@@ -267,6 +267,8 @@ pub struct EvalOptions {
     pub scenarios: Vec<std::path::PathBuf>,
     pub out: std::path::PathBuf,
     pub model: std::path::PathBuf,
+    /// What forecasts: the network at `model`, the kinematic roll-out of the tracks, or both.
+    pub forecaster: mate_agent::forecasters::ForecasterKind,
     /// Run only the first N seeds of each suite.
     pub episodes: Option<usize>,
     /// Another seed range than the suite's (tuning runs: keep them off the suite).
@@ -294,7 +296,7 @@ pub fn evaluate(
     stop: &Stop,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Vec<report::FamilyResult>> {
-    let model_hash = store::hash_file(&opts.model)?;
+    let model_hash = opts.forecaster_key()?;
     let mut results = Vec::new();
     for path in &opts.scenarios {
         let (sc, seeds, engine) = family_engine(opts, path)?;
@@ -388,23 +390,51 @@ fn family_engine(
             mate_scenario::FIRST_TRAINING_SEED
         )));
     }
-    let engine = scenario_engine(&sc, &opts.model, opts.planner, opts.oracle_cost)?;
+    let engine = opts.engine(&sc)?;
     Ok((sc, seeds, engine))
 }
 
-/// The engine of scenario `sc` over its own n_com sweep, with the forecaster at `model`.
+impl EvalOptions {
+    /// The engine of `sc` with these options' forecaster, planner and oracle cost.
+    pub fn engine(&self, sc: &mate_scenario::Scenario) -> Result<Engine> {
+        scenario_engine(
+            sc,
+            self.forecaster,
+            &self.model,
+            self.planner,
+            self.oracle_cost,
+        )
+    }
+
+    /// What the stores and caches know the forecaster by: the network file's hash (for the
+    /// network alone, as before the choice existed, so that their entries stay valid), or the
+    /// kind with it.
+    pub fn forecaster_key(&self) -> Result<String> {
+        use mate_agent::forecasters::ForecasterKind;
+        Ok(match self.forecaster {
+            ForecasterKind::Network => store::hash_file(&self.model)?,
+            ForecasterKind::Kinematic => "kinematic".into(),
+            ForecasterKind::Combined => format!("combined-{}", store::hash_file(&self.model)?),
+        })
+    }
+}
+
+/// The engine of scenario `sc` over its own n_com sweep, forecasting with `forecaster` (the
+/// network at `model` where it needs one).
 pub fn scenario_engine(
     sc: &mate_scenario::Scenario,
+    forecaster: mate_agent::forecasters::ForecasterKind,
     model: &std::path::Path,
     planner: mate_planner::PlannerConfig,
     oracle_cost: mate_planner::CostParams,
 ) -> Result<Engine> {
-    let model = std::sync::Arc::new(mate_agent::Forecaster::load(
-        model,
-        sc.sensors.raster.grid(),
-        sc.timing.t_past,
-        sc.timing.t_future,
-    )?);
+    let shape = mate_agent::forecasters::ForecastShape {
+        grid: sc.sensors.raster.grid(),
+        t_past: sc.timing.t_past,
+        t_future: sc.timing.t_future,
+        frame_dt: sc.timing.frame_dt,
+    };
+    let model = mate_agent::forecasters::open(forecaster, model, shape)?;
     let sweep = sc.communication.n_com.clone();
     Ok(Engine::new(sc.clone(), sweep, model, planner, oracle_cost)?)
 }
@@ -420,7 +450,7 @@ fn engine_for(
     let root = opts.cache.as_ref().ok_or_else(|| {
         EvalError::Unsupported("the comparison replays the exchange cache: drop --no-cache".into())
     })?;
-    let model_hash = store::hash_file(&opts.model)?;
+    let model_hash = opts.forecaster_key()?;
     let cache = open_cache(root, &sc, &engine, &model_hash, progress)?;
     Ok((engine, seeds, cache))
 }

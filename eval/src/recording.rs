@@ -74,7 +74,7 @@ pub fn record_families(
                 mate_scenario::FIRST_TRAINING_SEED
             )));
         }
-        let engine = super::scenario_engine(&sc, &opts.model, opts.planner, opts.oracle_cost)?;
+        let engine = opts.engine(&sc)?;
         let dir = opts.out.join(&sc.name).join("recordings");
         out.extend(record_seeds(&engine, seeds, &dir, progress)?);
     }

@@ -361,13 +361,13 @@ impl InstanceRecord {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use mate_scenario::Scenario;
 
-    // Two cars on one lane in opposite directions cannot be collision-free, so b drives 6 m
-    // to the side of a.
-    const ONCOMING: &str = "
+    /// a drives east at a constant 8 m/s; b comes the other way 6 m to its left (two cars on
+    /// one lane in opposite directions cannot be collision-free). Also serve/clock.rs's.
+    pub(crate) const ONCOMING: &str = "
 timing: {duration: 10}
 groups:
   - {name: a, kind: car, speed: [8, 8], start: {point: [-30, 0]}, goal: {point: [30, 0]}}

@@ -11,6 +11,9 @@
 //! - [`scored_rows`], [`scored_eval_store`]: what two runs compare, checked to be there.
 //! - [`children_matching`], [`processes_mentioning`], [`is_dead`]: who is still running;
 //!   [`when_stderr_says`]: when a child reached a point of its run.
+//! - [`stub`]: an agent node in the test process with a stub forecaster, and [`ztimeout!`].
+
+pub mod stub;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
@@ -55,6 +58,16 @@ pub fn bin_dir() -> &'static Path {
         if release {
             cmd.arg("--release");
         }
+        // `cargo test` runs this process with the test package's own variables
+        // (CARGO_MANIFEST_DIR, CARGO_PKG_*, OUT_DIR, …). Build scripts that watch them (ring's
+        // `rerun-if-env-changed=CARGO_MANIFEST_DIR`) would see them changed and rebuild ring,
+        // rustls and zenoh here, and again at the next plain `cargo` command (about 6 minutes
+        // of CI each way).
+        for (key, _) in std::env::vars_os() {
+            if key.to_str().is_some_and(set_by_cargo_for_the_test) {
+                cmd.env_remove(key);
+            }
+        }
         let status = cmd.status();
         assert!(
             status.as_ref().is_ok_and(ExitStatus::success),
@@ -62,6 +75,23 @@ pub fn bin_dir() -> &'static Path {
         );
         profile_dir
     })
+}
+
+/// Whether `cargo test` sets the variable for the test process only: the package's metadata and
+/// build-script output, not the user's cargo configuration (CARGO, CARGO_HOME, CARGO_TARGET_DIR,
+/// CARGO_BUILD_*, …), which the nested build must keep.
+fn set_by_cargo_for_the_test(key: &str) -> bool {
+    key == "OUT_DIR"
+        || key == "CARGO_PRIMARY_PACKAGE"
+        || key == "CARGO_TARGET_TMPDIR"
+        || [
+            "CARGO_MANIFEST_",
+            "CARGO_PKG_",
+            "CARGO_CRATE_",
+            "CARGO_BIN_",
+        ]
+        .iter()
+        .any(|prefix| key.starts_with(prefix))
 }
 
 /// The forecaster to run with: $MATE_TEST_MODEL, or models/forecaster.onnx. Without one a

@@ -2,35 +2,17 @@
 //! deadline is counted and never fused, and a deliberately slow agent makes only its own plans
 //! late. (A killed clocked sim-server: tests/tests/supervision.rs.)
 
-use mate_agent::forecaster::ForecasterError;
-use mate_agent::node::{self, NodeConfig};
-use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
+use mate_agent::node;
 use mate_coordinator::Summary;
-use mate_e2e::{bin_dir, model, read_json, run_with_timeout, scratch};
-use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig};
+use mate_e2e::stub::{StubVehicle, node_config, stub_vehicle};
+use mate_e2e::{bin_dir, model, read_json, run_with_timeout, scratch, ztimeout};
+use mate_planner::{FusionRule, PlannerConfig};
+use mate_wire::Pose2;
 use mate_wire::defaults::{CANDIDATES, WAYPOINTS};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, PlanMsg, Query, ReplyMsg, now_us};
-use mate_wire::{BevGrid, Pose2};
 use std::collections::BTreeMap;
-use std::sync::Arc;
 use std::time::Duration;
-
-struct Empty(Forecast);
-
-impl ForecastModel for Empty {
-    fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
-        Ok(self.0.clone())
-    }
-}
-
-macro_rules! ztimeout {
-    ($f:expr) => {
-        tokio::time::timeout(Duration::from_secs(60), $f)
-            .await
-            .expect("timed out")
-    };
-}
 
 /// Ego 0, a real node with a stub forecast, plans frame 5 with a reply deadline 300 ms after
 /// the observation is sent. Peer 1 answers at once, peer 2 only 300 ms after the deadline.
@@ -40,33 +22,16 @@ async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
         .await
         .unwrap();
     let run = format!("clock{}", std::process::id());
-    let grid = BevGrid::default();
-    let cfg = VehicleConfig {
+    let StubVehicle {
+        vehicle,
+        encoding,
         grid,
-        t_past: 5,
-        frame_dt: 0.5,
-        radio_range: 60.0,
-        link: Default::default(),
-        pose_sigma: Default::default(),
-        planner: PlannerConfig::with_rule(FusionRule::WaypointWeightedMean),
-    };
-    let encoding = cfg.planner.reply_encoding;
-    let model = Arc::new(Empty(
-        Forecast::from_labels(grid, &vec![0u8; 5 * grid.cells()]).unwrap(),
-    ));
-    let set = Arc::new(DictionarySet::new(Default::default()).unwrap());
-    let vehicle = Vehicle::new(0, cfg, set, model).unwrap();
-    let node_cfg = NodeConfig {
-        run: run.clone(),
-        net: net.clone(),
-        query_deadline: Duration::from_secs(2),
-        cells: grid.cells(),
-        reply_values: CANDIDATES * WAYPOINTS,
-        scenario: 0,
-        query_limit: true,
-        flood: 1,
-        stall: Duration::ZERO,
-    };
+        ..
+    } = stub_vehicle(
+        0,
+        PlannerConfig::with_rule(FusionRule::WaypointWeightedMean),
+    );
+    let node_cfg = node_config(&run, net.clone(), Duration::from_secs(2));
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
     let sim = zenoh::open(net.client_config().unwrap()).await.unwrap();

@@ -161,6 +161,36 @@ fn a_closed_loop_run_drives_the_in_process_trajectories() {
     }
 }
 
+/// `--forecaster` reaches every agent process: planning on the kinematic roll-out of their
+/// own tracks, the agents rank as the in-process run with the same forecaster does (a
+/// network-forecasting agent would not).
+#[test]
+fn agents_plan_with_the_kinematic_forecaster_as_the_in_process_run_does() {
+    let Some(model) = model() else { return };
+    let (dist_dir, ref_dir) = (
+        scratch("kinematic-distributed"),
+        scratch("kinematic-in-process"),
+    );
+    let kinematic = ["--forecaster", "kinematic"];
+    let dist = coordinator(&dist_dir, &model, &kinematic);
+    let reference = coordinator(
+        &ref_dir,
+        &model,
+        &[&kinematic[..], &["--in-process"]].concat(),
+    );
+    assert_eq!(
+        dist["planner"]["forecaster"], "kinematic",
+        "{}",
+        dist["planner"]
+    );
+    assert_eq!(dist["planner"], reference["planner"]);
+    let rows = rows([&dist, &reference]);
+    assert_eq!(rows.len(), 2, "n_com 1 and 4");
+    for [d, r] in rows {
+        same_figures((d, &dist_dir), (r, &ref_dir));
+    }
+}
+
 #[test]
 fn a_secure_run_gives_the_in_process_figures_with_private_credentials() {
     let Some(model) = model() else { return };

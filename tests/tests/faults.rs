@@ -1,71 +1,37 @@
 //! Bad input on the wire and Zenoh's byte counters, against a real router and a real agent
 //! node (in this process, with a stub forecast so that no model is needed).
 
-use mate_agent::forecaster::ForecasterError;
-use mate_agent::node::{self, NodeConfig};
-use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
+use mate_agent::node;
 use mate_coordinator::bench::{self, BenchConfig};
-
-use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig, ReplyEncoding};
+use mate_e2e::stub::{StubVehicle, node_config, stub_vehicle};
+use mate_e2e::ztimeout;
+use mate_planner::{FusionRule, PlannerConfig, ReplyEncoding};
+use mate_wire::Pose2;
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, Query};
-use mate_wire::{BevGrid, Pose2};
-use std::sync::Arc;
 use std::time::Duration;
-
-struct Empty(Forecast);
-
-impl ForecastModel for Empty {
-    fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
-        Ok(self.0.clone())
-    }
-}
-
-macro_rules! ztimeout {
-    ($f:expr) => {
-        tokio::time::timeout(Duration::from_secs(60), $f)
-            .await
-            .expect("timed out")
-    };
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
-    let grid = BevGrid::default();
     let (router, net) = mate_net::loopback_router(&Default::default())
         .await
         .unwrap();
     let run = format!("faults{}", std::process::id());
-    let cfg = VehicleConfig {
+    // `encoding`: the run's, as the ego's node decodes it.
+    let StubVehicle {
+        vehicle,
+        set,
+        encoding,
         grid,
-        t_past: 5,
-        frame_dt: 0.5,
-        radio_range: 60.0,
-        link: Default::default(),
-        pose_sigma: Default::default(),
-        planner: PlannerConfig {
+    } = stub_vehicle(
+        1,
+        PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::SumCostOverEntropy)
         },
-    };
-    let labels = vec![0u8; 5 * grid.cells()];
-    let model = Arc::new(Empty(Forecast::from_labels(grid, &labels).unwrap()));
-    let set = Arc::new(DictionarySet::new(Default::default()).unwrap());
+    );
     let id = set.for_speed(5.0).id().0;
-    // The run's encoding, as the ego's node decodes it.
-    let encoding = cfg.planner.reply_encoding;
-    let vehicle = Vehicle::new(1, cfg, set, model).unwrap();
-    let node_cfg = NodeConfig {
-        run: run.clone(),
-        net: net.clone(),
-        query_deadline: Duration::from_millis(500),
-        cells: grid.cells(),
-        reply_values: 1200,
-        scenario: 0,
-        query_limit: true,
-        flood: 1,
-        stall: std::time::Duration::ZERO,
-    };
+    let node_cfg = node_config(&run, net.clone(), Duration::from_millis(500));
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
     let s = zenoh::open(net.client_config().unwrap()).await.unwrap();

@@ -11,6 +11,7 @@
 
 use mate_agent::node::NodeReport;
 use mate_coordinator::ConfigSummary;
+use mate_coordinator::clock::{ClockRow, table};
 use mate_e2e::{
     bin_dir, model, read_json, run_with_timeout, scratch, skip, wait_with_timeout, workspace,
 };
@@ -757,26 +758,10 @@ fn clocked_recipe(recipe: &Recipe, model: &Path, name: &str, lockstep: &ConfigSu
     drop(hosts);
     let c = ConfigSummary::from_reports(&run.serve, &run.agents, run.serve.wall_s);
     let k = c.clock.clone().expect("the sim-server ran on the clock");
-    let pct = |x: f64| format!("{:.1} %", 100.0 * x);
-    let per_plan = |c: &ConfigSummary| c.replies as f64 / c.instances.max(1) as f64;
+    // The rows of docs/clock.md's table, with `coordinator bench-clock`'s own columns.
     eprintln!(
-        "| run | plans on time | replies fused / plan | top-1 (on time) | fallbacks | late replies |\n\
-         |---|---|---|---|---|---|\n\
-         | {name}, lockstep | {} ({} of {}) | {:.2} | {} | – | – |\n\
-         | {name}, clock ×1 | {} ({} of {}) | {:.2} | {} | {} | {} |",
-        pct(lockstep.instances as f64
-            / (lockstep.instances + lockstep.lost_instances).max(1) as f64),
-        lockstep.instances,
-        lockstep.instances + lockstep.lost_instances,
-        per_plan(lockstep),
-        pct(lockstep.top1_collision_rate),
-        pct(k.on_time_rate),
-        k.on_time,
-        k.on_time + k.missed,
-        per_plan(&c),
-        pct(c.top1_collision_rate),
-        k.fallbacks,
-        k.late_replies
+        "{name}:\n{}",
+        table(&[ClockRow::of(None, lockstep), ClockRow::of(Some(1.0), &c)])
     );
     assert!(k.on_time > 0 && c.instances == k.on_time, "{k:?}");
     assert_eq!(k.rate, 1.0);

@@ -3,6 +3,7 @@
 //! every peer in radio range and none far outside it; flat routing reaches them all.
 
 use mate_agent::routing::{self, Incoming, Queryables, Routing, SpatialRouting};
+use mate_e2e::ztimeout;
 use mate_net::NetSettings;
 use mate_wire::keys;
 use mate_wire::message::{self, FrameId, Query};
@@ -14,14 +15,6 @@ use std::time::Duration;
 
 /// How long the declarations of a test's peers may take to reach the router.
 const DECLARED: Duration = Duration::from_secs(20);
-
-macro_rules! ztimeout {
-    ($f:expr) => {
-        tokio::time::timeout(Duration::from_secs(60), $f)
-            .await
-            .expect("timed out")
-    };
-}
 
 /// A peer: its session, its queryables and how many queries reached it.
 struct Peer {

@@ -14,29 +14,21 @@
 //! - A plan on an agent's own key that claims another slot is counted and dropped by a real
 //!   sim-server, whose scores equal those of the run without it.
 
-use mate_agent::forecaster::ForecasterError;
-use mate_agent::node::{self, NodeConfig, NodeReport};
-use mate_agent::vehicle::{ForecastModel, Vehicle, VehicleConfig};
+use mate_agent::node::{self, NodeReport};
+use mate_e2e::stub::{StubVehicle, node_config, stub_vehicle};
+use mate_e2e::ztimeout;
 use mate_net::NetSettings;
 use mate_net::secure::{self, SIM_SERVER, agent_user, credential_file};
-use mate_planner::{DictionarySet, Forecast, FusionRule, PlannerConfig};
+use mate_planner::{DictionarySet, FusionRule, PlannerConfig};
+use mate_wire::defaults::{CANDIDATES, WAYPOINTS};
 use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, PlanMsg, Query, ReplyMsg};
 use mate_wire::{BevGrid, Pose2};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::sample::Sample;
-
-macro_rules! ztimeout {
-    ($f:expr) => {
-        tokio::time::timeout(Duration::from_secs(60), $f)
-            .await
-            .expect("timed out")
-    };
-}
 
 /// A query's timeout: every reply the router lets through comes well within it on loopback; a
 /// query it refuses may get no end of replies, and ends there.
@@ -453,18 +445,8 @@ async fn ask_with(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Vec<
     out
 }
 
-struct Empty(Forecast);
-
-impl ForecastModel for Empty {
-    fn predict(&self, _: &[f32]) -> Result<Forecast, ForecasterError> {
-        Ok(self.0.clone())
-    }
-}
-
-const CANDIDATES: usize = 80;
 /// Queries the attacker sends as itself for one frame.
 const FLOOD: u64 = 10;
-const WAYPOINTS: usize = 15;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_impostor_reply_is_dropped_and_the_plan_unchanged() {
@@ -492,36 +474,23 @@ async fn an_impostor_reply_is_dropped_and_the_plan_unchanged() {
 async fn ego_plan(attack: bool) -> (PlanMsg, NodeReport) {
     let secure = SecureRun::start(if attack { "impostor" } else { "honest" }).await;
     let run = "impostor";
-    let grid = BevGrid::default();
-    let cfg = VehicleConfig {
+    let StubVehicle {
+        vehicle,
+        encoding,
         grid,
-        t_past: 5,
-        frame_dt: 0.5,
-        radio_range: 60.0,
-        link: Default::default(),
-        pose_sigma: Default::default(),
-        planner: PlannerConfig {
+        ..
+    } = stub_vehicle(
+        0,
+        PlannerConfig {
             tolerance: 0.0,
             ..PlannerConfig::with_rule(FusionRule::WaypointWeightedMean)
         },
-    };
-    let encoding = cfg.planner.reply_encoding;
-    let model = Arc::new(Empty(
-        Forecast::from_labels(grid, &vec![0u8; 5 * grid.cells()]).unwrap(),
-    ));
-    let set = Arc::new(DictionarySet::new(Default::default()).unwrap());
-    let vehicle = Vehicle::new(0, cfg, set, model).unwrap();
-    let node_cfg = NodeConfig {
-        run: run.into(),
-        net: secure.settings(&agent_user(0)),
-        query_deadline: Duration::from_millis(1500),
-        cells: grid.cells(),
-        reply_values: CANDIDATES * WAYPOINTS,
-        scenario: 0,
-        query_limit: true,
-        flood: 1,
-        stall: std::time::Duration::ZERO,
-    };
+    );
+    let node_cfg = node_config(
+        run,
+        secure.settings(&agent_user(0)),
+        Duration::from_millis(1500),
+    );
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
     let sim = secure.session(SIM_SERVER).await;

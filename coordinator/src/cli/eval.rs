@@ -21,6 +21,10 @@ pub struct EvalArgs {
     out: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
+    /// What every planner that forecasts plans with: the network (--model), the kinematic
+    /// roll-out of each vehicle's own lidar tracks, or the two combined (agent/src/forecasters.rs).
+    #[arg(long, value_enum, default_value_t)]
+    forecaster: mate_agent::forecasters::ForecasterKind,
     /// Episodes evaluated in parallel.
     #[arg(long, default_value_t = 2, value_parser = mate_cli::parse_positive)]
     threads: usize,
@@ -202,13 +206,14 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     if scenarios.is_empty() {
         bail!("no scenario files in {:?}", a.scenarios.scenarios);
     }
-    if !a.model.model.exists() {
+    if a.forecaster.uses_network() && !a.model.model.exists() {
         bail!("--model {}: no such file", a.model.model.display());
     }
     let opts = eval::EvalOptions {
         scenarios,
         out: a.out.clone(),
         model: a.model.model.clone(),
+        forecaster: a.forecaster,
         episodes: a.episodes.episodes,
         first_seed: a.episodes.seed,
         threads: a.threads,

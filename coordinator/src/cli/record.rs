@@ -21,6 +21,7 @@ pub(super) fn record_run(opts: &RunOptions, dir: &Path) -> Result<()> {
     sc.communication.n_com = opts.sweep.iter().copied().max().into_iter().collect();
     let engine = eval::scenario_engine(
         &sc,
+        opts.forecaster,
         &opts.model,
         opts.vehicle.planner,
         mate_sim::scoring::ORACLE_COST,

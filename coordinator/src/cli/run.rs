@@ -28,6 +28,10 @@ pub struct RunArgs {
     pub(super) out: Option<PathBuf>,
     #[command(flatten)]
     model: ModelArgs,
+    /// What every agent plans with: the network (--model), the kinematic roll-out of its own
+    /// lidar tracks, or the two combined (agent/src/forecasters.rs).
+    #[arg(long, value_enum, default_value_t)]
+    forecaster: mate_agent::forecasters::ForecasterKind,
     /// Run the same pipeline in this process, without child processes or Zenoh (the
     /// reference the distributed run must match).
     #[arg(long)]
@@ -188,6 +192,7 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
             .out
             .unwrap_or_else(|| PathBuf::from("runs").join(&sc.name)),
         model: a.model.model,
+        forecaster: a.forecaster,
         vehicle: VehicleConfig::from_scenario(&sc, a.planner.config()),
         scenario: sc,
         mode: if a.in_process {
@@ -197,6 +202,7 @@ pub(super) fn run_options(a: RunArgs) -> Result<RunOptions> {
         },
         net: a.net.settings(),
         agent_args: [
+            vec!["--forecaster".to_string(), a.forecaster.flag().to_string()],
             a.planner.to_args(),
             a.net.routing_args(),
             lie_args,

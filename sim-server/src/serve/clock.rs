@@ -166,16 +166,9 @@ pub(super) fn continuation_collides(
 mod tests {
     use super::*;
     use crate::collision::candidate_collides;
+    use crate::scoring::tests::ONCOMING;
     use mate_planner::{DictionarySet, DictionarySetParams};
     use mate_scenario::Scenario;
-
-    // a drives east at a constant 8 m/s; b comes the other way 6 m to its left.
-    const ONCOMING: &str = "
-timing: {duration: 10}
-groups:
-  - {name: a, kind: car, speed: [8, 8], start: {point: [-30, 0]}, goal: {point: [30, 0]}}
-  - {name: b, kind: car, speed: [8, 8], start: {point: [30, 6]}, goal: {point: [-30, 6]}}
-";
 
     #[test]
     fn a_continuation_is_checked_from_now_on_and_only_while_the_plan_lasts() {
