@@ -97,15 +97,9 @@ pub fn evaluate(
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<Evaluation, EvalError> {
-    let grid = scenario.sensors.raster.grid();
-    let (t_past, t_future) = (scenario.timing.t_past, scenario.timing.t_future);
+    let t_future = scenario.timing.t_future;
     let views = scoring.views;
-    let shape = ForecastShape {
-        grid,
-        t_past,
-        t_future,
-        frame_dt: scenario.timing.frame_dt,
-    };
+    let shape = ForecastShape::of(scenario);
     let scorer = match scoring.predictor {
         Predictor::Model => {
             Scorer::Model(forecasters::open(ForecasterKind::Network, model, shape)?)

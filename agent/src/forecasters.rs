@@ -62,6 +62,18 @@ pub struct ForecastShape {
     pub frame_dt: f64,
 }
 
+impl ForecastShape {
+    /// Scenario `sc`'s.
+    pub fn of(sc: &mate_scenario::Scenario) -> Self {
+        Self {
+            grid: sc.sensors.raster.grid(),
+            t_past: sc.timing.t_past,
+            t_future: sc.timing.t_future,
+            frame_dt: sc.timing.frame_dt,
+        }
+    }
+}
+
 /// `kind` for inputs of `shape`, with the network at `model` where it needs one.
 pub fn open(
     kind: ForecasterKind,

@@ -223,12 +223,7 @@ fn run_agent(a: RunArgs) -> Result<()> {
     mate_cli::init_logging();
     let sc = a.scenario.load()?;
     let cfg = VehicleConfig::from_scenario(&sc, a.planner.config());
-    let shape = ForecastShape {
-        grid: cfg.grid,
-        t_past: sc.timing.t_past,
-        t_future: sc.timing.t_future,
-        frame_dt: sc.timing.frame_dt,
-    };
+    let shape = ForecastShape::of(&sc);
     let forecaster = forecasters::open(a.forecaster, &a.model.model, shape)?;
     // One inference before joining, so the first planning frame does not pay for tract's
     // first-run allocations with every agent at once.

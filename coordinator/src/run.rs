@@ -68,13 +68,7 @@ pub async fn run(
 ) -> Result<Summary> {
     // Load the model once here, so that a missing or unusable file fails now, with the
     // agent's own message, and not in every child while the sim-server waits for them.
-    let t = &opts.scenario.timing;
-    let shape = mate_agent::forecasters::ForecastShape {
-        grid: opts.vehicle.grid,
-        t_past: t.t_past,
-        t_future: t.t_future,
-        frame_dt: t.frame_dt,
-    };
+    let shape = mate_agent::forecasters::ForecastShape::of(&opts.scenario);
     let model =
         mate_agent::forecasters::open(opts.forecaster, &opts.model, shape).context("--model")?;
     let out = &opts.out;

@@ -428,12 +428,7 @@ pub fn scenario_engine(
     planner: mate_planner::PlannerConfig,
     oracle_cost: mate_planner::CostParams,
 ) -> Result<Engine> {
-    let shape = mate_agent::forecasters::ForecastShape {
-        grid: sc.sensors.raster.grid(),
-        t_past: sc.timing.t_past,
-        t_future: sc.timing.t_future,
-        frame_dt: sc.timing.frame_dt,
-    };
+    let shape = mate_agent::forecasters::ForecastShape::of(sc);
     let model = mate_agent::forecasters::open(forecaster, model, shape)?;
     let sweep = sc.communication.n_com.clone();
     Ok(Engine::new(sc.clone(), sweep, model, planner, oracle_cost)?)

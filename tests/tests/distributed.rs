@@ -162,8 +162,8 @@ fn a_closed_loop_run_drives_the_in_process_trajectories() {
 }
 
 /// `--forecaster` reaches every agent process: planning on the kinematic roll-out of their
-/// own tracks, the agents rank as the in-process run with the same forecaster does (a
-/// network-forecasting agent would not).
+/// own tracks, the agents rank as the in-process run with the same forecaster does, and not
+/// as the network's in-process run.
 #[test]
 fn agents_plan_with_the_kinematic_forecaster_as_the_in_process_run_does() {
     let Some(model) = model() else { return };
@@ -189,6 +189,14 @@ fn agents_plan_with_the_kinematic_forecaster_as_the_in_process_run_does() {
     for [d, r] in rows {
         same_figures((d, &dist_dir), (r, &ref_dir));
     }
+    let net_dir = scratch("network-in-process");
+    coordinator(&net_dir, &model, &["--in-process"]);
+    let ranked = |dir: &std::path::Path| read_json(&dir.join("serve-n4.json"))["instances"].clone();
+    assert_ne!(
+        ranked(&dist_dir),
+        ranked(&net_dir),
+        "the network ranks otherwise"
+    );
 }
 
 #[test]
