@@ -39,10 +39,10 @@ def conv(cin, cout, stride=1, dilation=1):
 
 
 class UNetForecaster(nn.Module):
-    def __init__(self, t_past=5, t_future=5, widths=(16, 32, 64), head=16):
+    def __init__(self, t_past=5, t_future=5, widths=(16, 32, 64), head=16, prior=0):
         super().__init__()
         c1, c2, c3 = widths
-        cin = 2 * t_past
+        cin = 2 * t_past + prior
         self.t_future = t_future
         self.enc1 = nn.Sequential(conv(cin, c1, stride=2), conv(c1, c1))
         self.enc2 = nn.Sequential(conv(c1, c2, stride=2), conv(c2, c2))
@@ -63,12 +63,15 @@ class UNetForecaster(nn.Module):
 
 
 class PatchForecaster(nn.Module):
-    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4):
+    """`prior`: input channels after the History's 2·T⁻, the kinematic prior of
+    `sim-server export --prior` (mate-track's prior.rs), read by the stem like the rest."""
+
+    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4, prior=0):
         super().__init__()
         c1, c2 = widths
         self.t_future = t_future
         self.stem = nn.Sequential(
-            nn.Conv2d(2 * t_past, c1, patch, stride=patch, bias=False), nn.BatchNorm2d(c1), nn.ReLU(inplace=True)
+            nn.Conv2d(2 * t_past + prior, c1, patch, stride=patch, bias=False), nn.BatchNorm2d(c1), nn.ReLU(inplace=True)
         )
         self.enc1 = conv(c1, c1)
         self.enc2 = nn.Sequential(conv(c1, c2, stride=2), conv(c2, c2, dilation=2), conv(c2, c2, dilation=4))
@@ -97,7 +100,9 @@ class MotionPatchForecaster(PatchForecaster):
     the graph, so the input tensor (History) is unchanged. Measured: no better than "patch"
     (models/README.md, "Motion input")."""
 
-    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4):
+    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4, prior=0):
+        if prior:
+            raise ValueError("the motion architecture does not read a prior")
         super().__init__(t_past, t_future, widths, patch)
         c1 = widths[0]
         pairs = t_past - 1
@@ -120,7 +125,7 @@ class MotionPatchForecaster(PatchForecaster):
 ARCHITECTURES = {"patch": PatchForecaster, "motion": MotionPatchForecaster, "unet": UNetForecaster}
 
 
-def multiply_adds(net, size=96, t_past=5):
+def multiply_adds(net, size=96, channels=10):
     """Multiply-adds of one forward pass, counted over the convolutions."""
     total = 0
 
@@ -131,7 +136,7 @@ def multiply_adds(net, size=96, t_past=5):
 
     handles = [m.register_forward_hook(hook) for m in net.modules() if isinstance(m, nn.Conv2d)]
     with torch.no_grad():
-        net.eval()(torch.zeros(1, 2 * t_past, size, size))
+        net.eval()(torch.zeros(1, channels, size, size))
     for h in handles:
         h.remove()
     return total

@@ -27,6 +27,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import forecaster as fc  # noqa: E402
 
 FAMILIES = ["scenarios/crisscross.yaml", "scenarios/blind_corner.yaml", "scenarios/red_light.yaml"]
+# mate-track's prior.rs: T⁺ channels of the kinematic prior, bytes of 1/255.
+PRIOR_CHANNELS, PRIOR_LEVELS = 5, 255.0
 
 
 def export(sim_server, scenario, episodes, seed, out, extra):
@@ -37,23 +39,33 @@ def export(sim_server, scenario, episodes, seed, out, extra):
     return np.load(os.path.join(out, "X.npy")), np.load(os.path.join(out, "Y.npy"))
 
 
+def as_input(x, prior_channels):
+    """X.npy's bytes as the model reads them: the History's 0/1 as they are, the prior's last
+    `prior_channels` channels over mate-track's LEVELS (prior.rs), as the agent feeds them."""
+    x = x.astype(np.float32)
+    if prior_channels:
+        x[:, -prior_channels:] /= PRIOR_LEVELS
+    return torch.from_numpy(x)
+
+
 def generate(args, seed, episodes, tmp):
     xs, ys = [], []
     for k, family in enumerate(args.families):
         out = os.path.join(tmp, f"{seed}-{k}")
-        x, y = export(args.sim_server, family, episodes, seed + k * 100, out, args.export_arg)
+        extra = args.export_arg + (["--prior"] if args.prior else [])
+        x, y = export(args.sim_server, family, episodes, seed + k * 100, out, extra)
         xs.append(x)
         ys.append(y)
         shutil.rmtree(out)
     return np.concatenate(xs), np.concatenate(ys)
 
 
-def evaluate(net, x, y, t_future, batch=64):
+def evaluate(net, x, y, t_future, prior_channels, batch=64):
     conf = fc.Confusion(t_future)
     net.eval()
     with torch.no_grad():
         for i in range(0, len(x), batch):
-            logits = net(torch.from_numpy(x[i : i + batch].astype(np.float32)))
+            logits = net(as_input(x[i : i + batch], prior_channels))
             b, _, h, w = logits.shape
             pred = logits.view(b, t_future, fc.CLASSES, h, w).argmax(2).numpy()
             conf.add(pred, y[i : i + batch])
@@ -138,6 +150,9 @@ def main():
                    help="cross-entropy weights; null covers ~97 %% of the cells, and the paper's accuracy "
                         "averages per-class recall (the earlier 1 2 3 left CrissCross allo recall at 14 %% at t = 1)")
     p.add_argument("--export-arg", action="append", default=[], help="extra argument for sim-server export")
+    p.add_argument("--prior", action="store_true",
+                   help="train on the kinematic prior too: `sim-server export --prior`'s T⁺ more input channels "
+                        "(mate-track's prior.rs); the agent adds them for a model whose input has them")
     p.add_argument("--arch", choices=sorted(fc.ARCHITECTURES), default="patch",
                    help="network (forecaster.py): patch, shipped; unet, the earlier model")
     p.add_argument("--threads", type=int, default=2)
@@ -173,8 +188,10 @@ def main():
         print(f"validation: {len(vx)} samples", file=sys.stderr)
         # The input's length follows the scenarios' timing.t_past, as the agent's History does
         # (2 channels per past frame): one source for training and inference.
-        t_past = vx.shape[1] // 2
-        net = fc.ARCHITECTURES[args.arch](t_past=t_past)
+        prior = PRIOR_CHANNELS if args.prior else 0
+        channels = vx.shape[1]
+        t_past = (channels - prior) // 2
+        net = fc.ARCHITECTURES[args.arch](t_past=t_past, prior=prior)
         t_future = net.t_future
         opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
@@ -197,7 +214,7 @@ def main():
             total, seen = 0.0, 0
             for i in range(0, len(order), args.batch):
                 idx = np.sort(order[i : i + args.batch])
-                xb = torch.from_numpy(x[idx].astype(np.float32))
+                xb = as_input(x[idx], prior)
                 yb = torch.from_numpy(y[idx].astype(np.int64))
                 logits = net(xb)
                 b, _, h, w = logits.shape
@@ -208,7 +225,7 @@ def main():
                 total += loss.item() * len(idx)
                 seen += len(idx)
             sched.step()
-            conf = evaluate(net, vx, vy, t_future)
+            conf = evaluate(net, vx, vy, t_future, prior)
             acc, miou = conf.accuracy(), conf.miou()
             row = {"epoch": epoch + 1, "train_loss": total / seen, "samples": seen,
                    "val_accuracy_avg": float(acc.mean()), "val_miou_avg": float(miou.mean())}
@@ -228,17 +245,18 @@ def main():
     _, state, acc, miou, best_epoch = best
     net.load_state_dict(state)
     net.eval()
-    dummy = torch.zeros(1, 2 * t_past, 96, 96)
+    dummy = torch.zeros(1, channels, 96, 96)
     torch.onnx.export(net, (dummy,), args.out, input_names=["bev_history"],
                       output_names=["occupancy_logits"], opset_version=17, dynamo=False)
     record = {
         "command": "python " + " ".join(sys.argv),
         "torch": torch.__version__,
-        "input": {"name": "bev_history", "shape": [1, 2 * t_past, 96, 96]},
+        "input": {"name": "bev_history", "shape": [1, channels, 96, 96],
+                  "prior": {"kind": "kinematic", "first_channel": 2 * t_past, "channels": prior} if prior else None},
         "output": {"name": "occupancy_logits", "shape": [1, t_future * fc.CLASSES, 96, 96], "layout": "channel = t*3 + class", "classes": ["null", "ego", "allo"]},
         "arch": args.arch,
         "parameters": sum(p.numel() for p in net.parameters()),
-        "multiply_adds": fc.multiply_adds(net, t_past=t_past),
+        "multiply_adds": fc.multiply_adds(net, channels=channels),
         "families": args.families,
         "epochs": args.epochs,
         "best_epoch": best_epoch,

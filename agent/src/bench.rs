@@ -3,7 +3,7 @@
 //! sample at each batch size of `--batches`, the evaluation's question of whether batching the
 //! vehicles of a frame pays.
 
-use crate::forecaster::{Forecaster, ForecasterError, NodeTime, softmax_classes};
+use crate::forecaster::{ForecastShape, Forecaster, ForecasterError, NodeTime, softmax_classes};
 use mate_scenario::Scenario;
 use mate_sim::export::{ExportOptions, visit_episode};
 use mate_sim::{GenerateError, GroundTruth, Sensors};
@@ -89,8 +89,7 @@ pub fn sample_inputs(sc: &Scenario, n: usize) -> Result<Vec<Vec<f32>>, BenchErro
 }
 
 pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError> {
-    let grid = sc.sensors.raster.grid();
-    let forecaster = Forecaster::load(&opts.model, grid, sc.timing.t_past, sc.timing.t_future)?;
+    let forecaster = Forecaster::load(&opts.model, ForecastShape::of(sc))?;
     let input = sample_input(sc)?;
     let runs = opts.runs.max(1);
     for _ in 0..10 {
@@ -105,7 +104,7 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
     let logits = forecaster.logits(&input)?;
     let softmax_ms = median_ms(&mut || {
         let mut v = logits.clone();
-        softmax_classes(&mut v, grid.cells());
+        softmax_classes(&mut v, sc.sensors.raster.grid().cells());
         std::hint::black_box(v);
         Ok(())
     })?;
@@ -118,6 +117,7 @@ pub fn run(sc: &Scenario, opts: &BenchOptions) -> Result<BenchReport, BenchError
     }
     let (ort_ms, ort_no_nchwc_ms) = match &opts.python {
         Some(python) => {
+            let input = forecaster.network_input(&input)?;
             let (a, b) = onnxruntime_ms(python, &opts.model, &input, 1, runs)?;
             (Some(a), b)
         }
@@ -154,16 +154,9 @@ fn batch_times(
         return Ok(Vec::new());
     }
     let samples = sample_inputs(sc, largest)?;
-    let grid = sc.sensors.raster.grid();
     let mut out = Vec::new();
     for &batch in &opts.batches {
-        let forecaster = Forecaster::load_batched(
-            &opts.model,
-            grid,
-            sc.timing.t_past,
-            sc.timing.t_future,
-            batch,
-        )?;
+        let forecaster = Forecaster::load_batched(&opts.model, ForecastShape::of(sc), batch)?;
         // Cycle through the samples when the episode has fewer than the batch.
         let input: Vec<f32> = (0..batch)
             .flat_map(|i| samples[i % samples.len()].iter().copied())
@@ -177,7 +170,10 @@ fn batch_times(
             Ok(())
         })?;
         let ort = match &opts.python {
-            Some(python) => Some(onnxruntime_ms(python, &opts.model, &input, batch, batch_runs)?.0),
+            Some(python) => {
+                let input = forecaster.network_input(&input)?;
+                Some(onnxruntime_ms(python, &opts.model, &input, batch, batch_runs)?.0)
+            }
             None => None,
         };
         out.push(BatchTime {

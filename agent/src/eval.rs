@@ -64,7 +64,7 @@ pub enum Predictor {
     /// their motion, not their intent, gives.
     ConstantVelocity,
     /// No network and no ground truth: the objects of the vehicle's own lidar history tracked
-    /// and rolled out at their estimated velocity (`agent/src/kinematic.rs`).
+    /// and rolled out at their estimated velocity (`track/src/kinematic.rs`).
     Kinematic,
     /// The model's forecast of the ego and, for the others, its union with the kinematic one
     /// (`agent run --forecaster combined`, agent/src/forecasters.rs).

@@ -36,37 +36,73 @@ pub enum ForecasterError {
     Run(String),
 }
 
+/// The geometry every forecaster of a run shares: the scenario's raster and timing.
+#[derive(Clone, Copy, Debug)]
+pub struct ForecastShape {
+    pub grid: BevGrid,
+    pub t_past: usize,
+    pub t_future: usize,
+    /// The frame period, s (the kinematic roll-out's time step).
+    pub frame_dt: f64,
+}
+
+impl ForecastShape {
+    /// The shipped scenarios' geometry: the default grid, T⁻, T⁺ and frame period.
+    pub fn shipped() -> Self {
+        Self {
+            grid: BevGrid::default(),
+            t_past: mate_wire::defaults::T_PAST,
+            t_future: mate_wire::defaults::T_FUTURE,
+            frame_dt: mate_wire::defaults::FRAME_DT,
+        }
+    }
+
+    /// Scenario `sc`'s.
+    pub fn of(sc: &mate_scenario::Scenario) -> Self {
+        Self {
+            grid: sc.sensors.raster.grid(),
+            t_past: sc.timing.t_past,
+            t_future: sc.timing.t_future,
+            frame_dt: sc.timing.frame_dt,
+        }
+    }
+}
+
 /// A loaded, optimised forecaster for one raster geometry.
 pub struct Forecaster {
     plan: Arc<TypedRunnableModel>,
     grid: BevGrid,
+    /// The network's input: [B, 2·T⁻, S, S], or [B, 2·T⁻ + T⁺, S, S] with the prior.
     input_shape: [usize; 4],
+    t_past: usize,
     t_future: usize,
+    /// For a network trained on the kinematic prior (`mate_track::prior`), which this adds
+    /// after the History's channels.
+    prior: Option<mate_track::Kinematic>,
 }
 
 impl Forecaster {
     /// Loads `path` for inputs of `t_past` frames on `grid` and outputs of `t_future` frames.
-    pub fn load(
-        path: &Path,
-        grid: BevGrid,
-        t_past: usize,
-        t_future: usize,
-    ) -> Result<Self, ForecasterError> {
-        Self::load_batched(path, grid, t_past, t_future, 1)
+    pub fn load(path: &Path, shape: ForecastShape) -> Result<Self, ForecasterError> {
+        Self::load_batched(path, shape, 1)
     }
 
     /// [`Forecaster::load`] for runs of `batch` samples at once ([`Forecaster::predict_batch`]).
     /// tract replaces the file's batch size by this one, so the same file serves every batch.
     pub fn load_batched(
         path: &Path,
-        grid: BevGrid,
-        t_past: usize,
-        t_future: usize,
+        shape: ForecastShape,
         batch: usize,
     ) -> Result<Self, ForecasterError> {
+        let ForecastShape {
+            grid,
+            t_past,
+            t_future,
+            frame_dt,
+        } = shape;
         let s = grid.size;
         let batch = batch.max(1);
-        let input_shape = [batch, input_channels(t_past), s, s];
+        let history_shape = [batch, input_channels(t_past), s, s];
         let output_shape = [batch, 3 * t_future, s, s];
         let bytes = std::fs::read(path).map_err(|error| ForecasterError::Read {
             path: path.to_owned(),
@@ -75,15 +111,25 @@ impl Forecaster {
         let model_error = |reason: String| ForecasterError::Model {
             path: path.to_owned(),
             reason,
-            input: input_shape,
+            input: history_shape,
             output: output_shape,
         };
-        let model = tract_onnx::onnx()
-            .model_for_read(&mut bytes.as_slice())
-            .map_err(|e| model_error(format!("{e:#}")))?
-            .with_input_fact(0, f32::fact(input_shape).into())
-            .and_then(|m| m.into_optimized())
-            .map_err(|e| model_error(format!("{e:#}")))?;
+        let optimised = |input_shape: [usize; 4]| {
+            tract_onnx::onnx()
+                .model_for_read(&mut bytes.as_slice())?
+                .with_input_fact(0, f32::fact(input_shape).into())?
+                .into_optimized()
+        };
+        // The file says which input it takes only by fitting it: the History alone, or the
+        // History and the prior's T⁺ planes.
+        let with_prior = [batch, history_shape[1] + mate_track::prior::CHANNELS, s, s];
+        let (model, input_shape, prior) = match optimised(history_shape) {
+            Ok(m) => (m, history_shape, None),
+            Err(e) => match optimised(with_prior) {
+                Ok(m) => (m, with_prior, Some(())),
+                Err(_) => return Err(model_error(format!("{e:#}"))),
+            },
+        };
         let fact = model
             .output_fact(0)
             .map_err(|e| model_error(format!("{e:#}")))?;
@@ -101,17 +147,25 @@ impl Forecaster {
             plan,
             grid,
             input_shape,
+            t_past,
             t_future,
+            prior: prior.map(|()| mate_track::Kinematic::new(grid, t_past, frame_dt)),
         })
+    }
+
+    /// Whether the network reads the kinematic prior beside the History.
+    pub fn reads_prior(&self) -> bool {
+        self.prior.is_some()
     }
 
     pub fn grid(&self) -> &BevGrid {
         &self.grid
     }
 
-    /// Values the input must hold: B·2·T⁻·S·S.
+    /// Values the input must hold: B·2·T⁻·S·S (the History's; the prior, if the network
+    /// reads one, is added here).
     pub fn input_len(&self) -> usize {
-        self.input_shape.iter().product()
+        self.batch() * input_channels(self.t_past) * self.grid.cells()
     }
 
     /// B: how many samples one run takes.
@@ -128,7 +182,8 @@ impl Forecaster {
             });
         }
         let run = |e: TractError| ForecasterError::Run(format!("{e:#}"));
-        let tensor = Tensor::from_shape(&self.input_shape, input).map_err(run)?;
+        let input = self.network_input(input)?;
+        let tensor = Tensor::from_shape(&self.input_shape, &input).map_err(run)?;
         let result = self.plan.run(tvec!(tensor.into())).map_err(run)?;
         let view = result[0].to_plain_array_view::<f32>().map_err(run)?;
         let logits = view.iter().copied().collect();
@@ -162,11 +217,35 @@ impl Forecaster {
         self.t_future
     }
 
+    /// `history` [B, 2·T⁻, S, S] as the network reads it: as it is, or each sample followed by
+    /// its prior's T⁺ planes (what onnxruntime must be given to compare).
+    pub fn network_input<'a>(
+        &self,
+        history: &'a [f32],
+    ) -> Result<std::borrow::Cow<'a, [f32]>, ForecasterError> {
+        let Some(k) = &self.prior else {
+            return Ok(std::borrow::Cow::Borrowed(history));
+        };
+        let per_sample = history.len() / self.batch();
+        let prior_len = mate_track::prior::CHANNELS * self.grid.cells();
+        let mut out = vec![0f32; self.input_shape.iter().product()];
+        for (h, o) in history
+            .chunks_exact(per_sample)
+            .zip(out.chunks_exact_mut(per_sample + prior_len))
+        {
+            o[..per_sample].copy_from_slice(h);
+            mate_track::prior::floats(k, h, &mut o[per_sample..])
+                .map_err(|e| ForecasterError::Run(e.to_string()))?;
+        }
+        Ok(std::borrow::Cow::Owned(out))
+    }
+
     /// Time spent in each node of the optimised plan over `runs` inference runs on `input`,
     /// most expensive first (the bench's `--profile`).
     pub fn profile(&self, input: &[f32], runs: usize) -> Result<Vec<NodeTime>, ForecasterError> {
         let run = |e: TractError| ForecasterError::Run(format!("{e:#}"));
-        let tensor = Tensor::from_shape(&self.input_shape, input).map_err(run)?;
+        let input = self.network_input(input)?;
+        let tensor = Tensor::from_shape(&self.input_shape, &input).map_err(run)?;
         let model = self.plan.model();
         let mut per_node = vec![0.0f64; model.nodes().len()];
         for _ in 0..runs.max(1) {
@@ -266,17 +345,19 @@ mod tests {
 
     #[test]
     fn missing_and_corrupt_models_name_the_file() {
-        let grid = BevGrid::default();
-        let err = Forecaster::load(Path::new("/nonexistent/model.onnx"), grid, 5, 5)
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
+        let err = Forecaster::load(
+            Path::new("/nonexistent/model.onnx"),
+            ForecastShape::shipped(),
+        )
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
         assert!(err.contains("/nonexistent/model.onnx"), "{err}");
         let dir = std::env::temp_dir().join(format!("mate-corrupt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let bad = dir.join("garbage.onnx");
         std::fs::write(&bad, b"this is not a protobuf").unwrap();
-        let err = Forecaster::load(&bad, grid, 5, 5)
+        let err = Forecaster::load(&bad, ForecastShape::shipped())
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();

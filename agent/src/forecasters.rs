@@ -3,11 +3,12 @@
 //! the same input tensor and give occupancy in the same {null, ego, allo} format, so that the
 //! planner, the exchange and the evaluation run unchanged on each.
 
+pub use crate::forecaster::ForecastShape;
 use crate::forecaster::{Forecaster, ForecasterError};
 use crate::kinematic::Kinematic;
 use crate::vehicle::ForecastModel;
 use mate_planner::Forecast;
-use mate_wire::{BevGrid, Class};
+use mate_wire::Class;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -29,7 +30,7 @@ pub enum ForecasterKind {
     #[default]
     Network,
     /// No network: the objects of the vehicle's own lidar history, tracked and rolled out at
-    /// their estimated velocity (agent/src/kinematic.rs).
+    /// their estimated velocity (track/src/kinematic.rs).
     Kinematic,
     /// The network's own future for the vehicle itself, and for everything else the union of
     /// the two: a cell is free only if both forecasters say so.
@@ -52,35 +53,13 @@ impl ForecasterKind {
     }
 }
 
-/// The geometry every forecaster of a run shares: the scenario's raster and timing.
-#[derive(Clone, Copy, Debug)]
-pub struct ForecastShape {
-    pub grid: BevGrid,
-    pub t_past: usize,
-    pub t_future: usize,
-    /// The frame period, s (the kinematic roll-out's time step).
-    pub frame_dt: f64,
-}
-
-impl ForecastShape {
-    /// Scenario `sc`'s.
-    pub fn of(sc: &mate_scenario::Scenario) -> Self {
-        Self {
-            grid: sc.sensors.raster.grid(),
-            t_past: sc.timing.t_past,
-            t_future: sc.timing.t_future,
-            frame_dt: sc.timing.frame_dt,
-        }
-    }
-}
-
 /// `kind` for inputs of `shape`, with the network at `model` where it needs one.
 pub fn open(
     kind: ForecasterKind,
     model: &Path,
     shape: ForecastShape,
 ) -> Result<Arc<dyn ForecastModel>, ForecasterError> {
-    let network = || Forecaster::load(model, shape.grid, shape.t_past, shape.t_future);
+    let network = || Forecaster::load(model, shape);
     let kinematic = || Kinematic::new(shape.grid, shape.t_past, shape.frame_dt);
     Ok(match kind {
         ForecasterKind::Network => Arc::new(network()?),
@@ -92,6 +71,17 @@ pub fn open(
     })
 }
 
+impl ForecastModel for Kinematic {
+    fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
+        Kinematic::predict(self, input).map_err(|e| match e {
+            mate_track::KinematicError::InputSize { got, expected } => {
+                ForecasterError::InputSize { got, expected }
+            }
+            e => ForecasterError::Run(e.to_string()),
+        })
+    }
+}
+
 /// [`ForecasterKind::Combined`].
 pub struct Combined {
     network: Forecaster,
@@ -101,7 +91,7 @@ pub struct Combined {
 impl ForecastModel for Combined {
     fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
         let net = self.network.predict(input)?;
-        let kin = self.kinematic.predict(input)?;
+        let kin = ForecastModel::predict(&self.kinematic, input)?;
         combine(&net, &kin)
     }
 }
@@ -132,6 +122,7 @@ pub fn combine(network: &Forecast, kinematic: &Forecast) -> Result<Forecast, For
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mate_wire::BevGrid;
 
     fn grid() -> BevGrid {
         BevGrid {

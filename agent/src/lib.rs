@@ -4,10 +4,10 @@
 //!
 //! # Layout
 //! - [`forecaster`]: the ONNX occupancy forecaster Φ (paper eq. 1), run with tract.
-//! - [`tracker`]: the objects of the vehicle's own lidar, tracked across frames (clusters, a
-//!   constant-velocity Kalman filter); [`kinematic`]: a forecaster without a network, those
-//!   tracks rolled out over the horizon; [`forecasters`]: which of them an agent plans with
-//!   (`--forecaster network|kinematic|combined`).
+//! - [`tracker`], [`kinematic`] (`mate-track`'s): the objects of the vehicle's own lidar,
+//!   tracked, and a forecaster without a network, those tracks rolled out over the horizon;
+//!   [`forecasters`]: which of them an agent plans with (`--forecaster
+//!   network|kinematic|combined`).
 //! - [`quality`]: forecast accuracy and mean IoU per future frame, as the paper reports them.
 //! - [`vehicle`]: one vehicle's per-frame logic (forecast → maps, answer, fuse), Zenoh-free,
 //!   shared by the agent process, the coordinator's in-process reference run and its evaluation.
@@ -25,11 +25,12 @@ pub mod bench;
 pub mod eval;
 pub mod forecaster;
 pub mod forecasters;
-pub mod kinematic;
 pub mod node;
 pub mod quality;
 pub mod routing;
-pub mod tracker;
 pub mod vehicle;
 
 pub use forecaster::{Forecaster, ForecasterError};
+/// The tracker and the kinematic forecaster live in `mate-track`, which the training export
+/// shares.
+pub use mate_track::{kinematic, tracker};

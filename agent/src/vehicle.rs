@@ -287,6 +287,15 @@ impl Vehicle {
         })
     }
 
+    /// The input tensor [2·T⁻, S, S] (`mate_wire::history`) the current frame's forecast was
+    /// made from; None where the vehicle did not forecast this frame.
+    pub fn forecast_input(&self) -> Option<&[f32]> {
+        self.current
+            .as_ref()
+            .filter(|c| c.maps_ready)
+            .map(|_| self.input.as_slice())
+    }
+
     /// The exchange's stale-frame rule: a vehicle answers and contributes only with maps of
     /// the query's frame `at`. Every path that decides who answers whom asks this.
     pub fn maps_of_frame(&self, at: FrameId) -> Option<FrameState<'_>> {

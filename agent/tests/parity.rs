@@ -4,7 +4,7 @@
 //! MATE_PARITY_DIR at it (.ci/run).
 
 use mate_agent::Forecaster;
-use mate_wire::BevGrid;
+use mate_agent::forecaster::ForecastShape;
 use std::path::PathBuf;
 
 fn read_f32(path: &PathBuf) -> Vec<f32> {
@@ -23,7 +23,7 @@ fn tract_matches_onnxruntime() {
         .unwrap_or_else(|| root.join("models/parity"));
     let model = root.join("models/forecaster.onnx");
     let forecaster =
-        Forecaster::load(&model, BevGrid::default(), 5, 5).expect("shipped model loads");
+        Forecaster::load(&model, ForecastShape::shipped()).expect("shipped model loads");
     let input = read_f32(&dir.join("input.f32"));
     let expected = read_f32(&dir.join("ort_output.f32"));
     let n = forecaster.input_len();

@@ -78,8 +78,13 @@ impl Driver {
 
     /// Whether its vehicles need their forecasts and the exchange (keep-speed needs no map,
     /// the oracle only the truth).
-    fn exchanges(self) -> bool {
+    pub(super) fn exchanges(self) -> bool {
         matches!(self, Driver::Planner(p) if p != Planner::KeepSpeed)
+    }
+
+    /// Whether it plans on the perfect forecast's maps.
+    pub(super) fn wants_perfect_maps(self) -> bool {
+        self.planner().is_some_and(|p| Wanted::For(p).perfect())
     }
 }
 
@@ -148,7 +153,7 @@ pub struct DriveRun {
 }
 
 /// A driver's choice at one frame: each planning ego's (agent id, dictionary, top-1).
-type Choices = Vec<(usize, DictionaryId, usize)>;
+pub type Choices = Vec<(usize, DictionaryId, usize)>;
 
 /// Drivers whose episodes have been the same so far: one world for all of them.
 struct Branch {
@@ -272,7 +277,11 @@ impl Engine {
     }
 
     /// Executes each ego's chosen plan for one frame.
-    fn advance(&self, episode: &mut Episode, chosen: &Choices) -> Result<(), EngineError> {
+    pub(super) fn advance(
+        &self,
+        episode: &mut Episode,
+        chosen: &Choices,
+    ) -> Result<(), EngineError> {
         let plans: Vec<(usize, &Dictionary, usize)> = chosen
             .iter()
             .map(|&(vehicle, id, top)| Ok((vehicle, self.set.get(id)?, top)))
@@ -291,32 +300,54 @@ impl Engine {
         route_rule: RouteRule,
     ) -> Result<Vec<Choices>, EngineError> {
         let forecast = drivers.iter().any(|d| d.exchanges());
-        let Observed {
-            observations,
-            queries,
-        } = episode.observe_all(k, forecast)?;
-        if drivers
-            .iter()
-            .any(|d| d.planner().is_some_and(|p| Wanted::For(p).perfect()))
-            && !queries.is_empty()
-        {
-            self.build_perfect_maps(episode, k, &mut DistanceTransform::new())?;
+        let observed = episode.observe_all(k, forecast)?;
+        if drivers.iter().any(|d| d.wants_perfect_maps()) {
+            self.build_perfect_maps_for(episode, k, &observed)?;
         }
         let mut responder = Responder::new();
         drivers
             .iter()
-            .map(|&driver| match driver.planner() {
-                Some(planner) if driver.exchanges() => self.exchange_and_choose(
-                    episode,
-                    k,
-                    planner,
-                    &queries,
-                    &mut responder,
-                    route_rule,
-                ),
-                _ => self.choose_without_maps(episode, k, driver, &observations, route_rule),
+            .map(|&driver| {
+                self.choices_of(episode, k, driver, &observed, &mut responder, route_rule)
             })
             .collect()
+    }
+
+    /// The perfect-forecast maps of frame `k`, where some ego plans.
+    pub(super) fn build_perfect_maps_for(
+        &self,
+        episode: &mut Episode,
+        k: usize,
+        observed: &Observed,
+    ) -> Result<(), EngineError> {
+        if !observed.queries.is_empty() {
+            self.build_perfect_maps(episode, k, &mut DistanceTransform::new())?;
+        }
+        Ok(())
+    }
+
+    /// `driver`'s choices at frame `k`, once every vehicle has observed it (`observed`, with
+    /// forecasts if the driver exchanges, and the perfect maps if it wants them).
+    pub(super) fn choices_of(
+        &self,
+        episode: &Episode,
+        k: usize,
+        driver: Driver,
+        observed: &Observed,
+        responder: &mut Responder,
+        route_rule: RouteRule,
+    ) -> Result<Choices, EngineError> {
+        match driver.planner() {
+            Some(planner) if driver.exchanges() => self.exchange_and_choose(
+                episode,
+                k,
+                planner,
+                &observed.queries,
+                responder,
+                route_rule,
+            ),
+            _ => self.choose_without_maps(episode, k, driver, &observed.observations, route_rule),
+        }
     }
 
     /// Frame `k` for a planner that exchanges: every planning ego (`queries`) asks its peers
@@ -400,7 +431,7 @@ impl Engine {
 }
 
 /// What `driver`'s episode came to.
-fn run_of(episode: &Episode, n_com: usize, driver: Driver) -> DriveRun {
+pub(super) fn run_of(episode: &Episode, n_com: usize, driver: Driver) -> DriveRun {
     DriveRun {
         n_com,
         driver,

@@ -167,6 +167,11 @@ impl Episode {
         &self.world.comm
     }
 
+    /// The vehicle in `slot`.
+    pub fn vehicle(&self, slot: usize) -> &Vehicle {
+        &self.vehicles[slot]
+    }
+
     /// Stage 1: every communicating vehicle observes frame `k`, forecasts and builds its maps
     /// when the scenario asks it to, and returns its query when it plans. Counts forecasts.
     pub(super) fn observe(
@@ -596,4 +601,4 @@ impl Engine {
 }
 
 #[cfg(test)]
-pub(super) mod tests;
+pub(crate) mod tests;

@@ -37,12 +37,8 @@ pub fn explain(
             scenario.display()
         )));
     }
-    let forecaster = mate_agent::Forecaster::load(
-        model,
-        sc.sensors.raster.grid(),
-        sc.timing.t_past,
-        sc.timing.t_future,
-    )?;
+    let forecaster =
+        mate_agent::Forecaster::load(model, mate_agent::forecaster::ForecastShape::of(&sc))?;
     let engine = Engine::new(
         sc.clone(),
         sweep,

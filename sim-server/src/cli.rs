@@ -114,6 +114,11 @@ pub struct ExportArgs {
     /// peers' queries like any contributor.
     #[arg(long)]
     pub include_static: bool,
+    /// Add T⁺ input channels after the History's: the kinematic roll-out of the vehicle's own
+    /// lidar tracks, its probability of another agent per cell and future frame, as bytes of
+    /// 1/255 (mate-track's `prior`; meta.json says so). For a network trained on the prior.
+    #[arg(long)]
+    pub prior: bool,
     #[command(
         flatten,
         next_help_heading = "Episodes (per scenario: --episodes is required, --seed defaults to 0)"
@@ -268,6 +273,7 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
         max_per_episode: a.max_per_episode,
         include_arrived: a.include_arrived,
         include_static: a.include_static,
+        prior: a.prior,
         ..ExportOptions::default()
     };
     let started = Instant::now();

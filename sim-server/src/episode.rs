@@ -82,6 +82,14 @@ impl Episode {
         msg
     }
 
+    /// The drivers of a closed loop, ascending agent ids; none open-loop.
+    pub fn drivers(&self) -> &[usize] {
+        match &self.world {
+            World::Open(_) => &[],
+            World::Closed(c) => c.drivers(),
+        }
+    }
+
     /// Where the vehicle in `slot` drives to, in a closed loop where it is a driver.
     pub fn route(&self, slot: usize) -> Option<Route> {
         let World::Closed(c) = &self.world else {

@@ -41,6 +41,8 @@ pub struct ExportOptions {
     /// No frame before this one (beside the first with a full history, T⁻ − 1): forecasters
     /// of different T⁻ then see the same samples.
     pub first_frame: usize,
+    /// Write the kinematic prior's T⁺ channels after the History's (`mate_track::prior`).
+    pub prior: bool,
 }
 
 impl Default for ExportOptions {
@@ -54,6 +56,7 @@ impl Default for ExportOptions {
             include_static: false,
             include_mobile: true,
             first_frame: 0,
+            prior: false,
         }
     }
 }
@@ -109,11 +112,12 @@ pub fn export(
     std::fs::create_dir_all(out).map_err(io(out))?;
     let (x_path, y_path) = (out.join("X.npy"), out.join("Y.npy"));
     let s = grid.size;
-    let mut xw =
-        NpyWriter::create(&x_path, &[input_channels(t_past), s, s]).map_err(io(&x_path))?;
+    let history_len = input_channels(t_past) * grid.cells();
+    let channels = x_channels(t_past, opts);
+    let mut xw = NpyWriter::create(&x_path, &[channels, s, s]).map_err(io(&x_path))?;
     let mut yw = NpyWriter::create(&y_path, &[t_future, s, s]).map_err(io(&y_path))?;
 
-    let mut x_bytes = vec![0u8; input_channels(t_past) * grid.cells()];
+    let mut x_bytes = vec![0u8; channels * grid.cells()];
     let mut samples: Vec<SampleInfo> = Vec::new();
     // (name, samples, episodes) of every scenario reached.
     let mut per_scenario: Vec<(String, usize, usize)> = Vec::new();
@@ -124,6 +128,9 @@ pub fn export(
         }
         let before = samples.len();
         let mut sensors = Sensors::new(&sc.sensors);
+        let kinematic = opts
+            .prior
+            .then(|| mate_track::Kinematic::new(grid, t_past, sc.timing.frame_dt));
         let mut episodes = 0;
         for episode in 0..opts.episodes {
             if stop() {
@@ -133,8 +140,17 @@ pub fn export(
             let seed = opts.seed.wrapping_add(episode as u64);
             let gt = GroundTruth::generate(sc, seed)?;
             visit_episode(&gt, &mut sensors, opts, seed, |sample| {
-                for (b, &v) in x_bytes.iter_mut().zip(sample.input) {
+                let (history, prior) = x_bytes.split_at_mut(history_len);
+                for (b, &v) in history.iter_mut().zip(sample.input) {
                     *b = v as u8;
+                }
+                if let Some(k) = &kinematic {
+                    mate_track::prior::bytes(k, sample.input, prior).map_err(|e| {
+                        ExportError::Mismatch {
+                            file: sc.name.clone(),
+                            message: e.to_string(),
+                        }
+                    })?;
                 }
                 xw.push(&x_bytes).map_err(io(&x_path))?;
                 yw.push(sample.target).map_err(io(&y_path))?;
@@ -212,6 +228,16 @@ fn common_shape(
     Ok((grid, t_past, t_future))
 }
 
+/// Channels of one input in X.npy: the History's, and the prior's if asked.
+fn x_channels(t_past: usize, opts: &ExportOptions) -> usize {
+    input_channels(t_past)
+        + if opts.prior {
+            mate_track::prior::CHANNELS
+        } else {
+            0
+        }
+}
+
 /// `meta.json`: the tensors' layout and every sample's provenance. `per_scenario` is (name,
 /// samples, episodes) of every scenario reached.
 fn meta(
@@ -230,10 +256,18 @@ fn meta(
         "x": {
             "file": "X.npy",
             "dtype": "uint8",
-            "shape": [n, input_channels(t_past), s, s],
+            "shape": [n, x_channels(t_past, opts), s, s],
             "channels": "2k: lidar hits of past frame k (k = 0 oldest, k = T⁻−1 current), re-projected into the \
                          current pose's grid; 2k+1: the vehicle's own footprint at frame k, same grid",
             "values": "0 or 1; cast to float32 for the model (mate_wire::history::History::write_input)",
+            "prior": opts.prior.then(|| json!({
+                "kind": "kinematic",
+                "first_channel": input_channels(t_past),
+                "channels": mate_track::prior::CHANNELS,
+                "levels": mate_track::prior::LEVELS,
+                "values": "channel 2·T⁻ + t: the kinematic roll-out's probability of another agent at future frame t + 1, \
+                           as round(p · levels); the model reads byte / levels (mate_track::prior)",
+            })),
         },
         "y": {
             "file": "Y.npy",
@@ -387,6 +421,21 @@ groups:
   - {name: b, kind: car, speed: [8, 8], start: {point: [-30, 6]}, goal: {point: [30, 6]}}
 ";
 
+    /// Car a's History input at `frame`, built as the agent builds it.
+    fn history_input(sc: &Scenario, gt: &GroundTruth, frame: usize) -> Vec<f32> {
+        let grid = sc.sensors.raster.grid();
+        let mut h = History::new(grid, 5, 4.5, 1.8);
+        let mut obs = Observation::default();
+        let mut sensors = Sensors::new(&sc.sensors);
+        for k in 0..=frame {
+            sensors.observe(gt, 0, k, &mut obs);
+            h.push(obs.pose, &obs.hits);
+        }
+        let mut input = vec![0f32; 10 * grid.cells()];
+        h.write_input(&mut input);
+        input
+    }
+
     #[test]
     fn a_stopped_export_keeps_the_finished_episodes_in_consistent_files() {
         let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
@@ -464,15 +513,7 @@ groups:
         let grid = sc.sensors.raster.grid();
         let x0 = &x[128..128 + 10 * cells];
         assert!(x0.iter().all(|&v| v <= 1));
-        let mut h = History::new(grid, 5, 4.5, 1.8);
-        let mut obs = Observation::default();
-        let mut sensors = Sensors::new(&sc.sensors);
-        for k in 0..=4 {
-            sensors.observe(&gt, 0, k, &mut obs);
-            h.push(obs.pose, &obs.hits);
-        }
-        let mut input = vec![0f32; 10 * cells];
-        h.write_input(&mut input);
+        let input = history_input(&sc, &gt, 4);
         assert!(
             x0.iter().zip(&input).all(|(&b, &f)| b as f32 == f),
             "X is History's tensor"
@@ -499,6 +540,51 @@ groups:
             let (ax, ay) = centroid(&y0[t * cells..(t + 1) * cells], Class::Allo);
             assert!((ax - 4.0 * (t + 1) as f64).abs() < 0.3 && (ay - 6.0).abs() < 0.3);
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_prior_follows_the_history_as_mate_track_computes_it() {
+        let sc = Scenario::from_str(TWO_CARS, "two.yaml").unwrap();
+        let dir = std::env::temp_dir().join(format!("mate-export-prior-{}", std::process::id()));
+        let opts = ExportOptions {
+            episodes: 1,
+            seed: 40,
+            stride: 3,
+            prior: true,
+            ..ExportOptions::default()
+        };
+        let summary = export(
+            &[("two.yaml".into(), sc.clone())],
+            &opts,
+            &dir,
+            &|| false,
+            &mut |_| {},
+        )
+        .unwrap();
+        let meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
+        assert_eq!(meta["x"]["shape"], json!([summary.samples, 15, 96, 96]));
+        assert_eq!(meta["x"]["prior"]["first_channel"], 10);
+        let x = std::fs::read(dir.join("X.npy")).unwrap();
+        let cells = 96 * 96;
+        assert_eq!(x.len(), 128 + summary.samples * 15 * cells);
+        // Sample 1 is car a at frame 7, car b 6 m to its left and seen for five frames.
+        let gt = GroundTruth::generate(&sc, 40).unwrap();
+        let grid = sc.sensors.raster.grid();
+        let input = history_input(&sc, &gt, 7);
+        let x1 = &x[128 + 15 * cells..128 + 2 * 15 * cells];
+        let mut prior = vec![0u8; 5 * cells];
+        let k = mate_track::Kinematic::new(grid, 5, sc.timing.frame_dt);
+        mate_track::prior::bytes(&k, &input, &mut prior).unwrap();
+        assert!(
+            x1[..10 * cells]
+                .iter()
+                .zip(&input)
+                .all(|(&b, &f)| b as f32 == f)
+        );
+        assert_eq!(&x1[10 * cells..], &prior[..]);
+        assert!(prior.iter().any(|&b| b > 128), "car b is in the prior");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -48,11 +48,12 @@ pub fn bin_dir() -> &'static Path {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
         cmd.current_dir(workspace())
-            // The whole workspace with its test targets: the feature set of
-            // `cargo test --workspace`, whose artifacts this then reuses. Building only the
-            // three packages resolves the dev-dependencies' features apart and compiles zenoh
-            // a second time (about 5 minutes of CI).
-            .args(["build", "--workspace", "--bins", "--tests"])
+            // The workspace's default members with their test targets: the feature set of
+            // the README's `cargo test --release`, whose artifacts this then reuses. Building
+            // only the three packages resolves the dev-dependencies' features apart and
+            // compiles zenoh a second time (about 5 minutes of CI). The default members leave
+            // out the Python package's module, which needs an interpreter to build.
+            .args(["build", "--bins", "--tests"])
             .arg("--target-dir")
             .arg(&target);
         if release {

@@ -13,9 +13,7 @@
 //! the probability mass of the track's positions that cover it: five positions along its
 //! heading, at −2 … 2 sigmas of the spread, with normal weights.
 
-use crate::forecaster::ForecasterError;
 use crate::tracker::{Track, Tracker, TrackerParams};
-use crate::vehicle::ForecastModel;
 use mate_planner::forecast::Forecast;
 use mate_wire::defaults::T_FUTURE;
 use mate_wire::history::input_channels;
@@ -258,17 +256,50 @@ fn principal_axis(points: &[(f64, f64)], min_m: f64) -> Option<(f64, f64)> {
     (hi - lo >= min_m).then_some((ux, uy))
 }
 
-impl ForecastModel for Kinematic {
-    fn predict(&self, input: &[f32]) -> Result<Forecast, ForecasterError> {
+#[derive(Debug, thiserror::Error)]
+pub enum KinematicError {
+    #[error("forecaster input has {got} values, expected {expected}")]
+    InputSize { got: usize, expected: usize },
+    #[error(transparent)]
+    Forecast(#[from] mate_planner::Error),
+}
+
+impl Kinematic {
+    /// The forecast P [T⁺][3][S][S] from the input tensor (the History of T⁻ frames).
+    pub fn predict(&self, input: &[f32]) -> Result<Forecast, KinematicError> {
+        self.check(input)?;
+        Ok(Forecast::new(self.grid, self.roll_out(input))?)
+    }
+
+    /// The prior planes a network reads beside the History ([`crate::prior`]): the
+    /// roll-out's probability of another agent in each cell, [T⁺][S][S], into `out`.
+    pub fn allo_planes(&self, input: &[f32], out: &mut [f32]) -> Result<(), KinematicError> {
+        self.check(input)?;
+        let cells = self.grid.cells();
+        let expected = T_FUTURE * cells;
+        if out.len() != expected {
+            return Err(KinematicError::InputSize {
+                got: out.len(),
+                expected,
+            });
+        }
+        let p = self.roll_out(input);
+        for t in 0..T_FUTURE {
+            let allo = (t * 3 + Class::Allo as usize) * cells;
+            out[t * cells..(t + 1) * cells].copy_from_slice(&p[allo..allo + cells]);
+        }
+        Ok(())
+    }
+
+    fn check(&self, input: &[f32]) -> Result<(), KinematicError> {
         let expected = input_channels(self.t_past) * self.grid.cells();
         if input.len() != expected {
-            return Err(ForecasterError::InputSize {
+            return Err(KinematicError::InputSize {
                 got: input.len(),
                 expected,
             });
         }
-        Forecast::new(self.grid, self.roll_out(input))
-            .map_err(|e| ForecasterError::Run(e.to_string()))
+        Ok(())
     }
 }
 

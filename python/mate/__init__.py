@@ -1,0 +1,18 @@
+"""MATE, Multi-Agent Trajectory Exchange, from Python: CoBEV-Sim's scenarios and episodes,
+the ONNX forecaster as the agent runs it, and closed-loop driving as a PettingZoo
+environment. The simulator, the planner and the exchange are the Rust workspace's own code
+(the native module `mate._mate`); see python/README.md."""
+
+from ._mate import Drive, Engine, Forecaster, Scenario, ground_truth
+from .env import DrivingEnv, SingleDriverEnv, outcomes
+
+__all__ = [
+    "Drive",
+    "DrivingEnv",
+    "Engine",
+    "Forecaster",
+    "Scenario",
+    "SingleDriverEnv",
+    "ground_truth",
+    "outcomes",
+]
