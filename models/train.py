@@ -1,13 +1,15 @@
 """Train the occupancy forecaster on freshly generated CoBEV-Sim scenarios and export ONNX.
 
-Each epoch asks `sim-server export` for new episodes of every family (the paper: novel
-scenarios every epoch), trains with cross-entropy (paper eq. 1), validates on a fixed
+Each epoch generates new episodes of every family (the paper: novel scenarios every epoch)
+through the `mate` Python package (`pip install ./python`), or with `--data export` through
+`sim-server export` and its .npy files; both give the same samples
+(python/tests/test_export.py). It trains with cross-entropy (paper eq. 1), validates on a fixed
 validation set, and keeps the best model. Seeds: training episodes use
 TRAIN_SEED + epoch * 1000 + family offset; validation uses VAL_SEED. Both ranges are far
 from the evaluation suites, which are recorded in the scenario files and never used here.
 
 Usage (from the repo root):
-  python models/train.py --sim-server target/release/sim-server --out models/forecaster.onnx
+  python models/train.py --out models/forecaster.onnx
 """
 
 import argparse
@@ -39,6 +41,27 @@ def export(sim_server, scenario, episodes, seed, out, extra):
     return np.load(os.path.join(out, "X.npy")), np.load(os.path.join(out, "Y.npy"))
 
 
+def export_options(extra):
+    """`sim-server export`'s sample options among `--export-arg`s, as `mate.export_samples`
+    takes them; any other argument is refused, since the package could not honour it."""
+    p = argparse.ArgumentParser(prog="--export-arg", add_help=False)
+    p.add_argument("--stride", type=int, default=1)
+    p.add_argument("--max-per-episode", type=int)
+    p.add_argument("--include-arrived", action="store_true")
+    p.add_argument("--include-static", action="store_true")
+    p.add_argument("--prior", action="store_true")
+    known, unknown = p.parse_known_args(extra)
+    if unknown:
+        sys.exit(f"--export-arg {' '.join(unknown)}: not an option of mate.export_samples; use --data export")
+    return vars(known)
+
+
+def package_samples(scenario, episodes, seed, extra):
+    import mate  # the Python package, python/README.md
+
+    return mate.export_samples(mate.Scenario.load(scenario), episodes, seed, **export_options(extra))
+
+
 def as_input(x, prior_channels):
     """X.npy's bytes as the model reads them: the History's 0/1 as they are, the prior's last
     `prior_channels` channels over mate-track's LEVELS (prior.rs), as the agent feeds them."""
@@ -53,10 +76,13 @@ def generate(args, seed, episodes, tmp):
     for k, family in enumerate(args.families):
         out = os.path.join(tmp, f"{seed}-{k}")
         extra = args.export_arg + (["--prior"] if args.prior else [])
-        x, y = export(args.sim_server, family, episodes, seed + k * 100, out, extra)
+        if args.data == "package":
+            x, y = package_samples(family, episodes, seed + k * 100, extra)
+        else:
+            x, y = export(args.sim_server, family, episodes, seed + k * 100, out, extra)
+            shutil.rmtree(out)
         xs.append(x)
         ys.append(y)
-        shutil.rmtree(out)
     return np.concatenate(xs), np.concatenate(ys)
 
 
@@ -97,7 +123,7 @@ def frame_loss(logits, labels, class_weights, time_weights):
 
 
 # Arguments that do not change what a run computes: a checkpoint resumes under other values.
-NOT_THE_RUN = {"out", "threads", "check_against", "stop_after", "checkpoint"}
+NOT_THE_RUN = {"out", "threads", "check_against", "stop_after", "checkpoint", "data", "sim_server"}
 
 
 def save_checkpoint(args, net, opt, sched, epochs_done, history, best, spent):
@@ -137,7 +163,10 @@ def resume(args, net, opt, sched):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sim-server", default="target/release/sim-server")
+    p.add_argument("--data", choices=["package", "export"], default="package",
+                   help="where the samples come from: the mate package (pip install ./python), or "
+                        "`--sim-server`'s export subcommand and its .npy files; the same samples either way")
+    p.add_argument("--sim-server", default="target/release/sim-server", help="with --data export")
     p.add_argument("--families", nargs="+", default=FAMILIES)
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--episodes-per-epoch", type=int, default=10, help="per family")

@@ -155,6 +155,17 @@ pub struct DriveRun {
 /// A driver's choice at one frame: each planning ego's (agent id, dictionary, top-1).
 pub type Choices = Vec<(usize, DictionaryId, usize)>;
 
+/// One planning ego's exchange of a frame, as it received it ([`Engine::for_each_exchange`]).
+pub(super) struct Received<'a> {
+    pub slot: usize,
+    pub dict: &'a Dictionary,
+    /// Where the ego was, as its query says.
+    pub pose: mate_wire::Pose2,
+    pub received: &'a super::exchange::Exchange,
+    /// How many of its peers are in the run (the first `heard` of the exchange).
+    pub heard: usize,
+}
+
 /// Drivers whose episodes have been the same so far: one world for all of them.
 struct Branch {
     drivers: Vec<Driver>,
@@ -361,36 +372,59 @@ impl Engine {
         responder: &mut Responder,
         route_rule: RouteRule,
     ) -> Result<Choices, EngineError> {
+        let mut chosen = Vec::new();
+        self.for_each_exchange(episode, k, planner, queries, responder, &mut |e| {
+            let tolerance = planner.fusion(&self.vehicle_cfg).tolerance;
+            let route = episode.world.route(e.slot);
+            let route = route_rule.route(route.as_ref());
+            let top = match self.fuse_one(e.received, planner, e.heard)? {
+                Some(plan) => toward_route(plan, tolerance, e.dict, &e.pose, route)
+                    .best()
+                    .unwrap_or(0),
+                // Keep speed fuses nothing: the dictionary's first candidate.
+                None => 0,
+            };
+            chosen.push((episode.comm()[e.slot], e.dict.id(), top));
+            Ok(())
+        })?;
+        Ok(chosen)
+    }
+
+    /// Frame `k`'s exchange of every planning ego (`queries`) as `planner` wants it, shown to
+    /// `visit` as the ego received it, in query order.
+    pub(super) fn for_each_exchange(
+        &self,
+        episode: &Episode,
+        k: usize,
+        planner: Planner,
+        queries: &[(usize, Query)],
+        responder: &mut Responder,
+        visit: &mut dyn FnMut(Received<'_>) -> Result<(), EngineError>,
+    ) -> Result<(), EngineError> {
         let wanted = Wanted::For(planner);
         let mut budget = SendBudget::new(k);
         let contributors = episode.contributors(k);
         let mut tally = ReplyTally::default();
-        let mut chosen = Vec::new();
         for (slot, query) in queries {
             let Some(ego) = &contributors[*slot] else {
                 continue;
             };
-            let id = DictionaryId(query.dictionary);
-            let dict = self.set.get(id)?;
+            let dict = self.set.get(DictionaryId(query.dictionary))?;
             let pose = query.pose.pose();
             let mut exchange =
                 self.exchange(dict, *slot, &pose, ego, &contributors, responder, wanted);
             self.apply_link(&mut exchange, episode.seed, &mut budget);
             let received = self.as_received(&exchange, k, &mut tally)?;
             let heard = received.heard(episode.comm().len());
-            let tolerance = planner.fusion(&self.vehicle_cfg).tolerance;
-            let route = episode.world.route(*slot);
-            let route = route_rule.route(route.as_ref());
-            let top = match self.fuse_one(&received, planner, heard)? {
-                Some(plan) => toward_route(plan, tolerance, dict, &pose, route)
-                    .best()
-                    .unwrap_or(0),
-                // Keep speed fuses nothing: the dictionary's first candidate.
-                None => 0,
-            };
-            chosen.push((episode.comm()[*slot], id, top));
+            visit(Received {
+                slot: *slot,
+                dict,
+                pose,
+                received: &received,
+                heard,
+            })?;
         }
-        Ok(chosen)
+        Ok(())
     }
 
     /// Frame `k` for keep-speed and the oracle: every planning ego takes the dictionary of its

@@ -139,7 +139,11 @@ pub struct Instance<'a> {
     pub vehicle: usize,
     pub dict: &'a Dictionary,
     pub ego: &'a Contributor<'a>,
+    /// As the peers answered (what the cache keeps).
     pub exchange: &'a Exchange,
+    /// As the ego received it, through the run's reply encoding and pose widening: what the
+    /// planners fused.
+    pub received: &'a Exchange,
     pub truth: &'a InstanceTruth,
     /// Per n_com of the sweep, in its order; None where the ego does not communicate.
     pub fused: &'a [Option<Fused>],
@@ -346,6 +350,7 @@ impl Engine {
                     dict,
                     ego,
                     exchange: &exchange,
+                    received: &fused_from,
                     truth: &truth,
                     fused: &fused,
                     row: &row,

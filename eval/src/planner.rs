@@ -56,7 +56,7 @@ impl Planner {
     }
 
     /// How it fuses: the runtime's fusion ([`FusionSpec::of`]) but where the ablation says.
-    pub(super) fn fusion(self, cfg: &VehicleConfig) -> FusionSpec {
+    pub fn fusion(self, cfg: &VehicleConfig) -> FusionSpec {
         let runtime = FusionSpec::of(&cfg.planner);
         match self {
             Self::PaperEq6 => FusionSpec::new(FusionRule::SumCostOverEntropy, 0.0),

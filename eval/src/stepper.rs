@@ -7,7 +7,8 @@
 
 use super::drive::{Choices, DriveRules, DriveRun, Driver, run_of};
 use super::engine::{Engine, EngineError, Episode, Observed};
-use mate_planner::{Dictionary, Responder};
+use super::planner::Planner;
+use mate_planner::{Dictionary, Reply, Responder};
 use mate_sim::GroundTruth;
 use mate_sim::drive::Outcome;
 use mate_wire::message::Route;
@@ -20,8 +21,10 @@ pub struct Stepper {
     rules: DriveRules,
     n_com: usize,
     frame: usize,
-    /// The current frame's observations, with every communicating vehicle's forecast.
+    /// The current frame's observations, with every communicating vehicle's forecast if
+    /// `forecast`.
     observed: Observed,
+    forecast: bool,
     /// Whether the perfect-forecast maps of the current frame are built.
     perfect_maps: bool,
 }
@@ -39,7 +42,13 @@ pub struct DriverView<'a> {
     pub dictionary: &'a Dictionary,
     /// The forecaster's input tensor, [2·T⁻, S, S]; None where it did not forecast.
     pub input: Option<&'a [f32]>,
+    /// This frame's lidar-hit raster, [S, S], 0 or 1.
+    pub hits: &'a [u8],
 }
+
+/// A planning driver's replies of one frame ([`Stepper::replies`]): its agent id, and its
+/// contributors' (agent id, reply), its own first.
+pub type DriverReplies = (usize, Vec<(usize, Reply)>);
 
 /// A pick that the episode cannot execute.
 #[derive(Debug, thiserror::Error)]
@@ -54,23 +63,29 @@ pub enum StepError {
     },
     #[error("the episode has ended (frame {0})")]
     Ended(usize),
+    #[error("{0} plans on forecasts, and this episode forecasts nothing")]
+    NoForecasts(Driver),
     #[error(transparent)]
     Engine(#[from] EngineError),
 }
 
 impl Stepper {
     /// Episode `seed` with `n_com` communicating vehicles under `rules`, at its first frame.
+    /// Without `forecast`, no vehicle forecasts: the drivers plan (their picks are executed) but
+    /// have no input tensor, and only the planners that need no maps (keep speed, the oracle)
+    /// choose.
     pub fn new(
         engine: Arc<Engine>,
         seed: u64,
         n_com: usize,
         rules: DriveRules,
+        forecast: bool,
     ) -> Result<Self, EngineError> {
         let gt = GroundTruth::generate(&engine.scenario, seed)?;
         let world = mate_sim::episode::Episode::new(gt, n_com, Some(rules.others));
         let size = world.comm.len();
         let mut episode = engine.start_with(seed, world, vec![size])?;
-        let observed = episode.observe_all(0, true)?;
+        let observed = episode.observe_all(0, forecast)?;
         Ok(Self {
             engine,
             episode,
@@ -78,6 +93,7 @@ impl Stepper {
             n_com,
             frame: 0,
             observed,
+            forecast,
             perfect_maps: false,
         })
     }
@@ -97,6 +113,16 @@ impl Stepper {
     /// The raster every input and forecast is on.
     pub fn grid(&self) -> mate_wire::BevGrid {
         self.engine.config().grid
+    }
+
+    /// T⁻: the frames of history an input tensor holds.
+    pub fn t_past(&self) -> usize {
+        self.engine.scenario.timing.t_past
+    }
+
+    /// The communicating vehicles' agent ids, by slot.
+    pub fn communicating(&self) -> &[usize] {
+        self.episode.comm()
     }
 
     /// The drivers: the communicating mobile vehicles, ascending agent ids.
@@ -120,6 +146,7 @@ impl Stepper {
             route: msg.route,
             dictionary: self.engine.set.for_speed(speed),
             input: vehicle.forecast_input(),
+            hits: &msg.hits,
         })
     }
 
@@ -127,6 +154,9 @@ impl Stepper {
     pub fn choices(&mut self, driver: Driver) -> Result<Choices, StepError> {
         if self.finished() {
             return Err(StepError::Ended(self.frame));
+        }
+        if driver.exchanges() && !self.forecast {
+            return Err(StepError::NoForecasts(driver));
         }
         if driver.wants_perfect_maps() && !self.perfect_maps {
             self.engine
@@ -141,6 +171,47 @@ impl Stepper {
             &mut Responder::new(),
             self.rules.route,
         )?)
+    }
+
+    /// The replies each planning driver receives this frame when it plans with `planner`:
+    /// (its agent id, its contributions in fusion order, its own first, each as (contributor's
+    /// agent id, reply)). What `planner` fuses, through the link and the reply encoding.
+    pub fn replies(&mut self, planner: Planner) -> Result<Vec<DriverReplies>, StepError> {
+        let driver = Driver::Planner(planner);
+        if self.finished() {
+            return Err(StepError::Ended(self.frame));
+        }
+        if !driver.exchanges() {
+            return Ok(Vec::new());
+        }
+        if !self.forecast {
+            return Err(StepError::NoForecasts(driver));
+        }
+        if driver.wants_perfect_maps() && !self.perfect_maps {
+            self.engine
+                .build_perfect_maps_for(&mut self.episode, self.frame, &self.observed)?;
+            self.perfect_maps = true;
+        }
+        let comm = self.episode.comm();
+        let mut out = Vec::new();
+        self.engine.for_each_exchange(
+            &self.episode,
+            self.frame,
+            planner,
+            &self.observed.queries,
+            &mut Responder::new(),
+            &mut |e| {
+                let contributions = e
+                    .received
+                    .contributions(planner, e.heard)
+                    .into_iter()
+                    .map(|c| (comm[c.slot], c.reply.clone()))
+                    .collect();
+                out.push((comm[e.slot], contributions));
+                Ok(())
+            },
+        )?;
+        Ok(out)
     }
 
     /// Executes `picks` (agent id, candidate) of the drivers that plan this frame, and
@@ -182,7 +253,7 @@ impl Stepper {
         self.frame += 1;
         self.perfect_maps = false;
         if !self.finished() {
-            self.observed = self.episode.observe_all(self.frame, true)?;
+            self.observed = self.episode.observe_all(self.frame, self.forecast)?;
         }
         Ok(())
     }
@@ -190,6 +261,16 @@ impl Stepper {
     /// Every driver's outcome so far, in driver order (final once [`Stepper::finished`]).
     pub fn outcomes(&self) -> Vec<Outcome> {
         self.episode.world.outcome().unwrap_or_default()
+    }
+
+    /// Drives the rest of the episode with `driver`'s choices; returns the frames stepped.
+    pub fn drive_to_end(&mut self, driver: Driver) -> Result<usize, StepError> {
+        let from = self.frame;
+        while !self.finished() {
+            let chosen = self.choices(driver)?;
+            self.execute(&chosen)?;
+        }
+        Ok(self.frame - from)
     }
 
     /// The episode as `driver`'s run, as [`Engine::drive`] reports it.
@@ -224,7 +305,7 @@ mod tests {
         let seed = 7;
         for others in [Others::NonReactive, Others::Reactive] {
             for driver in Driver::ALL {
-                let mut s = Stepper::new(engine.clone(), seed, 3, rules(others)).unwrap();
+                let mut s = Stepper::new(engine.clone(), seed, 3, rules(others), true).unwrap();
                 assert_eq!(s.drivers().len(), 3);
                 let mut planned = 0;
                 while !s.finished() {
@@ -240,10 +321,43 @@ mod tests {
     }
 
     #[test]
+    fn fusing_a_drivers_replies_as_mate_does_gives_mates_choice() {
+        let (_, engine) = four_cars(vec![1, 3]);
+        let engine = Arc::new(engine);
+        let spec = Planner::Mate.fusion(engine.config());
+        let mut s = Stepper::new(engine, 7, 3, rules(Others::NonReactive), true).unwrap();
+        let mut compared = 0;
+        while !s.finished() {
+            let replies = s.replies(Planner::Mate).unwrap();
+            let chosen = s.choices(Driver::MATE).unwrap();
+            assert_eq!(replies.len(), chosen.len());
+            for ((agent, contributions), &(chooser, _, top)) in replies.iter().zip(&chosen) {
+                assert_eq!(*agent, chooser);
+                assert_eq!(contributions[0].0, *agent, "its own reply first");
+                let view = s.view(*agent).unwrap();
+                let own: Vec<&Reply> = contributions.iter().map(|(_, r)| r).collect();
+                let plan = spec.plan(&own).unwrap();
+                // The route's re-ranking moves a top-1 only among near ties.
+                let route = mate_exchange::choice::toward_route(
+                    plan,
+                    spec.tolerance,
+                    view.dictionary,
+                    &s.truth().pose_at_frame(*agent, s.frame()),
+                    view.route.as_ref(),
+                );
+                assert_eq!(route.best(), Some(top));
+                compared += 1;
+            }
+            s.execute(&chosen).unwrap();
+        }
+        assert!(compared > 0);
+    }
+
+    #[test]
     fn picks_by_candidate_drive_as_the_choices_they_name() {
         let (_, engine) = four_cars(vec![1, 3]);
         let engine = Arc::new(engine);
-        let mut s = Stepper::new(engine.clone(), 7, 3, rules(Others::Reactive)).unwrap();
+        let mut s = Stepper::new(engine.clone(), 7, 3, rules(Others::Reactive), true).unwrap();
         let mut inputs = 0;
         while !s.finished() {
             let mut picks = Vec::new();
@@ -269,9 +383,26 @@ mod tests {
     }
 
     #[test]
+    fn without_forecasts_keep_speed_drives_its_episode_and_mate_is_refused() {
+        let (_, engine) = four_cars(vec![1, 3]);
+        let engine = Arc::new(engine);
+        let keep_speed = Driver::Planner(crate::Planner::KeepSpeed);
+        let mut s = Stepper::new(engine.clone(), 7, 3, rules(Others::Reactive), false).unwrap();
+        assert!(matches!(
+            s.choices(Driver::MATE),
+            Err(StepError::NoForecasts(_))
+        ));
+        assert!(s.drive_to_end(keep_speed).unwrap() > 0);
+        let run = engine
+            .drive(7, 3, keep_speed, rules(Others::Reactive))
+            .unwrap();
+        assert_eq!(s.run(keep_speed), run);
+    }
+
+    #[test]
     fn a_missing_or_unknown_pick_is_refused_and_the_frame_kept() {
         let (_, engine) = four_cars(vec![1, 3]);
-        let mut s = Stepper::new(Arc::new(engine), 7, 3, rules(Others::Reactive)).unwrap();
+        let mut s = Stepper::new(Arc::new(engine), 7, 3, rules(Others::Reactive), true).unwrap();
         while s.drivers().iter().all(|&a| !s.view(a).unwrap().plans) {
             s.step(&[]).unwrap();
         }

@@ -3,16 +3,32 @@ the ONNX forecaster as the agent runs it, and closed-loop driving as a PettingZo
 environment. The simulator, the planner and the exchange are the Rust workspace's own code
 (the native module `mate._mate`); see python/README.md."""
 
-from ._mate import Drive, Engine, Forecaster, Scenario, ground_truth
+from ._mate import (
+    Dictionary,
+    Drive,
+    Engine,
+    Forecaster,
+    Maps,
+    Scenario,
+    export_samples,
+    fuse,
+    ground_truth,
+    plan_episode,
+)
 from .env import DrivingEnv, SingleDriverEnv, outcomes
 
 __all__ = [
+    "Dictionary",
     "Drive",
     "DrivingEnv",
     "Engine",
     "Forecaster",
+    "Maps",
     "Scenario",
     "SingleDriverEnv",
+    "export_samples",
+    "fuse",
     "ground_truth",
     "outcomes",
+    "plan_episode",
 ]

@@ -33,6 +33,9 @@ from pettingzoo import ParallelEnv
 from ._mate import Drive, Engine, Scenario
 
 FIRST_TRAINING_SEED = 900_000
+# ln 3, the entropy of a uniform {null, ego, allo} (mate_planner::entropy::MAX_ENTROPY), with
+# float32 rounding room.
+MAX_ENTROPY = float(np.float32(np.log(3.0))) + 1e-4
 
 
 def outcomes(drive: Drive) -> list[dict[str, Any]]:
@@ -56,8 +59,15 @@ class DrivingEnv(ParallelEnv):
               did not forecast this frame);
       speed   float32 [1]: its odometry speed, m/s;
       route   float32 [5]: start x, start y, goal x, goal y (m), cruise speed (m/s);
-      plans   0 or 1: whether it picks a candidate this frame.
+      plans   0 or 1: whether it picks a candidate this frame;
+    with `replies=True` also
+      replies a dict: `costs` and `entropies` float32 [n_com, K, W], row s the reply of the
+              communicating vehicle in slot s (`env.drive.communicating`; its own in its
+              slot) as mate fuses it, and `received` [n_com], 1 where that row holds one.
     Action: a candidate's index in the dictionary of its speed.
+
+    With `forecast=False` no vehicle forecasts (no input tensors, and of the planners only
+    keep-speed and the oracle can give `mate_actions`): for policies that need no forecast.
     """
 
     metadata = {"name": "mate_driving_v0", "render_modes": []}
@@ -74,39 +84,54 @@ class DrivingEnv(ParallelEnv):
         overrides: list[str] | None = None,
         first_seed: int = FIRST_TRAINING_SEED,
         engine: Engine | None = None,
+        forecast: bool = True,
+        replies: bool = False,
     ):
+        if replies and not forecast:
+            raise ValueError("replies need forecasts: give forecast=True")
         self.scenario = _scenario(scenario, overrides or [])
         self.engine = engine or Engine(self.scenario, model, forecaster)
         self.n_com = n_com if n_com is not None else max(self.scenario.n_com)
         self.others = others
         self.route = route
+        self.forecast = forecast
+        self.replies = replies
         self.render_mode = None
         self._next_seed = first_seed
-        probe = Drive(self.engine, first_seed, self.n_com, others, route)
+        probe = Drive(self.engine, first_seed, self.n_com, others, route, forecast)
         self.possible_agents = [f"driver_{i}" for i in range(len(probe.drivers))]
-        self._candidates = self._dictionary_size(probe)
+        self._candidates, self._waypoints = self._dictionary_size(probe)
+        self._slots = len(probe.communicating)
         self._channels = 2 * self.scenario.t_past
         self._size = self.scenario.grid_size
         self.drive: Drive | None = None
         self.agents: list[str] = []
 
     @staticmethod
-    def _dictionary_size(drive: Drive) -> int:
-        sizes = {drive.observe(a)["candidates"] for a in drive.drivers}
+    def _dictionary_size(drive: Drive) -> tuple[int, int]:
+        sizes = {(v["candidates"], v["waypoints"]) for v in map(drive.observe, drive.drivers)}
         if len(sizes) > 1:
             raise ValueError(f"the drivers' dictionaries differ in size: {sorted(sizes)}")
-        return sizes.pop() if sizes else 1
+        return sizes.pop() if sizes else (1, 1)
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Dict:
-        return spaces.Dict(
-            {
-                "input": spaces.Box(0.0, 1.0, (self._channels, self._size, self._size), np.float32),
-                "speed": spaces.Box(0.0, 100.0, (1,), np.float32),
-                "route": spaces.Box(-1.0e4, 1.0e4, (5,), np.float32),
-                "plans": spaces.Discrete(2),
-            }
-        )
+        fields = {
+            "input": spaces.Box(0.0, 1.0, (self._channels, self._size, self._size), np.float32),
+            "speed": spaces.Box(0.0, 100.0, (1,), np.float32),
+            "route": spaces.Box(-1.0e4, 1.0e4, (5,), np.float32),
+            "plans": spaces.Discrete(2),
+        }
+        if self.replies:
+            shape = (self._slots, self._candidates, self._waypoints)
+            fields["replies"] = spaces.Dict(
+                {
+                    "costs": spaces.Box(0.0, 1.0, shape, np.float32),
+                    "entropies": spaces.Box(0.0, MAX_ENTROPY, shape, np.float32),
+                    "received": spaces.MultiBinary(self._slots),
+                }
+            )
+        return spaces.Dict(fields)
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Discrete:
@@ -115,7 +140,7 @@ class DrivingEnv(ParallelEnv):
     def agent_id(self, agent: str) -> int:
         """The simulator's agent id of a PettingZoo agent."""
         assert self.drive is not None, "reset() first"
-        return self.drive.drivers[self.possible_agents.index(agent)]
+        return self._id_of[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is None:
@@ -124,7 +149,7 @@ class DrivingEnv(ParallelEnv):
         else:
             self._next_seed = seed + 1
         self.episode_seed = seed
-        self.drive = Drive(self.engine, seed, self.n_com, self.others, self.route)
+        self.drive = Drive(self.engine, seed, self.n_com, self.others, self.route, self.forecast)
         drivers = len(self.drive.drivers)
         if drivers > len(self.possible_agents):
             raise ValueError(
@@ -132,14 +157,15 @@ class DrivingEnv(ParallelEnv):
                 f"{len(self.possible_agents)} this environment was made for"
             )
         self.agents = self.possible_agents[:drivers]
+        self._ids = list(self.drive.drivers)
+        self._id_of = dict(zip(self.agents, self._ids))
         return self._observations(), self._infos()
 
     def step(self, actions: dict[str, int]):
         assert self.drive is not None, "reset() first"
         picks = {}
-        for agent in self.agents:
-            a = self.agent_id(agent)
-            if self.drive.observe(a)["plans"]:
+        for agent, a, plans in zip(self.agents, self._ids, self._plans):
+            if plans:
                 if agent not in actions:
                     raise ValueError(f"{agent} plans at frame {self.drive.frame} but has no action")
                 picks[a] = int(actions[agent])
@@ -165,37 +191,54 @@ class DrivingEnv(ParallelEnv):
         plans: the Rust evaluation's own choice, exchange and fusion included."""
         assert self.drive is not None, "reset() first"
         chosen = self.drive.choices(planner)
-        return {
-            agent: chosen[self.agent_id(agent)]
-            for agent in self.agents
-            if self.agent_id(agent) in chosen
-        }
+        return {agent: chosen[a] for agent, a in zip(self.agents, self._ids) if a in chosen}
 
     def _empty(self) -> dict[str, Any]:
-        return {
+        obs = {
             "input": np.zeros((self._channels, self._size, self._size), np.float32),
             "speed": np.zeros(1, np.float32),
             "route": np.zeros(5, np.float32),
             "plans": 0,
         }
-
-    def _observation(self, agent: str) -> dict[str, Any]:
-        view = self.drive.observe(self.agent_id(agent))
-        obs = self._empty()
-        if view["input"] is not None:
-            obs["input"] = view["input"]
-        obs["speed"][0] = view["speed"]
-        if view["route"] is not None:
-            obs["route"][:] = view["route"]
-        obs["plans"] = int(view["plans"])
+        if self.replies:
+            obs["replies"] = self._replies(None, {})
         return obs
 
     def _observations(self) -> dict[str, dict[str, Any]]:
-        return {agent: self._observation(agent) for agent in self.agents}
+        views = self.drive.observe_all()
+        self._plans = views["plans"]
+        replies = self.drive.replies("mate") if self.replies else {}
+        slot_of = {v: s for s, v in enumerate(self.drive.communicating)}
+        out = {}
+        for i, agent in enumerate(self.agents):
+            obs = {
+                "input": views["input"][i],
+                "speed": views["speed"][i : i + 1],
+                "route": views["route"][i],
+                "plans": int(views["plans"][i]),
+            }
+            if self.replies:
+                obs["replies"] = self._replies(replies.get(self._ids[i]), slot_of)
+            out[agent] = obs
+        return out
+
+    def _replies(self, got: dict | None, slot_of: dict[int, int]) -> dict[str, np.ndarray]:
+        shape = (self._slots, self._candidates, self._waypoints)
+        r = {
+            "costs": np.zeros(shape, np.float32),
+            "entropies": np.zeros(shape, np.float32),
+            "received": np.zeros(self._slots, np.int8),
+        }
+        for row, contributor in enumerate(got["from"] if got else []):
+            s = slot_of[contributor]
+            r["costs"][s] = got["costs"][row]
+            r["entropies"][s] = got["entropies"][row]
+            r["received"][s] = 1
+        return r
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         frame = self.drive.frame
-        return {agent: {"frame": frame, "agent_id": self.agent_id(agent)} for agent in self.agents}
+        return {agent: {"frame": frame, "agent_id": a} for agent, a in zip(self.agents, self._ids)}
 
     def close(self):
         self.drive = None

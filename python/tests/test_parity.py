@@ -2,17 +2,13 @@
 outcomes for the same seed, planner by planner."""
 
 import json
-import os
 import subprocess
-from pathlib import Path
 
 import pytest
+from repo import MODEL, ROOT, release_binary, scenario
 
 import mate
 
-ROOT = Path(__file__).resolve().parents[2]
-MODEL = str(ROOT / "models" / "forecaster.onnx")
-COORDINATOR = Path(os.environ.get("MATE_COORDINATOR", ROOT / "target" / "release" / "coordinator"))
 # A tuning seed: the suite seeds are held out.
 SEED = 500_001
 N_COM = 8
@@ -20,14 +16,11 @@ N_COM = 8
 
 @pytest.fixture(scope="module")
 def coordinator_runs(tmp_path_factory):
-    if not COORDINATOR.exists():
-        if os.environ.get("MATE_REQUIRE_PARITY"):
-            pytest.fail(f"{COORDINATOR}: no such binary (cargo build --release)")
-        pytest.skip(f"{COORDINATOR} is not built (cargo build --release)")
+    coordinator = release_binary("coordinator")
     out = tmp_path_factory.mktemp("closed-loop")
     subprocess.run(
         [
-            str(COORDINATOR), "eval", str(ROOT / "scenarios" / "blind_corner.yaml"),
+            str(coordinator), "eval", scenario("blind_corner"),
             "--closed-loop", "reactive", "--episodes", "1", "--seed", str(SEED),
             "--set", f"communication.n_com=[{N_COM}]", "--model", MODEL,
             "--out", str(out), "--no-cache",
@@ -42,12 +35,13 @@ def coordinator_runs(tmp_path_factory):
     return {run["driver"]: run["outcomes"] for run in episode["runs"] if run["n_com"] == N_COM}
 
 
-def driven(actions_of):
+def driven(actions_of, forecast=True):
     env = mate.DrivingEnv(
-        str(ROOT / "scenarios" / "blind_corner.yaml"),
+        scenario("blind_corner"),
         model=MODEL,
         n_com=N_COM,
         others="reactive",
+        forecast=forecast,
     )
     env.reset(seed=SEED)
     while env.agents:
@@ -63,3 +57,9 @@ def test_each_planners_choices_drive_its_closed_loop_episode(coordinator_runs, p
 def test_picks_made_in_python_drive_as_the_planner_they_copy(coordinator_runs):
     # Keep speed: the first candidate of the dictionary of the driver's speed.
     assert driven(lambda env: dict.fromkeys(env.agents, 0)) == coordinator_runs["keep-speed"]
+
+
+def test_an_episode_without_forecasts_drives_keep_speed_and_refuses_mate(coordinator_runs):
+    assert driven(lambda env: dict.fromkeys(env.agents, 0), forecast=False) == coordinator_runs["keep-speed"]
+    with pytest.raises(ValueError, match="forecasts nothing"):
+        driven(lambda env: env.mate_actions("mate"), forecast=False)

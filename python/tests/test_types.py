@@ -1,14 +1,13 @@
 """The types under the environment: ground truth, the forecaster and an episode's views."""
 
-from pathlib import Path
-
 import numpy as np
+import pytest
+
+from repo import MODEL, scenario
 
 import mate
 
-ROOT = Path(__file__).resolve().parents[2]
-MODEL = str(ROOT / "models" / "forecaster.onnx")
-SCENARIO = str(ROOT / "scenarios" / "blind_corner.yaml")
+SCENARIO = scenario("blind_corner")
 
 
 def test_ground_truth_is_the_same_for_a_seed_and_differs_across_seeds():
@@ -32,8 +31,11 @@ def test_the_forecaster_gives_class_probabilities_of_a_drivers_input():
     while not drive.finished and len(inputs) < 3:
         for agent in drive.drivers:
             view = drive.observe(agent)
+            assert view["hits"].shape == (sc.grid_size, sc.grid_size)
             if view["input"] is not None:
                 assert view["input"].shape == (2 * sc.t_past, sc.grid_size, sc.grid_size)
+                # Channel 2k holds frame k's hits in the current grid; k = T⁻ − 1 is now.
+                assert np.array_equal(view["input"][2 * (sc.t_past - 1)], view["hits"])
                 inputs.append(view["input"])
         drive.step(drive.choices("mate"))
     assert len(inputs) >= 3
@@ -45,3 +47,45 @@ def test_the_forecaster_gives_class_probabilities_of_a_drivers_input():
     # A batch of one gives each sample's own forecast.
     one = mate.Forecaster(MODEL, sc).predict(batch[1:2])
     assert np.allclose(one[0], p[1], atol=1e-5)
+
+
+def test_a_peers_reply_computed_in_python_is_the_one_the_driver_receives():
+    # Forecast, maps and sampling through the package, against the exchange's own reply of
+    # each peer that drives (no self-exclusion: `no-exclusion`'s replies; f32 on the wire).
+    sc = mate.Scenario.load(SCENARIO)
+    engine = mate.Engine(sc, MODEL, reply_encoding="f32")
+    drive = mate.Drive(engine, 500_002, max(sc.n_com))
+    forecaster = mate.Forecaster(MODEL, sc)
+    compared = 0
+    while not drive.finished and compared < 5:
+        replies = drive.replies("no-exclusion")
+        poses = drive.poses()
+        for ego, got in replies.items():
+            dictionary = mate.Dictionary(drive.observe(ego)["speed"])
+            assert dictionary.candidates == got["costs"].shape[1]
+            for row, peer in enumerate(got["from"][1:], start=1):
+                if peer not in drive.drivers or drive.observe(peer)["input"] is None:
+                    continue
+                forecast = forecaster.predict(drive.observe(peer)["input"][None])[0]
+                maps = mate.Maps(forecast, sc)
+                c, u = maps.sample(dictionary, tuple(poses[ego]), tuple(poses[peer]))
+                assert np.allclose(c, got["costs"][row], atol=1e-6)
+                assert np.allclose(u, got["entropies"][row], atol=1e-6)
+                compared += 1
+        drive.step(drive.choices("mate"))
+    assert compared >= 5
+
+
+def test_a_dictionary_and_maps_have_their_shapes():
+    sc = mate.Scenario.load(SCENARIO)
+    d = mate.Dictionary(8.0)
+    assert d.poses().shape == (d.candidates, d.waypoints, 3)
+    empty = np.zeros((sc.t_future, 3, sc.grid_size, sc.grid_size), np.float32)
+    empty[:, 0] = 1.0  # certainly free
+    maps = mate.Maps(empty, sc)
+    assert maps.cost().shape == maps.entropy().shape == (sc.t_future, sc.grid_size, sc.grid_size)
+    assert maps.cost().max() == 0.0
+    c, u = maps.sample(d, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert c.shape == u.shape == (d.candidates, d.waypoints)
+    with pytest.raises(ValueError, match="occupancy"):
+        mate.Maps(empty, sc, "everything")

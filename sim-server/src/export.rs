@@ -82,12 +82,70 @@ pub struct ExportSummary {
 }
 
 /// One exported sample's provenance, stored in `meta.json`.
-struct SampleInfo {
-    family: usize,
-    episode: usize,
-    seed: u64,
-    agent: usize,
-    frame: usize,
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SampleInfo {
+    /// The scenario's index among those exported.
+    pub family: usize,
+    pub episode: usize,
+    pub seed: u64,
+    pub agent: usize,
+    pub frame: usize,
+}
+
+/// What [`scenario_samples`] hands each sample to: (x bytes, y labels, provenance).
+pub type EmitSample<'a> = dyn FnMut(&[u8], &[u8], SampleInfo) -> Result<(), ExportError> + 'a;
+
+/// Every sample of `opts`'s episodes of `sc`, as X.npy and Y.npy hold them: `emit(x, y,
+/// provenance)` with x the input's bytes [channels, S, S] (the History's 0 or 1, then the
+/// prior's if `opts.prior`) and y the labels [T⁺, S, S]; `family` is left 0. `episode_done(e,
+/// seed)` follows each episode. Checks `stop` before each episode and returns how many it
+/// finished. `export` writes these; the Python package hands them to `models/train.py`.
+pub fn scenario_samples(
+    sc: &Scenario,
+    opts: &ExportOptions,
+    stop: &dyn Fn() -> bool,
+    emit: &mut EmitSample<'_>,
+    episode_done: &mut dyn FnMut(usize, u64),
+) -> Result<usize, ExportError> {
+    let grid = sc.sensors.raster.grid();
+    let t_past = sc.timing.t_past;
+    let history_len = input_channels(t_past) * grid.cells();
+    let mut x_bytes = vec![0u8; x_channels(t_past, opts) * grid.cells()];
+    let mut sensors = Sensors::new(&sc.sensors);
+    let kinematic = opts
+        .prior
+        .then(|| mate_track::Kinematic::new(grid, t_past, sc.timing.frame_dt));
+    for episode in 0..opts.episodes {
+        if stop() {
+            return Ok(episode);
+        }
+        let seed = opts.seed.wrapping_add(episode as u64);
+        let gt = GroundTruth::generate(sc, seed)?;
+        visit_episode(&gt, &mut sensors, opts, seed, |sample| {
+            let (history, prior) = x_bytes.split_at_mut(history_len);
+            for (b, &v) in history.iter_mut().zip(sample.input) {
+                *b = v as u8;
+            }
+            if let Some(k) = &kinematic {
+                mate_track::prior::bytes(k, sample.input, prior).map_err(|e| {
+                    ExportError::Mismatch {
+                        file: sc.name.clone(),
+                        message: e.to_string(),
+                    }
+                })?;
+            }
+            let from = SampleInfo {
+                family: 0,
+                episode,
+                seed,
+                agent: sample.agent,
+                frame: sample.frame,
+            };
+            emit(&x_bytes, sample.target, from)
+        })?;
+        episode_done(episode, seed);
+    }
+    Ok(opts.episodes)
 }
 
 /// Writes `X.npy`, `Y.npy` and `meta.json` into `out` for every scenario × episode.
@@ -112,12 +170,10 @@ pub fn export(
     std::fs::create_dir_all(out).map_err(io(out))?;
     let (x_path, y_path) = (out.join("X.npy"), out.join("Y.npy"));
     let s = grid.size;
-    let history_len = input_channels(t_past) * grid.cells();
     let channels = x_channels(t_past, opts);
     let mut xw = NpyWriter::create(&x_path, &[channels, s, s]).map_err(io(&x_path))?;
     let mut yw = NpyWriter::create(&y_path, &[t_future, s, s]).map_err(io(&y_path))?;
 
-    let mut x_bytes = vec![0u8; channels * grid.cells()];
     let mut samples: Vec<SampleInfo> = Vec::new();
     // (name, samples, episodes) of every scenario reached.
     let mut per_scenario: Vec<(String, usize, usize)> = Vec::new();
@@ -127,52 +183,30 @@ pub fn export(
             break;
         }
         let before = samples.len();
-        let mut sensors = Sensors::new(&sc.sensors);
-        let kinematic = opts
-            .prior
-            .then(|| mate_track::Kinematic::new(grid, t_past, sc.timing.frame_dt));
-        let mut episodes = 0;
-        for episode in 0..opts.episodes {
-            if stop() {
-                interrupted = true;
-                break;
-            }
-            let seed = opts.seed.wrapping_add(episode as u64);
-            let gt = GroundTruth::generate(sc, seed)?;
-            visit_episode(&gt, &mut sensors, opts, seed, |sample| {
-                let (history, prior) = x_bytes.split_at_mut(history_len);
-                for (b, &v) in history.iter_mut().zip(sample.input) {
-                    *b = v as u8;
-                }
-                if let Some(k) = &kinematic {
-                    mate_track::prior::bytes(k, sample.input, prior).map_err(|e| {
-                        ExportError::Mismatch {
-                            file: sc.name.clone(),
-                            message: e.to_string(),
-                        }
-                    })?;
-                }
-                xw.push(&x_bytes).map_err(io(&x_path))?;
-                yw.push(sample.target).map_err(io(&y_path))?;
-                samples.push(SampleInfo {
-                    family,
-                    episode,
-                    seed,
-                    agent: sample.agent,
-                    frame: sample.frame,
-                });
-                Ok::<(), ExportError>(())
-            })?;
-            episodes += 1;
-            progress(&format!(
-                "{}: episode {}/{} (seed {seed}), {} samples in total",
-                sc.name,
-                episode + 1,
-                opts.episodes,
-                samples.len()
-            ));
-        }
-        per_scenario.push((sc.name.clone(), samples.len() - before, episodes));
+        let total = std::cell::Cell::new(before);
+        let reached = scenario_samples(
+            sc,
+            opts,
+            stop,
+            &mut |x, y, from| {
+                xw.push(x).map_err(io(&x_path))?;
+                yw.push(y).map_err(io(&y_path))?;
+                samples.push(SampleInfo { family, ..from });
+                total.set(total.get() + 1);
+                Ok(())
+            },
+            &mut |episode, seed| {
+                progress(&format!(
+                    "{}: episode {}/{} (seed {seed}), {} samples in total",
+                    sc.name,
+                    episode + 1,
+                    opts.episodes,
+                    total.get()
+                ))
+            },
+        )?;
+        interrupted = reached < opts.episodes;
+        per_scenario.push((sc.name.clone(), samples.len() - before, reached));
     }
     let n = xw.finish().map_err(io(&x_path))?;
     yw.finish().map_err(io(&y_path))?;
