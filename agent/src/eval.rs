@@ -3,6 +3,7 @@
 //! was not trained on: models/forecaster.json records the training and validation seeds.
 
 pub mod reference;
+pub mod tracking;
 
 use crate::forecaster::ForecasterError;
 use crate::forecasters::{self, ForecastShape, ForecasterKind};

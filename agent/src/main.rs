@@ -35,6 +35,11 @@ enum Command {
     /// models/forecaster.json (training uses ≥ 900000).
     #[cfg(feature = "sim")]
     EvalForecast(EvalForecastArgs),
+    /// Score the tracker of the kinematic forecaster and the prior against the truth on the
+    /// samples `eval-forecast` scores: missed and false tracks, velocity and yaw-rate error,
+    /// its cost per agent-frame (agent/src/eval/tracking.rs). Default episodes: 20 from seed 0.
+    #[cfg(feature = "sim")]
+    EvalTracker(EvalTrackerArgs),
     /// Median single-thread latency of the forecaster in tract and in onnxruntime (through
     /// models/ort_reference.py), on the same input (the scenario's first sample), in one run.
     #[cfg(feature = "sim")]
@@ -109,6 +114,19 @@ struct EvalForecastArgs {
 
 #[cfg(feature = "sim")]
 #[derive(Debug, clap::Args)]
+struct EvalTrackerArgs {
+    /// Scenario family to generate episodes from.
+    #[command(flatten)]
+    scenario: ScenarioArg,
+    /// Also write the figures as JSON here.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+    #[command(flatten, next_help_heading = "Episodes (default: 20 from seed 0)")]
+    episodes: mate_cli::EpisodeArgs,
+}
+
+#[cfg(feature = "sim")]
+#[derive(Debug, clap::Args)]
 struct BenchForecastArgs {
     /// Scenario file (YAML) whose first sample is the input.
     #[arg(value_name = "SCENARIO", default_value = "scenarios/crisscross.yaml")]
@@ -153,6 +171,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Run(a) => run_agent(*a),
         #[cfg(feature = "sim")]
         Command::EvalForecast(a) => eval_forecast(a),
+        #[cfg(feature = "sim")]
+        Command::EvalTracker(a) => eval_tracker(a),
         #[cfg(feature = "sim")]
         Command::BenchForecast(a) => {
             let sc = mate_cli::load_with(&a.scenario, &a.sets)?;
@@ -213,6 +233,29 @@ fn eval_forecast(a: EvalForecastArgs) -> Result<()> {
     print!("{}", eval::table(&result));
     if let Some(path) = a.json {
         let text = serde_json::to_string_pretty(&result)?;
+        std::fs::write(&path, text)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(feature = "sim")]
+fn eval_tracker(a: EvalTrackerArgs) -> Result<()> {
+    use mate_agent::eval::tracking;
+    let sc = a.scenario.load()?;
+    let (episodes, seed) = (
+        a.episodes.episodes.unwrap_or(20),
+        a.episodes.seed.unwrap_or(0),
+    );
+    let report = tracking::evaluate(
+        &sc,
+        (episodes, seed),
+        &mate_cli::interrupt::requested,
+        &mut |line| eprintln!("{line}"),
+    )?;
+    print!("{}", tracking::table(&report));
+    if let Some(path) = a.json {
+        let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(&path, text)
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
     }

@@ -34,6 +34,43 @@ pub struct DriveEpisode {
     pub sharing: Sharing,
 }
 
+impl DriveEpisode {
+    /// Seed `seed` driven by every [`Driver`] at every n_com of `engine`'s sweep, the drivers
+    /// of one n_com sharing their frames until their choices differ if `share_frames`
+    /// (`Engine::drive_all`). Checks `stop` before each n_com.
+    pub fn drive(
+        engine: &super::Engine,
+        seed: u64,
+        rules: DriveRules,
+        share_frames: bool,
+        stop: &Stop,
+    ) -> Result<DriveEpisode> {
+        let started = Instant::now();
+        let (mut runs, mut sharing) = (Vec::new(), Sharing::default());
+        for &n in &engine.sweep {
+            if stop() {
+                return Err(EvalError::Stopped);
+            }
+            let groups: Vec<&[Driver]> = if share_frames {
+                vec![&Driver::ALL]
+            } else {
+                Driver::ALL.iter().map(std::slice::from_ref).collect()
+            };
+            for drivers in groups {
+                let (driven, shared) = engine.drive_all(seed, n, drivers, rules)?;
+                runs.extend(driven);
+                sharing += shared;
+            }
+        }
+        Ok(DriveEpisode {
+            seed,
+            runs,
+            seconds: started.elapsed().as_secs_f64(),
+            sharing,
+        })
+    }
+}
+
 impl Record for DriveEpisode {
     fn seed(&self) -> u64 {
         self.seed
@@ -65,13 +102,44 @@ pub struct FamilyDrive {
 pub struct DriveRow {
     pub n_com: usize,
     pub driver: Driver,
+    #[serde(flatten)]
+    pub figures: DriveFigures,
+    /// Others that collided with one another, over all episodes.
+    pub background_collisions: usize,
+}
+
+/// What a row of the tables says of a set of drivers, episode by episode: also what
+/// `mate.summarize` gives for a policy driven from Python.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DriveFigures {
     pub summary: Summary,
     /// 95 % interval of the mean driving score, resampling episodes ([`bootstrap`]).
     pub score_interval: Option<[f64; 2]>,
     /// The drivers' first collisions by class (their side of it), in [`KINDS`] order.
     pub kinds: [usize; KINDS.len()],
-    /// Others that collided with one another, over all episodes.
-    pub background_collisions: usize,
+}
+
+impl DriveFigures {
+    /// The figures of the drivers' outcomes, one list per episode.
+    pub fn of<'a>(episodes: &[impl AsRef<[&'a Outcome]>]) -> Self {
+        let list: Vec<Outcome> = episodes
+            .iter()
+            .flat_map(|os| os.as_ref().iter().map(|&o| o.clone()))
+            .collect();
+        let scores: Vec<Vec<f64>> = episodes
+            .iter()
+            .map(|os| os.as_ref().iter().map(|o| o.score()).collect())
+            .collect();
+        DriveFigures {
+            summary: summary(&list),
+            score_interval: bootstrap::mean_interval(&scores),
+            kinds: KINDS.map(|k| {
+                list.iter()
+                    .filter(|o| o.collision.is_some_and(|c| c.kind == k))
+                    .count()
+            }),
+        }
+    }
 }
 
 /// The collision classes in the order of the tables: the at-fault ones first.
@@ -185,31 +253,8 @@ pub fn evaluate(
                 todo.len()
             ));
         }
-        let drive_seed = |seed: u64| -> Result<DriveEpisode> {
-            let started = Instant::now();
-            let (mut runs, mut sharing) = (Vec::new(), Sharing::default());
-            for &n in &engine.sweep {
-                if stop() {
-                    return Err(EvalError::Stopped);
-                }
-                let groups: Vec<&[Driver]> = if opts.share_frames {
-                    vec![&Driver::ALL]
-                } else {
-                    Driver::ALL.iter().map(std::slice::from_ref).collect()
-                };
-                for drivers in groups {
-                    let (driven, shared) = engine.drive_all(seed, n, drivers, rules)?;
-                    runs.extend(driven);
-                    sharing += shared;
-                }
-            }
-            Ok(DriveEpisode {
-                seed,
-                runs,
-                seconds: started.elapsed().as_secs_f64(),
-                sharing,
-            })
-        };
+        let drive_seed =
+            |seed: u64| DriveEpisode::drive(&engine, seed, rules, opts.share_frames, stop);
         let mut done = 0;
         super::in_parallel(&todo, opts.threads, stop, &drive_seed, &mut |record| {
             store.append(&record)?;
@@ -283,24 +328,11 @@ impl FamilyDrive {
             .flat_map(|&n| Driver::ALL.into_iter().map(move |driver| (n, driver)))
             .map(|(n_com, driver)| {
                 let seeds = by_seed(n_com, driver);
-                let list: Vec<Outcome> = seeds
-                    .iter()
-                    .flat_map(|(_, os)| os.iter().map(|&o| o.clone()))
-                    .collect();
-                let scores: Vec<Vec<f64>> = seeds
-                    .iter()
-                    .map(|(_, os)| os.iter().map(|o| o.score()).collect())
-                    .collect();
+                let episodes: Vec<&Vec<&Outcome>> = seeds.iter().map(|(_, os)| os).collect();
                 DriveRow {
                     n_com,
                     driver,
-                    summary: summary(&list),
-                    score_interval: bootstrap::mean_interval(&scores),
-                    kinds: KINDS.map(|k| {
-                        list.iter()
-                            .filter(|o| o.collision.is_some_and(|c| c.kind == k))
-                            .count()
-                    }),
+                    figures: DriveFigures::of(&episodes),
                     background_collisions: records
                         .iter()
                         .flat_map(|r| &r.runs)
@@ -339,7 +371,15 @@ impl FamilyDrive {
         self.rows
             .iter()
             .find(|r| r.n_com == n_com && r.driver == driver)
-            .map(|r| &r.summary)
+            .map(|r| &r.figures.summary)
+    }
+
+    /// Its tables by the name of their files: `drive`, `paired`.
+    pub fn tables(&self) -> [(&'static str, Table); 2] {
+        [
+            ("drive", self.drive_table()),
+            ("paired", self.paired_table()),
+        ]
     }
 
     /// Every planner at every n_com, per driver and episode.
@@ -362,16 +402,16 @@ impl FamilyDrive {
             "others collided / episode",
         ]);
         for r in &self.rows {
-            let s = &r.summary;
+            let s = &r.figures.summary;
             t.push(vec![
                 r.n_com.to_string(),
                 r.driver.to_string(),
                 s.drivers.to_string(),
                 score(s.drivers, s.mean_score),
-                interval(r.score_interval),
+                interval(r.figures.score_interval),
                 pct(s.collisions, s.drivers),
                 pct(s.at_fault_collisions, s.drivers),
-                r.kinds.map(|k| k.to_string()).join(" / "),
+                r.figures.kinds.map(|k| k.to_string()).join(" / "),
                 pct(s.successes, s.drivers),
                 format!("{:.1}", 100.0 * s.mean_route_completion),
                 s.mean_delay_s.map_or("–".into(), |d| format!("{d:.2}")),
@@ -473,8 +513,8 @@ impl FamilyDrive {
                 points: self
                     .rows
                     .iter()
-                    .filter(|r| r.driver == driver && r.summary.drivers > 0)
-                    .map(|r| (r.n_com as f64, 100.0 * rate(&r.summary)))
+                    .filter(|r| r.driver == driver && r.figures.summary.drivers > 0)
+                    .map(|r| (r.n_com as f64, 100.0 * rate(&r.figures.summary)))
                     .collect(),
             })
             .collect()
@@ -545,7 +585,7 @@ fn write_family(dir: &Path, r: &FamilyDrive) -> Result<()> {
         let p = dir.join(name);
         std::fs::write(&p, text).on_file("writing", &p)
     };
-    for (name, table) in [("drive", r.drive_table()), ("paired", r.paired_table())] {
+    for (name, table) in r.tables() {
         write(&format!("{name}.md"), table.markdown())?;
         write(&format!("{name}.csv"), table.csv())?;
     }

@@ -265,6 +265,22 @@ impl Engine {
         self.scorer.oracle_cost()
     }
 
+    /// The oracle's plan of `dict`'s candidates against `labels`, a true future [T⁺, S, S]:
+    /// the oracle of the tables, with its cost and rule.
+    pub fn oracle_plan(
+        &self,
+        dict: &Dictionary,
+        labels: &[u8],
+    ) -> Result<mate_planner::Plan, mate_planner::Error> {
+        mate_planner::oracle::oracle_plan(
+            dict,
+            self.vehicle_cfg.grid,
+            labels,
+            self.scorer.oracle_cost(),
+            self.scorer.oracle_rule(),
+        )
+    }
+
     /// The runtime configuration the `mate` planner runs with.
     pub fn config(&self) -> &VehicleConfig {
         &self.vehicle_cfg

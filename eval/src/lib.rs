@@ -160,7 +160,7 @@ pub fn run_suite(
 /// Runs `work` on every seed of `todo` on `threads` threads and hands each result to `done`
 /// on this thread as it arrives. A seed whose work fails or is cut short by `stop` ends the
 /// run: no later seed starts, and the error (naming the seed) is returned.
-fn in_parallel<T: Send>(
+pub fn in_parallel<T: Send>(
     todo: &[u64],
     threads: usize,
     stop: &Stop,
@@ -409,13 +409,20 @@ impl EvalOptions {
 
     /// What the stores and caches know the forecaster by: the network file's hash (for the
     /// network alone, as before the choice existed, so that their entries stay valid), or the
-    /// kind with it.
+    /// kind with it and the kinematic roll-out's version (`mate_track::kinematic::VERSION`;
+    /// none for version 1, whose entries were written before it existed).
     pub fn forecaster_key(&self) -> Result<String> {
         use mate_agent::forecasters::ForecasterKind;
+        let version = match mate_track::kinematic::VERSION {
+            1 => String::new(),
+            v => format!("-v{v}"),
+        };
         Ok(match self.forecaster {
             ForecasterKind::Network => store::hash_file(&self.model)?,
-            ForecasterKind::Kinematic => "kinematic".into(),
-            ForecasterKind::Combined => format!("combined-{}", store::hash_file(&self.model)?),
+            ForecasterKind::Kinematic => format!("kinematic{version}"),
+            ForecasterKind::Combined => {
+                format!("combined{version}-{}", store::hash_file(&self.model)?)
+            }
         })
     }
 }
@@ -488,16 +495,7 @@ fn write_family(
         let p = dir.join(name);
         std::fs::write(&p, text).on_file("writing", &p)
     };
-    for (name, table) in [
-        ("collisions", r.collision_table()),
-        ("ablations", r.ablation_table()),
-        ("headroom", r.headroom_table()),
-        ("partners", r.partner_table()),
-        ("egos", r.ego_table()),
-        ("forecast", r.forecast_table()),
-        ("bandwidth", r.bandwidth_table()),
-        ("timing", r.timing_table()),
-    ] {
+    for (name, table) in r.tables() {
         write(&format!("{name}.md"), table.markdown())?;
         write(&format!("{name}.csv"), table.csv())?;
     }

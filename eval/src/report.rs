@@ -338,6 +338,20 @@ pub(super) fn change(x: f64, base: f64) -> String {
 
 impl FamilyResult {
     /// The collision table (rates in %), the paper's columns first.
+    /// Its tables by the name of their files (`collisions` for collisions.md, …).
+    pub fn tables(&self) -> [(&'static str, Table); 8] {
+        [
+            ("collisions", self.collision_table()),
+            ("ablations", self.ablation_table()),
+            ("headroom", self.headroom_table()),
+            ("partners", self.partner_table()),
+            ("egos", self.ego_table()),
+            ("forecast", self.forecast_table()),
+            ("bandwidth", self.bandwidth_table()),
+            ("timing", self.timing_table()),
+        ]
+    }
+
     pub fn collision_table(&self) -> Table {
         let (mate, ego) = (Planner::Mate, Planner::EgoOnly);
         let base = self.rows.first().map_or(0.0, |r| r.top1[mate]);

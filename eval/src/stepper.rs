@@ -44,6 +44,13 @@ pub struct DriverView<'a> {
     pub input: Option<&'a [f32]>,
     /// This frame's lidar-hit raster, [S, S], 0 or 1.
     pub hits: &'a [u8],
+    /// This frame's lidar ranges, metres per beam (the range limit where nothing returned).
+    pub scan: &'a [f32],
+    /// The agents at least one beam returned from, ascending ids.
+    pub visible: &'a [usize],
+    /// This frame's BEV segmentation from the truth, [S, S] of `mate_wire::Class` (null, ego,
+    /// allo), in the driver's frame: the label a forecast of this frame is scored against.
+    pub segmentation: &'a [u8],
 }
 
 /// A planning driver's replies of one frame ([`Stepper::replies`]): its agent id, and its
@@ -139,6 +146,7 @@ impl Stepper {
         let msg = &self.observed.observations[slot];
         let speed = msg.speed.map_or(0.0, f64::from);
         let vehicle = self.episode.vehicle(slot);
+        let sensed = &self.episode.observations[slot];
         Some(DriverView {
             agent,
             plans: msg.plan && !self.finished(),
@@ -147,6 +155,9 @@ impl Stepper {
             dictionary: self.engine.set.for_speed(speed),
             input: vehicle.forecast_input(),
             hits: &msg.hits,
+            scan: &sensed.scan,
+            visible: &sensed.visible,
+            segmentation: &sensed.segmentation,
         })
     }
 
@@ -397,6 +408,50 @@ mod tests {
             .drive(7, 3, keep_speed, rules(Others::Reactive))
             .unwrap();
         assert_eq!(s.run(keep_speed), run);
+    }
+
+    #[test]
+    fn a_drivers_segmentation_is_the_truths_at_its_pose_and_its_lidar_what_it_saw() {
+        let (_, engine) = four_cars(vec![1, 3]);
+        let grid = engine.config().grid;
+        let mut s = Stepper::new(Arc::new(engine), 7, 3, rules(Others::Reactive), true).unwrap();
+        let mut seen = 0;
+        while !s.finished() {
+            let gt = s.truth();
+            let poses: Vec<_> = (0..gt.agents.len())
+                .map(|j| gt.pose_at_frame(j, s.frame()))
+                .collect();
+            let mut picks = Vec::new();
+            for &agent in s.drivers() {
+                let view = s.view(agent).unwrap();
+                let mut truth = vec![0u8; grid.cells()];
+                mate_sim::segmentation::segment(
+                    gt,
+                    &grid,
+                    agent,
+                    &poses[agent],
+                    &poses,
+                    &|_| true,
+                    &mut truth,
+                );
+                assert_eq!(view.segmentation, &truth[..], "frame {}", s.frame());
+                assert!(!view.visible.contains(&agent));
+                assert!(!view.scan.is_empty());
+                // A hit where the truth draws another vehicle: the lidar saw one.
+                let on_allo = view
+                    .hits
+                    .iter()
+                    .zip(view.segmentation)
+                    .any(|(&h, &c)| h == 1 && c == mate_wire::Class::Allo as u8);
+                if on_allo {
+                    assert!(!view.visible.is_empty());
+                    seen += 1;
+                }
+                picks.push((agent, 0));
+            }
+            s.step(&picks).unwrap();
+        }
+        assert!(seen > 0, "the drivers saw one another");
     }
 
     #[test]

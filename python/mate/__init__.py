@@ -16,6 +16,7 @@ from ._mate import (
     plan_episode,
 )
 from .env import DrivingEnv, SingleDriverEnv, outcomes
+from .suite import Suite, drive_suite, evaluate, summarize
 
 __all__ = [
     "Dictionary",
@@ -26,9 +27,13 @@ __all__ = [
     "Maps",
     "Scenario",
     "SingleDriverEnv",
+    "Suite",
+    "drive_suite",
+    "evaluate",
     "export_samples",
     "fuse",
     "ground_truth",
     "outcomes",
     "plan_episode",
+    "summarize",
 ]

@@ -56,7 +56,7 @@ class DrivingEnv(ParallelEnv):
 
     Observation of a driver (a dict):
       input   float32 [2*T_past, S, S]: the forecaster's input tensor (zeros where the driver
-              did not forecast this frame);
+              did not forecast this frame; absent with `forecast=False`);
       speed   float32 [1]: its odometry speed, m/s;
       route   float32 [5]: start x, start y, goal x, goal y (m), cruise speed (m/s);
       plans   0 or 1: whether it picks a candidate this frame;
@@ -66,8 +66,9 @@ class DrivingEnv(ParallelEnv):
               slot) as mate fuses it, and `received` [n_com], 1 where that row holds one.
     Action: a candidate's index in the dictionary of its speed.
 
-    With `forecast=False` no vehicle forecasts (no input tensors, and of the planners only
-    keep-speed and the oracle can give `mate_actions`): for policies that need no forecast.
+    With `forecast=False` no vehicle forecasts: the observation has no `input`, and of the
+    planners only keep-speed and the oracle can give `mate_actions`. For policies that need
+    no forecast.
     """
 
     metadata = {"name": "mate_driving_v0", "render_modes": []}
@@ -104,6 +105,7 @@ class DrivingEnv(ParallelEnv):
         self._slots = len(probe.communicating)
         self._channels = 2 * self.scenario.t_past
         self._size = self.scenario.grid_size
+        self._input_shape = (self._channels, self._size, self._size)
         self.drive: Drive | None = None
         self.agents: list[str] = []
 
@@ -117,11 +119,12 @@ class DrivingEnv(ParallelEnv):
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Dict:
         fields = {
-            "input": spaces.Box(0.0, 1.0, (self._channels, self._size, self._size), np.float32),
             "speed": spaces.Box(0.0, 100.0, (1,), np.float32),
             "route": spaces.Box(-1.0e4, 1.0e4, (5,), np.float32),
             "plans": spaces.Discrete(2),
         }
+        if self.forecast:
+            fields["input"] = spaces.Box(0.0, 1.0, self._input_shape, np.float32)
         if self.replies:
             shape = (self._slots, self._candidates, self._waypoints)
             fields["replies"] = spaces.Dict(
@@ -195,11 +198,12 @@ class DrivingEnv(ParallelEnv):
 
     def _empty(self) -> dict[str, Any]:
         obs = {
-            "input": np.zeros((self._channels, self._size, self._size), np.float32),
             "speed": np.zeros(1, np.float32),
             "route": np.zeros(5, np.float32),
             "plans": 0,
         }
+        if self.forecast:
+            obs["input"] = np.zeros(self._input_shape, np.float32)
         if self.replies:
             obs["replies"] = self._replies(None, {})
         return obs
@@ -207,16 +211,21 @@ class DrivingEnv(ParallelEnv):
     def _observations(self) -> dict[str, dict[str, Any]]:
         views = self.drive.observe_all()
         self._plans = views["plans"]
+        inputs = views["input"]
+        if self.forecast and inputs is None:
+            # No driver forecast this frame: zeros, new ones at every call (Gymnasium's rule).
+            inputs = np.zeros((len(self.agents), *self._input_shape), np.float32)
         replies = self.drive.replies("mate") if self.replies else {}
         slot_of = {v: s for s, v in enumerate(self.drive.communicating)}
         out = {}
         for i, agent in enumerate(self.agents):
             obs = {
-                "input": views["input"][i],
                 "speed": views["speed"][i : i + 1],
                 "route": views["route"][i],
                 "plans": int(views["plans"][i]),
             }
+            if self.forecast:
+                obs["input"] = inputs[i]
             if self.replies:
                 obs["replies"] = self._replies(replies.get(self._ids[i]), slot_of)
             out[agent] = obs

@@ -79,14 +79,20 @@ impl PyDrive {
 
     /// Every driver's view at once, by `drivers` order, in arrays: `plans` bool [D], `speed`
     /// float32 [D], `route` float32 [D, 5] (zeros without a route), `input` float32
-    /// [D, 2·T⁻, S, S] (zeros where the driver did not forecast) and `forecast` bool [D],
-    /// whether it did. One copy of the inputs for all drivers: what the environment reads.
+    /// [D, 2·T⁻, S, S] (zeros where the driver did not forecast; None where none did) and
+    /// `forecast` bool [D], whether it did. One copy of the inputs for all drivers: what the
+    /// environment reads.
     fn observe_all<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         let drivers = self.inner.drivers();
         let size = self.inner.grid().size;
         let channels = 2 * self.inner.t_past();
         let per = channels * size * size;
-        let mut input = vec![0f32; drivers.len() * per];
+        let any_input = drivers
+            .iter()
+            .any(|&a| self.inner.view(a).is_some_and(|v| v.input.is_some()));
+        // Without a forecast this frame the zeros are not built (a fifth of a frame's time at
+        // 30 drivers without the forecaster).
+        let mut input = vec![0f32; if any_input { drivers.len() * per } else { 0 }];
         let (mut plans, mut forecast) = (Vec::new(), Vec::new());
         let (mut speed, mut route) = (Vec::new(), vec![0f32; drivers.len() * 5]);
         for (i, &agent) in drivers.iter().enumerate() {
@@ -114,9 +120,13 @@ impl PyDrive {
         d.set_item("speed", numpy::PyArray1::from_vec(py, speed))?;
         let route = Array2::from_shape_vec((n, 5), route).map_err(runtime_error)?;
         d.set_item("route", route.into_pyarray(py))?;
-        let input = numpy::ndarray::Array4::from_shape_vec((n, channels, size, size), input)
-            .map_err(runtime_error)?;
-        d.set_item("input", input.into_pyarray(py))?;
+        if any_input {
+            let input = numpy::ndarray::Array4::from_shape_vec((n, channels, size, size), input)
+                .map_err(runtime_error)?;
+            d.set_item("input", input.into_pyarray(py))?;
+        } else {
+            d.set_item("input", py.None())?;
+        }
         Ok(d)
     }
 
@@ -124,7 +134,10 @@ impl PyDrive {
     /// frame), `speed` (odometry, m/s), `route` [start x, start y, goal x, goal y, cruise
     /// speed], `candidates` (its dictionary's size), `waypoints` (a reply's per candidate),
     /// `dictionary` (its id), `input` (the forecaster's input [2·T⁻, S, S], or None where it
-    /// did not forecast) and `hits` (this frame's lidar raster [S, S], uint8 0 or 1).
+    /// did not forecast), `hits` (this frame's lidar raster [S, S], uint8 0 or 1), `scan`
+    /// (its lidar ranges per beam, m, float32), `visible` (the agents its lidar returned
+    /// from) and `segmentation` (the BEV segmentation from the truth in its frame [S, S],
+    /// uint8: 0 null, 1 ego, 2 allo; what a forecast of this frame is scored against).
     fn observe<'py>(
         &self,
         py: Python<'py>,
@@ -159,6 +172,11 @@ impl PyDrive {
         let size = self.inner.grid().size;
         let hits = Array2::from_shape_vec((size, size), v.hits.to_vec()).map_err(runtime_error)?;
         d.set_item("hits", hits.into_pyarray(py))?;
+        d.set_item("scan", numpy::PyArray1::from_slice(py, v.scan))?;
+        d.set_item("visible", v.visible.to_vec())?;
+        let seg =
+            Array2::from_shape_vec((size, size), v.segmentation.to_vec()).map_err(runtime_error)?;
+        d.set_item("segmentation", seg.into_pyarray(py))?;
         Ok(d)
     }
 

@@ -1,11 +1,13 @@
 //! A family's evaluation engine and its open-loop episodes.
 
-use crate::planner::{fusion_dict, planner_named};
+use crate::planner::{PyDictionary, fusion_dict, planner_named};
 use crate::scenario::PyScenario;
 use crate::{runtime_error, value_error};
 use mate_agent::forecasters::ForecasterKind;
 use mate_eval::drive::Driver;
+use mate_sim::segmentation::future_segmentation;
 use numpy::IntoPyArray;
+use numpy::PyUntypedArrayMethods;
 use numpy::ndarray::Array3;
 use pyo3::prelude::*;
 use std::path::PathBuf;
@@ -74,12 +76,41 @@ impl PyEngine {
     ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
         fusion_dict(py, &planner_named(planner)?.fusion(self.inner.config()))
     }
+
+    /// The oracle's ranking of `dictionary`'s candidates, best first, against `labels`: the
+    /// true future uint8 [T⁺, S, S] of everything around the ego (0 null, 1 ego, 2 allo, in its
+    /// frame: `plan_episode`'s `labels`, `export_samples`' Y). The tables' oracle, with its
+    /// cost and rule.
+    fn oracle(
+        &self,
+        dictionary: &PyDictionary,
+        labels: numpy::PyReadonlyArray3<'_, u8>,
+    ) -> PyResult<Vec<usize>> {
+        let grid = self.inner.config().grid;
+        let expected = [self.inner.scenario.timing.t_future, grid.size, grid.size];
+        if labels.shape() != expected {
+            return Err(value_error(format!(
+                "labels: expected shape {expected:?}, got {:?}",
+                labels.shape()
+            )));
+        }
+        let labels = labels.as_slice().map_err(value_error)?;
+        let plan = self
+            .inner
+            .oracle_plan(dictionary.get(), labels)
+            .map_err(value_error)?;
+        Ok(plan.ranking)
+    }
 }
 
 /// One scored open-loop instance, gathered while the episode runs.
 struct PlannedInstance {
     frame: usize,
     vehicle: usize,
+    dictionary: u64,
+    labels: Vec<u8>,
+    oracle_collides: bool,
+    visible_oracle_collides: bool,
     shape: [usize; 3],
     costs: Vec<f32>,
     entropies: Vec<f32>,
@@ -91,8 +122,11 @@ struct PlannedInstance {
 /// default): per planning instance a dict with `frame`, `vehicle`, the replies `planner` fuses
 /// as the ego received them (`costs`, `entropies` [contributors, K, W], the ego's own first;
 /// through the reply encoding and the pose widening), `collides` [K] (each
-/// candidate against the truth) and `top1` (every planner's choice; None for keep speed's
-/// nothing fused). Fusing those replies with `Engine.fusion(planner)` gives its `top1`.
+/// candidate against the truth), `top1` (every planner's choice; None for keep speed's
+/// nothing fused), the ego's `dictionary`, `labels` (the true future [T⁺, S, S]) and whether
+/// the oracle's top-1 collides (`oracle_collides`; `visible_oracle_collides` for the oracle
+/// of what the ego's lidar sees). Fusing the replies with `Engine.fusion(planner)` gives its
+/// `top1`; `Engine.oracle(dictionary, labels)` the oracle's ranking.
 #[pyfunction]
 #[pyo3(signature = (engine, seed, n_com = None, planner = "mate"))]
 pub(crate) fn plan_episode<'py>(
@@ -128,6 +162,10 @@ pub(crate) fn plan_episode<'py>(
                 gathered.push(PlannedInstance {
                     frame: i.frame,
                     vehicle: i.vehicle,
+                    dictionary: i.dict.id().0,
+                    labels: future_segmentation(i.episode.gt(), i.vehicle, i.frame),
+                    oracle_collides: i.truth.oracle,
+                    visible_oracle_collides: i.truth.visible_oracle,
                     shape: [replies.len(), k, w],
                     costs,
                     entropies,
@@ -143,12 +181,23 @@ pub(crate) fn plan_episode<'py>(
         })
     })
     .map_err(value_error)?;
+    let set =
+        Arc::new(mate_planner::DictionarySet::new(Default::default()).map_err(runtime_error)?);
+    let (t, s) = (e.scenario.timing.t_future, e.config().grid.size);
     gathered
         .into_iter()
         .map(|g| {
             let d = pyo3::types::PyDict::new(py);
             d.set_item("frame", g.frame)?;
             d.set_item("vehicle", g.vehicle)?;
+            let dictionary = PyDictionary::of_id(&set, g.dictionary).ok_or_else(|| {
+                runtime_error(format!("dictionary {} is not the set's", g.dictionary))
+            })?;
+            d.set_item("dictionary", Py::new(py, dictionary)?)?;
+            let labels = Array3::from_shape_vec((t, s, s), g.labels).map_err(runtime_error)?;
+            d.set_item("labels", labels.into_pyarray(py))?;
+            d.set_item("oracle_collides", g.oracle_collides)?;
+            d.set_item("visible_oracle_collides", g.visible_oracle_collides)?;
             let c = Array3::from_shape_vec(g.shape, g.costs).map_err(runtime_error)?;
             let u = Array3::from_shape_vec(g.shape, g.entropies).map_err(runtime_error)?;
             d.set_item("costs", c.into_pyarray(py))?;

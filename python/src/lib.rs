@@ -8,6 +8,7 @@ mod evaluation;
 mod forecaster;
 mod planner;
 mod scenario;
+mod suite;
 
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -37,5 +38,8 @@ fn _mate(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(scenario::export_samples, m)?)?;
     m.add_function(wrap_pyfunction!(planner::fuse, m)?)?;
     m.add_function(wrap_pyfunction!(evaluation::plan_episode, m)?)?;
+    m.add_function(wrap_pyfunction!(suite::evaluate_suite, m)?)?;
+    m.add_function(wrap_pyfunction!(suite::drive_suite, m)?)?;
+    m.add_function(wrap_pyfunction!(suite::summarize_json, m)?)?;
     Ok(())
 }

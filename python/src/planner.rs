@@ -17,7 +17,16 @@ pub(crate) struct PyDictionary {
 }
 
 impl PyDictionary {
-    fn get(&self) -> &mate_planner::Dictionary {
+    /// The dictionary `id` of `set`, if it holds one.
+    pub(crate) fn of_id(set: &Arc<mate_planner::DictionarySet>, id: u64) -> Option<Self> {
+        let bin = set.iter().position(|d| d.id().0 == id)?;
+        Some(Self {
+            set: set.clone(),
+            bin,
+        })
+    }
+
+    pub(crate) fn get(&self) -> &mate_planner::Dictionary {
         self.set
             .iter()
             .nth(self.bin)

@@ -23,3 +23,9 @@ def test_the_readme_example_drives_crisscross_and_prints_its_figures():
 def test_the_fusion_rule_example_scores_both_rules():
     out = run((ROOT / "python" / "examples" / "fusion_rule.py").read_text())
     assert re.fullmatch(r"\d+ instances; top-1 collides: [\d.]+% with this rule, [\d.]+% with mate's \(.+\)\n", out), out
+
+
+def test_the_policy_example_measures_both_policies():
+    out = run((ROOT / "python" / "examples" / "policy_figures.py").read_text())
+    line = r"{}: \d+ drivers, at fault [\d.]+%, success [\d.]+%, score [\d.]+ \[[\d.]+, [\d.]+\]\n"
+    assert re.fullmatch(line.format("keep speed") + line.format("cautious"), out), out

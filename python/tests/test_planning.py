@@ -16,7 +16,7 @@ FUSING = [p for p in mate.Engine.planners() if p != "keep-speed"]
 
 
 @pytest.fixture(scope="module")
-def evaluated(tmp_path_factory):
+def evaluated_dir(tmp_path_factory):
     coordinator = release_binary("coordinator")
     out = tmp_path_factory.mktemp("open-loop")
     subprocess.run(
@@ -24,12 +24,20 @@ def evaluated(tmp_path_factory):
          "--set", f"communication.n_com=[{N_COM}]", "--model", MODEL, "--out", str(out), "--no-cache"],
         check=True, capture_output=True, cwd=ROOT,
     )
-    lines = (out / "blind_corner" / "episodes.jsonl").read_text().splitlines()
+    return out / "blind_corner"
+
+
+@pytest.fixture(scope="module")
+def evaluated(evaluated_dir):
+    lines = (evaluated_dir / "episodes.jsonl").read_text().splitlines()
     header, episode = json.loads(lines[0]), json.loads(lines[1])
     assert episode["seed"] == SEED
     planners = header["planners"]
     return {
-        (row["frame"], row["vehicle"]): {p: o["top1"] for p, o in zip(planners, row["per_n_com"][0]["outcomes"])}
+        (row["frame"], row["vehicle"]): {
+            **{p: o["top1"] for p, o in zip(planners, row["per_n_com"][0]["outcomes"])},
+            "oracle": row["oracle"],
+        }
         for row in episode["instances"]
         if row["per_n_com"][0] is not None
     }
@@ -50,6 +58,27 @@ def test_fusing_in_python_gives_the_planners_top1_and_its_collisions(evaluated, 
         assert ranking[0] == inst["top1"][planner]
         collides = inst["collides"][ranking[0]]
         assert collides == evaluated[(inst["frame"], inst["vehicle"])][planner]
+
+
+def test_the_oracle_ranks_against_the_instances_labels_as_the_tables_oracle(evaluated, engine):
+    instances = mate.plan_episode(engine, SEED)
+    assert instances
+    for inst in instances:
+        ranking = engine.oracle(inst["dictionary"], inst["labels"])
+        assert sorted(ranking) == list(range(inst["dictionary"].candidates))
+        assert inst["collides"][ranking[0]] == inst["oracle_collides"]
+        assert inst["oracle_collides"] == evaluated[(inst["frame"], inst["vehicle"])]["oracle"]
+    with pytest.raises(ValueError, match="shape"):
+        engine.oracle(instances[0]["dictionary"], instances[0]["labels"][:2])
+
+
+def test_the_suite_run_from_python_has_coordinator_evals_figures(evaluated_dir, engine):
+    expected = json.loads((evaluated_dir / "result.json").read_text())
+    suite = mate.evaluate(engine, [SEED], threads=1)
+    # All but the run's own seconds.
+    for key in ("family", "seeds", "episodes", "planners", "rows", "egos", "forecast", "rank_curve", "payload"):
+        assert suite.result[key] == expected[key], key
+    assert suite.tables["collisions"] == (evaluated_dir / "collisions.md").read_text()
 
 
 def test_fuse_checks_its_input():

@@ -89,3 +89,27 @@ def test_a_dictionary_and_maps_have_their_shapes():
     assert c.shape == u.shape == (d.candidates, d.waypoints)
     with pytest.raises(ValueError, match="occupancy"):
         mate.Maps(empty, sc, "everything")
+
+
+def test_a_drivers_segmentation_draws_itself_at_the_centre_and_the_vehicles_it_sees():
+    sc = mate.Scenario.load(SCENARIO)
+    drive = mate.Drive(mate.Engine(sc, MODEL), 500_002, max(sc.n_com), forecast=False)
+    lengths, widths = (mate.ground_truth(sc, 500_002)[k] for k in ("lengths", "widths"))
+    centre = sc.grid_size // 2
+    seen = 0
+    while not drive.finished:
+        for agent in drive.drivers:
+            view = drive.observe(agent)
+            seg = view["segmentation"]
+            assert seg.shape == (sc.grid_size, sc.grid_size) and set(np.unique(seg)) <= {0, 1, 2}
+            # Its own footprint, about length × width, around the grid's centre.
+            ego = np.argwhere(seg == 1)
+            area = lengths[agent] * widths[agent] / sc.cell_size**2
+            assert 0.6 * area <= len(ego) <= 1.6 * area
+            assert np.abs(ego - centre).max() <= lengths[agent] / sc.cell_size
+            assert agent not in view["visible"] and len(view["scan"]) > 0
+            if np.any((view["hits"] == 1) & (seg == 2)):
+                assert view["visible"]
+                seen += 1
+        drive.step(dict.fromkeys(drive.drivers, 0))
+    assert seen > 0

@@ -19,6 +19,12 @@ use mate_wire::defaults::T_FUTURE;
 use mate_wire::history::input_channels;
 use mate_wire::{BevGrid, Class, Pose2};
 
+/// The version of what the tracker and the roll-out draw. The evaluation's stores and
+/// exchange caches know the kinematic and combined forecasters by it (with the network's
+/// hash for the combined one), so bump it whenever a change here or in `tracker` changes a
+/// forecast: entries of an earlier version are then computed again, not replayed.
+pub const VERSION: u32 = 1;
+
 /// What the roll-out assumes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KinematicParams {
