@@ -183,13 +183,18 @@ fn a_killed_sim_server_ends_the_run_with_its_whole_frames_and_nothing_left_runni
     if model().is_none() {
         return;
     }
-    // In lockstep, and on the clock at four times real time.
-    for (case, extra) in [("lockstep", &[][..]), ("clock ×4", &["--clock", "4"][..])] {
-        sim_server_killed(case, extra);
-    }
+    // In lockstep, and on the clock at four times real time. Lockstep waits for every plan,
+    // so all of its first two episodes' instances are scored; on the clock a machine too slow
+    // for the frame period misses plans, and those instances are lost, not scored: there the
+    // frames of the first two episodes must have been played.
+    let first_two = sim_server_killed("lockstep", &[], None);
+    sim_server_killed("clock ×4", &["--clock", "4"], Some(first_two));
 }
 
-fn sim_server_killed(case: &str, extra: &[&str]) {
+/// Kills the sim-server of a run after its second episode and checks what the run kept;
+/// returns how many instances the first two episodes had. `first_two`: that number of a
+/// lockstep run of the same seeds, for a run on the clock.
+fn sim_server_killed(case: &str, extra: &[&str], first_two: Option<usize>) -> usize {
     let out = scratch("sim-killed");
     let (status, secs, run) = run_killing(&out, extra, &[vec!["serve"]]);
     eprintln!("{case}: the run ended {secs:.2} s after the sim-server was killed");
@@ -205,16 +210,27 @@ fn sim_server_killed(case: &str, extra: &[&str]) {
     // Two episodes were over when it was killed, and whatever whole frames followed.
     let serve = read_json(&out.join(format!("serve-n{N_COM}.json")));
     assert_eq!(serve["interrupted"], true);
-    let episodes: std::collections::BTreeSet<u64> = serve["instances"]
+    let scored: Vec<u64> = serve["instances"]
         .as_array()
         .unwrap()
         .iter()
         .map(|i| i["episode"].as_u64().unwrap())
         .collect();
-    assert!(
-        episodes.contains(&0) && episodes.contains(&1),
-        "{episodes:?}"
-    );
+    let in_first_two = scored.iter().filter(|&&e| e < 2).count();
+    match first_two {
+        None => assert!(
+            scored.contains(&0) && scored.contains(&1),
+            "{case}: scored episodes {:?}",
+            scored.iter().collect::<std::collections::BTreeSet<_>>()
+        ),
+        Some(n) => {
+            let eligible = serve["eligible"].as_u64().unwrap() as usize;
+            assert!(
+                eligible >= n,
+                "{case}: {eligible} instances played, the first two episodes have {n}"
+            );
+        }
+    }
     assert_eq!(
         c.instances as usize,
         serve["instances"].as_array().unwrap().len()
@@ -224,4 +240,5 @@ fn sim_server_killed(case: &str, extra: &[&str]) {
     let left = processes_mentioning(&run);
     assert!(left.is_empty(), "still running: {left:?}");
     let _ = std::fs::remove_dir_all(out);
+    in_first_two
 }
