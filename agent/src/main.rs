@@ -36,7 +36,7 @@ enum Command {
     #[cfg(feature = "sim")]
     EvalForecast(EvalForecastArgs),
     /// Score the tracker of the kinematic forecaster and the prior against the truth on the
-    /// samples `eval-forecast` scores: missed and false tracks, velocity and yaw-rate error,
+    /// samples `eval-forecast` scores: missed, duplicate and false tracks, velocity and yaw-rate error,
     /// its cost per agent-frame (agent/src/eval/tracking.rs). Default episodes: 20 from seed 0.
     #[cfg(feature = "sim")]
     EvalTracker(EvalTrackerArgs),

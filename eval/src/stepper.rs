@@ -169,11 +169,7 @@ impl Stepper {
         if driver.exchanges() && !self.forecast {
             return Err(StepError::NoForecasts(driver));
         }
-        if driver.wants_perfect_maps() && !self.perfect_maps {
-            self.engine
-                .build_perfect_maps_for(&mut self.episode, self.frame, &self.observed)?;
-            self.perfect_maps = true;
-        }
+        self.perfect_maps_if(driver)?;
         Ok(self.engine.choices_of(
             &self.episode,
             self.frame,
@@ -182,6 +178,16 @@ impl Stepper {
             &mut Responder::new(),
             self.rules.route,
         )?)
+    }
+
+    /// Builds this frame's perfect-forecast maps, once, if `driver` plans on them.
+    fn perfect_maps_if(&mut self, driver: Driver) -> Result<(), StepError> {
+        if driver.wants_perfect_maps() && !self.perfect_maps {
+            self.engine
+                .build_perfect_maps_for(&mut self.episode, self.frame, &self.observed)?;
+            self.perfect_maps = true;
+        }
+        Ok(())
     }
 
     /// The replies each planning driver receives this frame when it plans with `planner`:
@@ -198,11 +204,7 @@ impl Stepper {
         if !self.forecast {
             return Err(StepError::NoForecasts(driver));
         }
-        if driver.wants_perfect_maps() && !self.perfect_maps {
-            self.engine
-                .build_perfect_maps_for(&mut self.episode, self.frame, &self.observed)?;
-            self.perfect_maps = true;
-        }
+        self.perfect_maps_if(driver)?;
         let comm = self.episode.comm();
         let mut out = Vec::new();
         self.engine.for_each_exchange(

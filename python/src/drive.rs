@@ -87,19 +87,21 @@ impl PyDrive {
         let size = self.inner.grid().size;
         let channels = 2 * self.inner.t_past();
         let per = channels * size * size;
-        let any_input = drivers
+        let views = drivers
             .iter()
-            .any(|&a| self.inner.view(a).is_some_and(|v| v.input.is_some()));
+            .map(|&agent| {
+                self.inner
+                    .view(agent)
+                    .ok_or_else(|| runtime_error(format!("driver {agent} has no view")))
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let any_input = views.iter().any(|v| v.input.is_some());
         // Without a forecast this frame the zeros are not built (a fifth of a frame's time at
         // 30 drivers without the forecaster).
         let mut input = vec![0f32; if any_input { drivers.len() * per } else { 0 }];
         let (mut plans, mut forecast) = (Vec::new(), Vec::new());
         let (mut speed, mut route) = (Vec::new(), vec![0f32; drivers.len() * 5]);
-        for (i, &agent) in drivers.iter().enumerate() {
-            let v = self
-                .inner
-                .view(agent)
-                .ok_or_else(|| runtime_error(format!("driver {agent} has no view")))?;
+        for (i, v) in views.iter().enumerate() {
             plans.push(v.plans);
             speed.push(v.speed as f32);
             if let Some(r) = v.route {
