@@ -13,9 +13,12 @@ use mate_wire::keys;
 use mate_wire::message::{self, Control, FrameId, Observation, PlanMsg, Query, ReplyMsg, now_us};
 use std::collections::BTreeMap;
 use std::time::Duration;
+use zenoh::qos::CongestionControl;
 
-/// Ego 0, a real node with a stub forecast, plans frame 5 with a reply deadline 300 ms after
-/// the observation is sent. Peer 1 answers at once, peer 2 only 300 ms after the deadline.
+/// Ego 0, a real node with a stub forecast, plans frame 5 with a reply deadline 1 s after the
+/// observation is sent. Peer 1 answers at once, peer 2 only 300 ms after the plan went out.
+/// (The deadline and the query's 5 s timeout are loose so that a loaded machine keeps the
+/// order of events.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
     let (router, net) = mate_net::loopback_router(&Default::default())
@@ -31,7 +34,7 @@ async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
         0,
         PlannerConfig::with_rule(FusionRule::WaypointWeightedMean),
     );
-    let node_cfg = node_config(&run, net.clone(), Duration::from_secs(2));
+    let node_cfg = node_config(&run, net.clone(), Duration::from_secs(5));
     let agent = tokio::spawn(node::run(node_cfg, vehicle, std::future::pending()));
 
     let sim = zenoh::open(net.client_config().unwrap()).await.unwrap();
@@ -62,7 +65,7 @@ async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
         let _ = token.undeclare().await;
     }
 
-    let reply_deadline_us = now_us() + 300_000;
+    let reply_deadline_us = now_us() + 1_000_000;
     for frame in 0..=5 {
         let o = Observation {
             at: FrameId { episode: 0, frame },
@@ -81,6 +84,7 @@ async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
             reply_deadline_us: Some(reply_deadline_us),
         };
         sim.put(keys::obs(&run, 0), message::encode(&o))
+            .congestion_control(CongestionControl::Block)
             .await
             .unwrap();
     }
@@ -113,8 +117,9 @@ async fn a_reply_after_the_reply_deadline_is_counted_and_never_fused() {
     drop(late_q);
     // The ego's exchange task counts the late reply once the query closes (both peers have
     // finished it); a hang guard, not a measurement.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    tokio::time::sleep(Duration::from_millis(1000)).await;
     sim.put(keys::control(&run), message::encode(&Control::Done))
+        .congestion_control(CongestionControl::Block)
         .await
         .unwrap();
     let report = ztimeout!(agent).unwrap().unwrap();

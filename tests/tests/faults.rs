@@ -60,9 +60,16 @@ async fn malformed_stale_and_out_of_range_input_is_dropped_without_panic() {
         sent_us: 0,
         reply_deadline_us: None,
     };
+    // Blocking, as the sim-server publishes: Zenoh's default drops a put when the link is busy,
+    // and one lost frame leaves the agent's history short, so it never answers for frame 5.
     let put = |key: String, bytes: Vec<u8>| {
         let s = &s;
-        async move { s.put(key, bytes).await.unwrap() }
+        async move {
+            s.put(key, bytes)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap()
+        }
     };
     // 1–3: garbage, a raster of the wrong size, a NaN pose.
     put(keys::obs(&run, 1), b"\xff\x00garbage".to_vec()).await;
