@@ -26,7 +26,8 @@
 //! Drivers and replayed agents take no part; the reactive ones yield to them by the
 //! present-speed rule of `idm.rs`, as do two reactive ones of which one has no plan. One with
 //! a plan that must brake for something it did not foresee (a driver, one ahead on its lane,
-//! one without a plan in its way) gives the plan up and drives by the speed law again. Without
+//! one without a plan in its way) gives the plan up, with its windows not yet begun, and drives
+//! by the speed law again. Without
 //! reservations, by the present-speed rule alone, a vehicle waiting for one crosser stood in a
 //! third one's corridor, and about 60 % of CrissCross's reactive vehicles were short of their
 //! goals when the episode ended (docs/experiments.md).
@@ -430,9 +431,14 @@ impl Reservations {
         self.plans[i]
     }
 
-    /// Gives up vehicle `i`'s plan (it had to brake for something the plan did not foresee).
-    pub fn give_up(&mut self, i: usize) {
+    /// Gives up vehicle `i`'s plan at time `now` (it had to brake for something the plan did
+    /// not foresee), and its windows not yet begun: it will not keep them, and one to the end
+    /// of the episode would shut its zone for good. Where it stands, it still blocks the zone.
+    pub fn give_up(&mut self, i: usize, now: f64) {
         self.plans[i] = None;
+        for windows in &mut self.windows {
+            windows.retain(|w| w.0 != i || w.1 <= now);
+        }
     }
 
     /// How far vehicle `i`, without a plan, may go along its route from where it was at the
@@ -549,17 +555,23 @@ mod tests {
         assert!((late.time_at(&gt, 20.0) - 5.0).abs() < 1e-9);
     }
 
+    /// Two routes crossing at right angles 40 m from their starts, driven at 10 m/s, the
+    /// second leaving `b_departs` seconds after the first.
+    fn crossing(b_departs: f64) -> (Zones, [Profile; 2]) {
+        let (a, b) = (
+            route((-40.0, 0.0), (40.0, 0.0)),
+            route((0.0, -40.0), (0.0, 40.0)),
+        );
+        let gts = [driven(&a, 0.0), driven(&b, b_departs)];
+        (zones_of(&[a, b]), gts)
+    }
+
     /// Of two whose ground truths pass one zone 3 s apart, each gets its ground truth. When
     /// the first is 3 s late, the second, asking first, gets the zone; the first's windows
     /// no longer fit, it waits before the zone, and gets a plan once the second is through.
     #[test]
     fn the_first_to_ask_gets_the_zone_and_the_other_waits_its_turn() {
-        let (a, b) = (
-            route((-40.0, 0.0), (40.0, 0.0)),
-            route((0.0, -40.0), (0.0, 40.0)),
-        );
-        let zones = zones_of(&[a, b]);
-        let gts = [driven(&a, 0.0), driven(&b, 3.0)];
+        let (zones, gts) = crossing(3.0);
         let profiles = [Some(&gts[0]), Some(&gts[1])];
         let mut on_time = Reservations::new(&zones);
         on_time.update(&zones, &[at(30.0, 10.0), at(0.0, 10.0)], &profiles, 3.0);
@@ -572,6 +584,21 @@ mod tests {
         assert_eq!(late.stop(0), Some(zones.along[0][0].enter));
         late.update(&zones, &[at(20.0, 5.0), at(60.0, 10.0)], &profiles, 8.0);
         assert!(late.plan(0).is_some());
+    }
+
+    /// A plan given up before its zone frees the zone's window for the other vehicle.
+    #[test]
+    fn a_plan_given_up_frees_its_windows() {
+        let (zones, gts) = crossing(0.0);
+        let profiles = [Some(&gts[0]), Some(&gts[1])];
+        let mut r = Reservations::new(&zones);
+        r.update(&zones, &[at(0.0, 10.0), None], &profiles, 0.0);
+        assert!(r.plan(0).is_some());
+        r.update(&zones, &[at(1.0, 10.0), at(1.0, 10.0)], &profiles, 0.1);
+        assert_eq!(r.plan(1), None, "vehicle 0 holds the zone");
+        r.give_up(0, 0.2);
+        r.update(&zones, &[None, at(2.0, 10.0)], &profiles, 0.2);
+        assert!(r.plan(1).is_some());
     }
 
     /// One standing in a zone without a plan (here stopped at its start) keeps every plan out

@@ -212,7 +212,9 @@ impl World {
                     if let Some(next @ Motion::Idm { s: arc, .. }) = reactive[i] {
                         b.motion = next;
                         b.pose = route.pose_at(arc);
-                        if arc >= route.length() {
+                        // A replayed plan ends where the ground truth's progress does, which
+                        // rounding can leave a hair short of the route's length.
+                        if arc >= route.length() - ARRIVED_WITHIN_M {
                             b.park(s, route.goal);
                         }
                     }
@@ -310,7 +312,7 @@ impl World {
             .collect();
         for (i, &(_, gave_up)) in steps.iter().enumerate() {
             if gave_up {
-                self.reservations.give_up(i);
+                self.reservations.give_up(i, now);
             }
         }
         steps.into_iter().map(|(m, _)| m).collect()
@@ -402,6 +404,9 @@ impl World {
         }
     }
 }
+
+/// A reactive agent this close to the end of its route has arrived, metres.
+const ARRIVED_WITHIN_M: f64 = 1e-6;
 
 /// A driver executing a plan parks at its goal when close to it or past it along the route.
 fn park_if_at_goal(b: &mut Body, route: &Route, step: usize) {
