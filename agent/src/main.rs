@@ -36,8 +36,9 @@ enum Command {
     #[cfg(feature = "sim")]
     EvalForecast(EvalForecastArgs),
     /// Score the tracker of the kinematic forecaster and the prior against the truth on the
-    /// samples `eval-forecast` scores: missed, duplicate and false tracks, velocity and yaw-rate error,
-    /// its cost per agent-frame (agent/src/eval/tracking.rs). Default episodes: 20 from seed 0.
+    /// samples `eval-forecast` scores: missed, duplicate and false tracks, velocity and
+    /// yaw-rate error, its cost per agent-frame (agent/src/eval/tracking.rs). Default
+    /// episodes: 20 from seed 0.
     #[cfg(feature = "sim")]
     EvalTracker(EvalTrackerArgs),
     /// Median single-thread latency of the forecaster in tract and in onnxruntime (through

@@ -26,11 +26,11 @@
 //! Drivers and replayed agents take no part; the reactive ones yield to them by the
 //! present-speed rule of `idm.rs`, as do two reactive ones of which one has no plan. One with
 //! a plan that must brake for something it did not foresee (a driver, one ahead on its lane,
-//! one without a plan in its way) gives the plan up, with its windows not yet begun, and drives
-//! by the speed law again. Without
-//! reservations, by the present-speed rule alone, a vehicle waiting for one crosser stood in a
-//! third one's corridor, and about 60 % of CrissCross's reactive vehicles were short of their
-//! goals when the episode ended (docs/experiments.md).
+//! one without a plan in its way) gives the plan up, with its windows not yet begun, and
+//! drives by the speed law again. Without reservations, by the present-speed rule alone, a
+//! vehicle waiting for one crosser stood in a third one's corridor, and about 60 % of
+//! CrissCross's reactive vehicles were short of their goals when the episode ended
+//! (docs/experiments.md).
 
 use super::Route;
 use super::idm::Profile;
