@@ -186,7 +186,12 @@ impl Forecaster {
         let tensor = Tensor::from_shape(&self.input_shape, &input).map_err(run)?;
         let result = self.plan.run(tvec!(tensor.into())).map_err(run)?;
         let view = result[0].to_plain_array_view::<f32>().map_err(run)?;
-        let logits = view.iter().copied().collect();
+        // Row-major, as tract's outputs are: one copy, where an element-wise walk of the
+        // dynamic-rank view cost 7 % of a closed-loop run.
+        let logits = match view.as_slice() {
+            Some(values) => values.to_vec(),
+            None => view.iter().copied().collect(),
+        };
         clear_upper_simd_state();
         Ok(logits)
     }

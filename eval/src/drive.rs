@@ -16,7 +16,7 @@
 //! their drivers choose the same plans: [`Engine::drive_all`] steps them as one [`Branch`],
 //! sensing and forecasting once, and copies the world where their choices part.
 
-use super::engine::{Engine, EngineError, Episode, Observed};
+use super::engine::{Engine, EngineError, Episode, Forecasting, Observed};
 use super::exchange::{SendBudget, Wanted};
 use super::planner::Planner;
 use super::record::ReplyTally;
@@ -310,8 +310,12 @@ impl Engine {
         drivers: &[Driver],
         route_rule: RouteRule,
     ) -> Result<Vec<Choices>, EngineError> {
-        let forecast = drivers.iter().any(|d| d.exchanges());
-        let observed = episode.observe_all(k, forecast)?;
+        let forecasting = if drivers.iter().any(|d| d.exchanges()) {
+            Forecasting::WhereSomeonePlans
+        } else {
+            Forecasting::Off
+        };
+        let observed = episode.observe_all(k, forecasting)?;
         if drivers.iter().any(|d| d.wants_perfect_maps()) {
             self.build_perfect_maps_for(episode, k, &observed)?;
         }

@@ -75,6 +75,20 @@ pub struct Episode {
     pub(super) observations: Vec<Observation>,
 }
 
+/// Which vehicles forecast as they observe a frame ([`Episode::observe_all`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Forecasting {
+    /// None, and their histories are not kept: for planners that need no maps.
+    Off,
+    /// Those the scenario asks to (`Observation::forecast`).
+    AsAsked,
+    /// As asked, in a frame where some vehicle plans; in one where none does, each only takes
+    /// the frame into its history. Only the exchange of an ego that plans reads the maps, so
+    /// this changes nothing but the time: a closed loop's frames before its drivers depart and
+    /// after they have all arrived or collided (a fifth of BlindCorner's forecasts).
+    WhereSomeonePlans,
+}
+
 /// One frame's observations ([`Episode::observe_all`]).
 pub(super) struct Observed {
     /// Every communicating vehicle's, by slot.
@@ -183,30 +197,41 @@ impl Episode {
         k: usize,
         forecasts: &mut u64,
     ) -> Result<Vec<(usize, Query)>, EngineError> {
-        let observed = self.observe_all(k, true)?;
+        let observed = self.observe_all(k, Forecasting::AsAsked)?;
         *forecasts += observed.observations.iter().filter(|m| m.forecast).count() as u64;
         Ok(observed.queries)
     }
 
-    /// Every communicating vehicle observes frame `k`; with `forecast`, it also forecasts and
-    /// builds its maps when the scenario asks it to.
+    /// Every communicating vehicle observes frame `k` and, as `forecasting` says, forecasts
+    /// and builds its maps.
     pub(super) fn observe_all(
         &mut self,
         k: usize,
-        forecast: bool,
+        forecasting: Forecasting,
     ) -> Result<Observed, EngineError> {
-        let (mut observations, mut queries) = (Vec::new(), Vec::new());
-        for slot in 0..self.world.comm.len() {
-            let msg = self.world.observation(
-                &mut self.sensors,
-                slot,
-                frame_id(k),
-                &mut self.observations[slot],
-            );
-            if forecast && let Some(q) = self.vehicles[slot].on_observation(&msg)? {
+        let mut observations: Vec<message::Observation> = (0..self.world.comm.len())
+            .map(|slot| {
+                self.world.observation(
+                    &mut self.sensors,
+                    slot,
+                    frame_id(k),
+                    &mut self.observations[slot],
+                )
+            })
+            .collect();
+        let someone_plans = observations.iter().any(|m| m.plan);
+        let mut queries = Vec::new();
+        for (slot, msg) in observations.iter_mut().enumerate() {
+            let forecast = msg.forecast;
+            match forecasting {
+                Forecasting::Off => continue,
+                Forecasting::AsAsked => {}
+                Forecasting::WhereSomeonePlans => msg.forecast &= someone_plans,
+            }
+            if let Some(q) = self.vehicles[slot].on_observation(msg)? {
                 queries.push((slot, q));
             }
-            observations.push(msg);
+            msg.forecast = forecast;
         }
         Ok(Observed {
             observations,

@@ -6,7 +6,7 @@
 //! planner's `coordinator eval --closed-loop` episode (tested below).
 
 use super::drive::{Choices, DriveRules, DriveRun, Driver, run_of};
-use super::engine::{Engine, EngineError, Episode, Observed};
+use super::engine::{Engine, EngineError, Episode, Forecasting, Observed};
 use super::planner::Planner;
 use mate_planner::{Dictionary, Reply, Responder};
 use mate_sim::GroundTruth;
@@ -92,7 +92,7 @@ impl Stepper {
         let world = mate_sim::episode::Episode::new(gt, n_com, Some(rules.others));
         let size = world.comm.len();
         let mut episode = engine.start_with(seed, world, vec![size])?;
-        let observed = episode.observe_all(0, forecast)?;
+        let observed = episode.observe_all(0, forecasting(forecast))?;
         Ok(Self {
             engine,
             episode,
@@ -266,7 +266,9 @@ impl Stepper {
         self.frame += 1;
         self.perfect_maps = false;
         if !self.finished() {
-            self.observed = self.episode.observe_all(self.frame, self.forecast)?;
+            self.observed = self
+                .episode
+                .observe_all(self.frame, forecasting(self.forecast))?;
         }
         Ok(())
     }
@@ -294,6 +296,16 @@ impl Stepper {
     /// The world as driven so far (every agent's pose at every step, the rest predicted).
     pub fn truth(&self) -> &GroundTruth {
         self.episode.gt()
+    }
+}
+
+/// With `forecast`, every vehicle forecasts where the scenario asks it to, also in frames in
+/// which no driver plans: the caller sees each driver's input tensor at every frame.
+fn forecasting(forecast: bool) -> Forecasting {
+    if forecast {
+        Forecasting::AsAsked
+    } else {
+        Forecasting::Off
     }
 }
 

@@ -37,15 +37,16 @@ fn background(name: &str, seeds: std::ops::Range<u64>, others: Others) -> (usize
     (collided, arrived, vehicles)
 }
 
-const FAMILIES: [(&str, std::ops::Range<u64>); 4] = [
+const FAMILIES: [(&str, std::ops::Range<u64>); 5] = [
     ("crisscross", 500_000..500_010),
     ("blind_corner", 500_000..500_010),
     ("red_light", 500_000..500_010),
+    ("platoon", 500_000..500_010),
     ("city", 500_000..500_003),
 ];
 
-/// At most 1 % collide in every family, either way; at the junctions and in the city at
-/// least 95 % reach their goals. CrissCross's open square jams under the present-speed rule
+/// At most 1 % collide in every family, either way; at the junctions, in the platoon and in
+/// the city at least 95 % reach their goals. CrissCross's open square jams under the present-speed rule
 /// (about 60 % short of their goals, ARCHITECTURE.md "Closed loop"); reserving, more arrive
 /// and none collide.
 #[test]
