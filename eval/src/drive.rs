@@ -302,7 +302,7 @@ impl Engine {
     }
 
     /// Frame `k` of one branch: every vehicle observes once (and forecasts, if a driver
-    /// exchanges), then each driver chooses.
+    /// exchanges and some driver plans), then each driver chooses.
     fn choose(
         &self,
         episode: &mut Episode,

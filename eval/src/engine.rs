@@ -85,7 +85,7 @@ pub(super) enum Forecasting {
     /// As asked, in a frame where some vehicle plans; in one where none does, each only takes
     /// the frame into its history. Only the exchange of an ego that plans reads the maps, so
     /// this changes nothing but the time: a closed loop's frames before its drivers depart and
-    /// after they have all arrived or collided (a fifth of BlindCorner's forecasts).
+    /// after they have all arrived or collided.
     WhereSomeonePlans,
 }
 

@@ -46,9 +46,9 @@ const FAMILIES: [(&str, std::ops::Range<u64>); 5] = [
 ];
 
 /// At most 1 % collide in every family, either way; at the junctions, in the platoon and in
-/// the city at least 95 % reach their goals. CrissCross's open square jams under the present-speed rule
-/// (about 60 % short of their goals, ARCHITECTURE.md "Closed loop"); reserving, more arrive
-/// and none collide.
+/// the city at least 95 % reach their goals. CrissCross's open square jams under the
+/// present-speed rule (about 60 % short of their goals, ARCHITECTURE.md "Closed loop");
+/// reserving, more arrive and none collide.
 #[test]
 #[cfg_attr(
     debug_assertions,

@@ -109,7 +109,8 @@ impl BevGrid {
         let (s, c) = rel.theta.sin_cos();
         // The sums of `cell_center` and `cell_of` in their own order, each term computed once
         // per row or column: the same cells as the plain per-cell loop, bit for bit
-        // (`align_is_the_per_cell_reprojection`), for a tenth of the closed loop's time.
+        // (`align_is_the_per_cell_reprojection`); the per-cell loop and its `floor` calls
+        // were a tenth of a closed-loop run.
         let n = self.size;
         let (half, size) = (n as f64 / 2.0, n as f64);
         let centre = |i: usize| (half - i as f64 - 0.5) * self.resolution;
