@@ -7,7 +7,7 @@ Output  : [B, T_FUTURE*3, S, S] logits, channel t*3 + c for future frame t+1 and
           the softmax over each cell's 3 classes: tract 0.23 ran an in-graph softmax over the
           class axis of the 5-D view in ~50 ms, five times the whole network.
 
-Three architectures (train.py --arch):
+Four architectures (train.py --arch):
 - "patch" (shipped): space-to-depth by 4 (a stride-4 4x4 convolution) to 24x24, a small U-Net
   at 24x24 and 12x12 with dilated convolutions, and depth-to-space by 4 back to 96x96 (each
   low-resolution cell predicts its 4x4 block). Every convolution then has 48 to 240 output
@@ -16,18 +16,19 @@ Three architectures (train.py --arch):
   head) ran at ~16 G multiply-adds/s against ~60 for 240 (`agent bench-forecast --profile`).
 - "motion": the patch network with rectified differences of consecutive lidar frames as
   extra stem input (what filled and what emptied between frames), computed in the graph.
+- "residual": the patch network on the kinematic prior (train.py --prior), which it also
+  adds to its logits through a learned 1x1 map.
 - "unet" (the earlier model): three stride-2 stages to 12x12, nearest upsampling back, and a
   full-resolution head that also sees the input.
 Both reach across the raster within the horizon (a car at 14 m/s moves 35 m = 70 cells in
 2.5 s): the receptive field spans more than 96 cells.
 """
 
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-CLASSES = 3
+from metrics import CLASSES, Confusion  # noqa: F401  (train.py reads them from here)
 
 
 def conv(cin, cout, stride=1, dilation=1):
@@ -122,7 +123,35 @@ class MotionPatchForecaster(PatchForecaster):
         return super().forward_from(torch.cat([x, moved], 1))
 
 
-ARCHITECTURES = {"patch": PatchForecaster, "motion": MotionPatchForecaster, "unet": UNetForecaster}
+class ResidualPatchForecaster(PatchForecaster):
+    """The patch network on the kinematic prior, which it reads as input and also adds to its
+    logits: a learned 1x1 map from the prior's T+ planes to the 3·T+ logit channels, started
+    at +4 on each frame's allo logit (a cell the roll-out fills at probability 1 starts about
+    as allo as the network's own certain cells). The stem sees the prior only pooled over its
+    4x4 patches; this path keeps each cell of it, so the network learns a correction to the
+    roll-out rather than the roll-out itself."""
+
+    def __init__(self, t_past=5, t_future=5, widths=(48, 96), patch=4, prior=0):
+        if prior != t_future:
+            raise ValueError("the residual architecture needs the prior's T+ planes (train.py --prior)")
+        super().__init__(t_past, t_future, widths, patch, prior)
+        self.prior = prior
+        self.skip = nn.Conv2d(prior, t_future * CLASSES, 1, bias=False)
+        with torch.no_grad():
+            self.skip.weight.zero_()
+            for t in range(t_future):
+                self.skip.weight[t * CLASSES + 2, t] = 4.0
+
+    def forward(self, x):
+        return self.forward_from(x) + self.skip(x[:, -self.prior :])
+
+
+ARCHITECTURES = {
+    "patch": PatchForecaster,
+    "motion": MotionPatchForecaster,
+    "residual": ResidualPatchForecaster,
+    "unet": UNetForecaster,
+}
 
 
 def multiply_adds(net, size=96, channels=10):
@@ -140,29 +169,3 @@ def multiply_adds(net, size=96, channels=10):
     for h in handles:
         h.remove()
     return total
-
-
-class Confusion:
-    """Per future frame confusion matrices; the paper's metrics (docs/design.md, "Metrics"):
-    mean class accuracy = mean over classes of per-class recall; mean IoU over the 3 classes."""
-
-    def __init__(self, t_future):
-        self.m = np.zeros((t_future, CLASSES, CLASSES), dtype=np.int64)
-
-    def add(self, pred, target):
-        """pred, target: integer arrays [B, T, H, W]."""
-        t_future = self.m.shape[0]
-        for t in range(t_future):
-            idx = target[:, t].reshape(-1).astype(np.int64) * CLASSES + pred[:, t].reshape(-1)
-            self.m[t] += np.bincount(idx, minlength=CLASSES * CLASSES).reshape(CLASSES, CLASSES)
-
-    def accuracy(self):
-        m = self.m.astype(np.float64)
-        recall = np.diagonal(m, axis1=1, axis2=2) / np.maximum(m.sum(axis=2), 1)
-        return recall.mean(axis=1)
-
-    def miou(self):
-        m = self.m.astype(np.float64)
-        tp = np.diagonal(m, axis1=1, axis2=2)
-        union = m.sum(axis=2) + m.sum(axis=1) - tp
-        return (tp / np.maximum(union, 1)).mean(axis=1)

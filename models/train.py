@@ -3,8 +3,9 @@
 Each epoch generates new episodes of every family (the paper: novel scenarios every epoch)
 through the `mate` Python package (`pip install ./python`), or with `--data export` through
 `sim-server export` and its .npy files; both give the same samples
-(python/tests/test_export.py). It trains with cross-entropy (paper eq. 1), validates on a fixed
-validation set, and keeps the best model. Seeds: training episodes use
+(python/tests/test_export.py); with `--closed-loop OTHERS` some of them are driven closed-loop
+by mate's drivers instead (`coordinator export`). It trains with cross-entropy (paper eq. 1),
+validates on a fixed validation set, and keeps the best model. Seeds: training episodes use
 TRAIN_SEED + epoch * 1000 + family offset; validation uses VAL_SEED. Both ranges are far
 from the evaluation suites, which are recorded in the scenario files and never used here.
 
@@ -33,8 +34,8 @@ FAMILIES = ["scenarios/crisscross.yaml", "scenarios/blind_corner.yaml", "scenari
 PRIOR_CHANNELS, PRIOR_LEVELS = 5, 255.0
 
 
-def export(sim_server, scenario, episodes, seed, out, extra):
-    cmd = [sim_server, "export", scenario, "--episodes", str(episodes), "--seed", str(seed), "--out", out]
+def export(command, scenario, episodes, seed, out, extra):
+    cmd = command + [scenario, "--episodes", str(episodes), "--seed", str(seed), "--out", out]
     done = subprocess.run(cmd + extra, capture_output=True, text=True)
     if done.returncode != 0:
         sys.exit(f"{' '.join(cmd + extra)} failed:\n{done.stderr}")
@@ -71,18 +72,28 @@ def as_input(x, prior_channels):
     return torch.from_numpy(x)
 
 
-def generate(args, seed, episodes, tmp):
+def generate(args, seed, episodes, tmp, driven=0):
+    """Each family's `episodes` episodes from seed + 100·family; the first `driven` of them
+    driven closed-loop (`coordinator export --closed-loop`), the rest the ground truth's."""
     xs, ys = [], []
+    extra = args.export_arg + (["--prior"] if args.prior else [])
     for k, family in enumerate(args.families):
-        out = os.path.join(tmp, f"{seed}-{k}")
-        extra = args.export_arg + (["--prior"] if args.prior else [])
-        if args.data == "package":
-            x, y = package_samples(family, episodes, seed + k * 100, extra)
-        else:
-            x, y = export(args.sim_server, family, episodes, seed + k * 100, out, extra)
+        first = seed + k * 100
+        parts = []
+        if driven:
+            out = os.path.join(tmp, f"{seed}-{k}-driven")
+            cmd = [args.coordinator, "export", "--closed-loop", args.closed_loop, "--threads", str(args.threads)]
+            parts.append(export(cmd, family, driven, first, out, extra))
             shutil.rmtree(out)
-        xs.append(x)
-        ys.append(y)
+        if episodes > driven:
+            if args.data == "package":
+                parts.append(package_samples(family, episodes - driven, first + driven, extra))
+            else:
+                out = os.path.join(tmp, f"{seed}-{k}")
+                parts.append(export([args.sim_server, "export"], family, episodes - driven, first + driven, out, extra))
+                shutil.rmtree(out)
+        xs.extend(x for x, _ in parts)
+        ys.extend(y for _, y in parts)
     return np.concatenate(xs), np.concatenate(ys)
 
 
@@ -123,7 +134,7 @@ def frame_loss(logits, labels, class_weights, time_weights):
 
 
 # Arguments that do not change what a run computes: a checkpoint resumes under other values.
-NOT_THE_RUN = {"out", "threads", "check_against", "stop_after", "checkpoint", "data", "sim_server"}
+NOT_THE_RUN = {"out", "threads", "check_against", "stop_after", "checkpoint", "data", "sim_server", "coordinator"}
 
 
 def save_checkpoint(args, net, opt, sched, epochs_done, history, best, spent):
@@ -148,7 +159,9 @@ def save_checkpoint(args, net, opt, sched, epochs_done, history, best, spent):
 def resume(args, net, opt, sched):
     """Loads `args.checkpoint` into the run; refuses one written with other arguments."""
     state = torch.load(args.checkpoint, weights_only=False)
-    ours = {k: v for k, v in vars(args).items() if k not in NOT_THE_RUN}
+    # An option left unset equals one a checkpoint's code did not have yet.
+    ours = {k: v for k, v in vars(args).items() if k not in NOT_THE_RUN and v is not None}
+    state["args"] = {k: v for k, v in state["args"].items() if v is not None}
     if state["args"] != ours:
         differ = sorted(k for k in set(ours) | set(state["args"]) if ours.get(k) != state["args"].get(k))
         sys.exit(f"--checkpoint {args.checkpoint}: written by a run with other arguments ({', '.join(differ)}); "
@@ -167,6 +180,14 @@ def main():
                    help="where the samples come from: the mate package (pip install ./python), or "
                         "`--sim-server`'s export subcommand and its .npy files; the same samples either way")
     p.add_argument("--sim-server", default="target/release/sim-server", help="with --data export")
+    p.add_argument("--closed-loop", choices=["non-reactive", "reactive", "reserving"], metavar="OTHERS",
+                   help="train also on closed-loop episodes: the first --closed-loop-episodes of each family's "
+                        "episodes per epoch are driven by mate's drivers with the shipped model at the largest "
+                        "n_com, the others OTHERS (`coordinator export --closed-loop`), so that a driver's history "
+                        "is one its own plans made; validation stays on the ground truth's episodes")
+    p.add_argument("--closed-loop-episodes", type=int, metavar="K",
+                   help="with --closed-loop: episodes per family and epoch driven (default: all of them)")
+    p.add_argument("--coordinator", default="target/release/coordinator", help="with --closed-loop")
     p.add_argument("--families", nargs="+", default=FAMILIES)
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--episodes-per-epoch", type=int, default=10, help="per family")
@@ -183,7 +204,11 @@ def main():
                    help="train on the kinematic prior too: `sim-server export --prior`'s T⁺ more input channels "
                         "(mate-track's prior.rs); the agent adds them for a model whose input has them")
     p.add_argument("--arch", choices=sorted(fc.ARCHITECTURES), default="patch",
-                   help="network (forecaster.py): patch, shipped; unet, the earlier model")
+                   help="network (forecaster.py): patch, shipped; residual, patch adding the --prior to its "
+                        "logits; motion; unet, the earlier model")
+    p.add_argument("--widths", type=int, nargs=2, metavar=("C1", "C2"),
+                   help="channels of the patch networks at 24x24 and 12x12 (default 48 96, the shipped "
+                        "model's); fewer make a lighter, faster network")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default="models/forecaster.onnx")
     p.add_argument("--check-against", metavar="JSON",
@@ -199,6 +224,15 @@ def main():
                         "checkpoint of the same arguments resumes after its last epoch, with the same "
                         "result as a run that was never stopped")
     args = p.parse_args()
+    if args.closed_loop_episodes is not None and not args.closed_loop:
+        p.error("--closed-loop-episodes only with --closed-loop")
+    driven = 0
+    if args.closed_loop:
+        driven = min(args.episodes_per_epoch, args.closed_loop_episodes or args.episodes_per_epoch)
+    if args.widths is not None and args.arch == "unet":
+        p.error("--widths: only for the patch networks (patch, motion, residual)")
+    if args.arch == "residual" and not args.prior:
+        p.error("--arch residual adds the kinematic prior to its logits: give --prior")
     if args.stop_after is not None and not args.check_against:
         p.error("--stop-after only with --check-against (a shortened run must not export a model)")
     recorded = None
@@ -220,7 +254,8 @@ def main():
         prior = PRIOR_CHANNELS if args.prior else 0
         channels = vx.shape[1]
         t_past = (channels - prior) // 2
-        net = fc.ARCHITECTURES[args.arch](t_past=t_past, prior=prior)
+        shape = {} if args.widths is None else {"widths": tuple(args.widths)}
+        net = fc.ARCHITECTURES[args.arch](t_past=t_past, prior=prior, **shape)
         t_future = net.t_future
         opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.epochs, pct_start=0.15)
@@ -237,7 +272,7 @@ def main():
             resumed_after = first_epoch
             print(f"resumed from {args.checkpoint} after epoch {first_epoch}", file=sys.stderr)
         for epoch in range(first_epoch, last_epoch):
-            x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp)
+            x, y = generate(args, args.train_seed + epoch * 1000, args.episodes_per_epoch, tmp, driven)
             order = np.random.permutation(len(x))
             net.train()
             total, seen = 0.0, 0
@@ -284,6 +319,7 @@ def main():
                   "prior": {"kind": "kinematic", "first_channel": 2 * t_past, "channels": prior} if prior else None},
         "output": {"name": "occupancy_logits", "shape": [1, t_future * fc.CLASSES, 96, 96], "layout": "channel = t*3 + class", "classes": ["null", "ego", "allo"]},
         "arch": args.arch,
+        "widths": args.widths,
         "parameters": sum(p.numel() for p in net.parameters()),
         "multiply_adds": fc.multiply_adds(net, channels=channels),
         "families": args.families,
@@ -294,6 +330,8 @@ def main():
         "val_seeds": f"{args.val_seed} + family_index*100, {args.val_episodes} episodes each",
         "class_weights": args.class_weights,
         "time_weights": args.time_weights,
+        "closed_loop": {"others": args.closed_loop, "episodes_per_epoch_per_family": driven,
+                        "driver": "mate, models/forecaster.onnx, largest n_com"} if driven else None,
         "validation": {"accuracy": acc.tolist(), "miou": miou.tolist(),
                        "accuracy_avg": float(acc.mean()), "miou_avg": float(miou.mean())},
         "history": history,

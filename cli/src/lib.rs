@@ -123,6 +123,30 @@ impl EpisodeArgs {
     }
 }
 
+/// Which samples of each episode a forecaster training export keeps (`sim-server export`,
+/// `coordinator export`), and whether it adds the kinematic prior.
+#[derive(Clone, Copy, Debug, Default, clap::Args)]
+pub struct SampleArgs {
+    /// Keep every K-th eligible frame of each vehicle.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = parse_positive)]
+    pub stride: usize,
+    /// Keep at most M samples per episode (a seeded random subset).
+    #[arg(long, value_name = "M")]
+    pub max_per_episode: Option<usize>,
+    /// Also keep frames after a vehicle parked at its goal.
+    #[arg(long)]
+    pub include_arrived: bool,
+    /// Also keep the views of static agents (roadside units, parked vehicles), which answer
+    /// peers' queries like any contributor.
+    #[arg(long)]
+    pub include_static: bool,
+    /// Add T⁺ input channels after the History's: the kinematic roll-out of the vehicle's own
+    /// lidar tracks, its probability of another agent per cell and future frame, as bytes of
+    /// 1/255 (mate-track's `prior`; meta.json says so). For a network trained on the prior.
+    #[arg(long)]
+    pub prior: bool,
+}
+
 /// `--connect`, `--listen`, `--cfg`: where a process's Zenoh session goes (after zenoh's
 /// `examples/src/lib.rs`); `--routing` and `--routing-cell-m`: how an agent's queries find
 /// its peers (`mate_agent::routing`).

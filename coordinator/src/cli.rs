@@ -3,5 +3,6 @@
 
 pub mod bench;
 pub mod eval;
+pub mod export;
 pub mod record;
 pub mod run;

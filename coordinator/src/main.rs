@@ -37,6 +37,12 @@ enum Command {
     /// peer heard) reported for the plan and for keeping speed. Runs the evaluation's engine on
     /// one episode, up to that frame.
     Explain(cli::eval::ExplainArgs),
+    /// Forecaster training samples from closed-loop episodes: each episode driven by one
+    /// planner's drivers at one n_com (as `eval --closed-loop` drives it), then cut into X.npy,
+    /// Y.npy and meta.json by `sim-server export`'s rules, so that a driver's history is one its
+    /// own plans made rather than the recorded one (models/README.md). Ctrl-C keeps the
+    /// episodes that finished.
+    Export(cli::export::ExportArgs),
     /// Measure one exchange round (query → replies → fused ranking) over real Zenoh sessions on
     /// loopback: latency p50/p99 and bytes per reply, payload and on the wire.
     BenchExchange(cli::bench::BenchArgs),
@@ -160,6 +166,9 @@ async fn run(cli: Cli) -> Result<()> {
         Command::Run(a) => cli::run::run_cmd(a).await,
         Command::Eval(a) => tokio::task::spawn_blocking(move || cli::eval::eval_cmd(a)).await?,
         Command::Explain(a) => unless_interrupted(cli::eval::explain_cmd(a)).await,
+        Command::Export(a) => {
+            tokio::task::spawn_blocking(move || cli::export::export_cmd(a)).await?
+        }
         Command::BenchExchange(a) => unless_interrupted(cli::bench::bench_cmd(a)).await,
         Command::BenchScale(a) => cli::bench::bench_scale_cmd(a).await,
         Command::BenchFlood(a) => cli::bench::bench_flood_cmd(a).await,
@@ -207,6 +216,8 @@ mod tests {
             ["run", "s.yaml", "--episodes", "0"],
             ["run", "s.yaml", "--fusion", "mean"],
             ["eval", "scenarios/", "--threads", "0"],
+            ["export", "s.yaml", "--driver", "nobody"],
+            ["export", "s.yaml", "--closed-loop", "politely"],
         ] {
             let e = Cli::try_parse_from(std::iter::once("coordinator").chain(args))
                 .err()

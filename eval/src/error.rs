@@ -46,6 +46,8 @@ pub enum EvalError {
     #[error(transparent)]
     Score(#[from] mate_sim::scoring::ScoreError),
     #[error(transparent)]
+    Export(#[from] mate_sim::export::ExportError),
+    #[error(transparent)]
     Planner(#[from] mate_planner::Error),
     #[error(transparent)]
     Forecaster(#[from] mate_agent::ForecasterError),

@@ -35,6 +35,7 @@ pub mod record;
 pub mod recording;
 pub mod reference;
 pub mod report;
+pub mod samples;
 pub mod stepper;
 pub mod store;
 pub mod sweep;

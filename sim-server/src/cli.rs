@@ -101,24 +101,8 @@ pub struct ExportArgs {
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
-    /// Keep every K-th eligible frame of each vehicle.
-    #[arg(long, default_value_t = 1, value_parser = parse_positive)]
-    pub stride: usize,
-    /// Keep at most M samples per episode (a seeded random subset).
-    #[arg(long)]
-    pub max_per_episode: Option<usize>,
-    /// Also keep frames after a vehicle parked at its goal.
-    #[arg(long)]
-    pub include_arrived: bool,
-    /// Also keep the views of static agents (roadside units, parked vehicles), which answer
-    /// peers' queries like any contributor.
-    #[arg(long)]
-    pub include_static: bool,
-    /// Add T⁺ input channels after the History's: the kinematic roll-out of the vehicle's own
-    /// lidar tracks, its probability of another agent per cell and future frame, as bytes of
-    /// 1/255 (mate-track's `prior`; meta.json says so). For a network trained on the prior.
-    #[arg(long)]
-    pub prior: bool,
+    #[command(flatten, next_help_heading = "Samples")]
+    pub samples: mate_cli::SampleArgs,
     #[command(
         flatten,
         next_help_heading = "Episodes (per scenario: --episodes is required, --seed defaults to 0)"
@@ -269,11 +253,11 @@ fn export_cmd(a: ExportArgs) -> Result<()> {
     let opts = ExportOptions {
         episodes,
         seed: a.episodes.seed.unwrap_or(0),
-        stride: a.stride,
-        max_per_episode: a.max_per_episode,
-        include_arrived: a.include_arrived,
-        include_static: a.include_static,
-        prior: a.prior,
+        stride: a.samples.stride,
+        max_per_episode: a.samples.max_per_episode,
+        include_arrived: a.samples.include_arrived,
+        include_static: a.samples.include_static,
+        prior: a.samples.prior,
         ..ExportOptions::default()
     };
     let started = Instant::now();

@@ -69,6 +69,38 @@ pub enum ExportError {
     Generate(#[from] GenerateError),
     #[error("{file}: {message}")]
     Mismatch { file: String, message: String },
+    /// Asked to stop while an episode's world was being made: the export keeps the episodes
+    /// before it.
+    #[error("stopped on request")]
+    Stopped,
+    /// An episode's world could not be made (a closed loop's drive, [`Source`]); the message
+    /// names the seed.
+    #[error("{file}: {message}")]
+    Episode { file: String, message: String },
+}
+
+/// Episode `seed`'s world for the scenario of index `family`: every agent's pose at every step,
+/// what the samples are cut from.
+pub type EpisodeTruth<'a> =
+    dyn FnMut(usize, &Scenario, u64) -> Result<GroundTruth, ExportError> + 'a;
+
+/// Where an export's episodes come from: each seed's ground truth ([`Source::ground_truth`]),
+/// or the same episode as something else made it: `coordinator export --closed-loop` gives the
+/// world as a planner's drivers drove it, so that a driver's history is one its own plans made.
+pub struct Source<'a> {
+    /// What `meta.json` says the episodes are (`episodes_from`); None for the ground truth,
+    /// whose files say nothing.
+    pub describe: Option<serde_json::Value>,
+    pub truth: Box<EpisodeTruth<'a>>,
+}
+
+impl Source<'_> {
+    pub fn ground_truth() -> Source<'static> {
+        Source {
+            describe: None,
+            truth: Box::new(|_, sc, seed| Ok(GroundTruth::generate(sc, seed)?)),
+        }
+    }
 }
 
 /// What an export wrote.
@@ -107,6 +139,19 @@ pub fn scenario_samples(
     emit: &mut EmitSample<'_>,
     episode_done: &mut dyn FnMut(usize, u64),
 ) -> Result<usize, ExportError> {
+    let mut truth = |seed| Ok(GroundTruth::generate(sc, seed)?);
+    samples_from(sc, opts, stop, &mut truth, emit, episode_done)
+}
+
+/// [`scenario_samples`] cut from the worlds `truth(seed)` gives.
+fn samples_from(
+    sc: &Scenario,
+    opts: &ExportOptions,
+    stop: &dyn Fn() -> bool,
+    truth: &mut dyn FnMut(u64) -> Result<GroundTruth, ExportError>,
+    emit: &mut EmitSample<'_>,
+    episode_done: &mut dyn FnMut(usize, u64),
+) -> Result<usize, ExportError> {
     let grid = sc.sensors.raster.grid();
     let t_past = sc.timing.t_past;
     let history_len = input_channels(t_past) * grid.cells();
@@ -120,7 +165,10 @@ pub fn scenario_samples(
             return Ok(episode);
         }
         let seed = opts.seed.wrapping_add(episode as u64);
-        let gt = GroundTruth::generate(sc, seed)?;
+        let gt = match truth(seed) {
+            Err(ExportError::Stopped) => return Ok(episode),
+            gt => gt?,
+        };
         visit_episode(&gt, &mut sensors, opts, seed, |sample| {
             let (history, prior) = x_bytes.split_at_mut(history_len);
             for (b, &v) in history.iter_mut().zip(sample.input) {
@@ -159,6 +207,18 @@ pub fn export(
     stop: &dyn Fn() -> bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<ExportSummary, ExportError> {
+    export_from(scenarios, opts, out, stop, progress, Source::ground_truth())
+}
+
+/// [`export`] of the episodes `source` makes.
+pub fn export_from(
+    scenarios: &[(String, Scenario)],
+    opts: &ExportOptions,
+    out: &Path,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(&str),
+    mut source: Source<'_>,
+) -> Result<ExportSummary, ExportError> {
     let (grid, t_past, t_future) = common_shape(scenarios)?;
     let io = |path: &Path| {
         let path = path.display().to_string();
@@ -184,10 +244,11 @@ pub fn export(
         }
         let before = samples.len();
         let total = std::cell::Cell::new(before);
-        let reached = scenario_samples(
+        let reached = samples_from(
             sc,
             opts,
             stop,
+            &mut |seed| (source.truth)(family, sc, seed),
             &mut |x, y, from| {
                 xw.push(x).map_err(io(&x_path))?;
                 yw.push(y).map_err(io(&y_path))?;
@@ -211,7 +272,10 @@ pub fn export(
     let n = xw.finish().map_err(io(&x_path))?;
     yw.finish().map_err(io(&y_path))?;
 
-    let meta = meta(scenarios, opts, n, &samples, &per_scenario, interrupted);
+    let mut meta = meta(scenarios, opts, n, &samples, &per_scenario, interrupted);
+    if let Some(from) = source.describe {
+        meta["episodes_from"] = from;
+    }
     let meta_path = out.join("meta.json");
     let text = serde_json::to_string_pretty(&meta).unwrap_or_default();
     std::fs::write(&meta_path, text).map_err(io(&meta_path))?;

@@ -122,8 +122,7 @@ impl ReplyEncoding {
         };
         let mut body = pack(r, bits);
         if zstd {
-            // Compressing a slice into a Vec cannot fail.
-            body = zstd::bulk::compress(&body, ZSTD_LEVEL).unwrap_or(body);
+            body = compress(&body);
         }
         encode(&CompactReplyMsg {
             peer: r.peer,
@@ -160,7 +159,7 @@ impl ReplyEncoding {
         let packed = packed_len(values, bits);
         let body = if zstd {
             // Bounded by the one length a well-formed body has.
-            let body = zstd::bulk::decompress(&m.body, packed)
+            let body = decompress(&m.body, packed)
                 .map_err(|e| invalid(WHAT, format!("body does not decompress: {e}")))?;
             std::borrow::Cow::Owned(body)
         } else {
@@ -185,6 +184,36 @@ impl ReplyEncoding {
             entropy,
         })
     }
+}
+
+// One zstd context per thread, reused: creating one per reply cost about 2 % of a closed-loop
+// episode (docs/experiments.md). The bytes are those of `zstd::bulk::compress` at the level.
+thread_local! {
+    static COMPRESSOR: std::cell::RefCell<Option<zstd::bulk::Compressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+    static DECOMPRESSOR: std::cell::RefCell<Option<zstd::bulk::Decompressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+fn compress(body: &[u8]) -> Vec<u8> {
+    COMPRESSOR.with_borrow_mut(|c| {
+        if c.is_none() {
+            *c = zstd::bulk::Compressor::new(ZSTD_LEVEL).ok();
+        }
+        // Compressing a slice into a Vec cannot fail.
+        c.as_mut()
+            .and_then(|c| c.compress(body).ok())
+            .unwrap_or_else(|| body.to_vec())
+    })
+}
+
+fn decompress(body: &[u8], capacity: usize) -> std::io::Result<Vec<u8>> {
+    DECOMPRESSOR.with_borrow_mut(|d| {
+        if d.is_none() {
+            *d = Some(zstd::bulk::Decompressor::new()?);
+        }
+        d.as_mut().expect("set above").decompress(body, capacity)
+    })
 }
 
 /// The `bits` of [`ReplyEncoding::F32Zstd`]: f32 as they are.
@@ -404,6 +433,21 @@ mod tests {
             }
             // What the ego decodes encodes to the same bytes (the ego counts them so).
             assert_eq!(e.encode(&back), e.encode(&r), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_reused_context_writes_what_a_fresh_one_writes() {
+        // Bodies of different sizes and contents, one after another on the same thread.
+        for n in [1200, 10, 4800, 1200, 0] {
+            let body: Vec<u8> = (0..n).map(|i| (i * 7 % 13) as u8).collect();
+            let packed = compress(&body);
+            assert_eq!(
+                packed,
+                zstd::bulk::compress(&body, ZSTD_LEVEL).unwrap(),
+                "{n}"
+            );
+            assert_eq!(decompress(&packed, n).unwrap(), body, "{n}");
         }
     }
 
