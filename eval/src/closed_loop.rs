@@ -239,6 +239,8 @@ pub fn evaluate(
             route_rule: Some(rules.route),
             drivers: Driver::ALL.to_vec(),
             drive_rules: Some(store::DRIVE_RULES),
+            reserving_rules: (rules.others == mate_sim::drive::Others::Reserving)
+                .then_some(store::RESERVING_RULES),
             ..super::store_header(opts, path, &engine, &model_hash)?
         };
         let mut store: Store<DriveEpisode> = Store::open(&dir.join("episodes.jsonl"), &header)?;

@@ -363,6 +363,7 @@ fn store_header(
         drivers: Vec::new(),
         route_rule: None,
         drive_rules: None,
+        reserving_rules: None,
     })
 }
 

@@ -64,11 +64,20 @@ pub struct Header {
     /// before the collision classes, whose faults were another rule's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drive_rules: Option<u32>,
+    /// With reserving others, the version of their rules, [`RESERVING_RULES`]; absent in
+    /// stores of the other modes and in those of the first reserving rules.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reserving_rules: Option<u32>,
 }
 
 /// The version of the closed loop's outcome rules (`mate_sim::drive`): changed with them, so
 /// that a closed-loop store scored by other rules is refused instead of mixed in.
 pub const DRIVE_RULES: u32 = 2;
+
+/// The version of the reserving others' rules (`mate_sim::drive`, `reservation.rs`), in the
+/// headers of `--closed-loop reserving` stores only: changed with them, since the other modes'
+/// stores are still good. 2: a plan foresees who will wait for it (2026-12-25).
+pub const RESERVING_RULES: u32 = 2;
 
 /// A line of a store: one episode's record, known by its seed.
 pub trait Record: Serialize + serde::de::DeserializeOwned + Clone {
@@ -264,6 +273,7 @@ mod tests {
             drivers: Vec::new(),
             route_rule: None,
             drive_rules: None,
+            reserving_rules: None,
         }
     }
 

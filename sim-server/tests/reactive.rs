@@ -48,7 +48,7 @@ const FAMILIES: [(&str, std::ops::Range<u64>); 5] = [
 /// At most 1 % collide in every family, either way; at the junctions, in the platoon and in
 /// the city at least 95 % reach their goals. CrissCross's open square jams under the
 /// present-speed rule (about 60 % short of their goals, ARCHITECTURE.md "Closed loop");
-/// reserving, more arrive and none collide.
+/// reserving, none collide and at least 85 % arrive.
 #[test]
 #[cfg_attr(
     debug_assertions,
@@ -78,6 +78,29 @@ fn reactive_others_alone_do_not_collide_among_themselves() {
                 reserving.1 > yielding.1,
                 "{reserving:?} against {yielding:?}"
             );
+            // 273 of 300 arrive (91 %, ARCHITECTURE.md "Closed loop"); the issue's goal is 95.
+            assert!(
+                100 * reserving.1 >= 85 * reserving.2,
+                "{name} (reserving): {reserving:?}"
+            );
         }
     }
+}
+
+/// Reserving on more of CrissCross's tuning seeds than the test above: none collide, and the
+/// share that arrives holds beyond the seeds it was measured on (ARCHITECTURE.md "Closed
+/// loop": 2,414 of 2,700).
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "whole episodes of every family: run with --release"
+)]
+fn reserving_others_flow_on_ninety_more_crisscross_seeds() {
+    let (collided, arrived, vehicles) =
+        background("crisscross", 500_010..500_100, Others::Reserving);
+    assert_eq!(collided, 0, "{collided} of {vehicles} collided");
+    assert!(
+        100 * arrived >= 85 * vehicles,
+        "{arrived} of {vehicles} arrived"
+    );
 }

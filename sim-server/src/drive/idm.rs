@@ -171,9 +171,10 @@ const CLEAR_AFTER_S: f64 = 0.5;
 pub(super) struct Traffic<'a> {
     pub boxes: &'a [Obb],
     pub velocities: &'a [(f64, f64)],
-    /// Whether each agent drives a granted plan (`reservation.rs`): two that do never yield
-    /// to each other by the present-speed rule.
-    pub reserves: &'a [bool],
+    /// `foreseen[me * n + j]`: `me` drives a granted plan (`reservation.rs`) that already
+    /// keeps clear of `j` (`j` holds a plan too, or will wait outside their conflict zone), so
+    /// `me` does not yield to `j` by the present-speed rule.
+    pub foreseen: &'a [bool],
 }
 
 /// The nearest leader of agent `me`, a `length` × `width` vehicle at arc length `s` of `route`
@@ -196,7 +197,10 @@ pub(super) fn leader(
     let inflate = width / 2.0 + LATERAL_MARGIN;
     let mut best: Option<Leader> = None;
     for (j, b) in traffic.boxes.iter().enumerate() {
-        if j == me || crosses(traffic.velocities[j], (dx, dy)).is_some() {
+        if j == me
+            || crosses(traffic.velocities[j], (dx, dy)).is_some()
+            || traffic.foreseen[me * traffic.boxes.len() + j]
+        {
             continue;
         }
         let grown = b.inflated(inflate);
@@ -264,7 +268,7 @@ fn yield_point(me: &Ahead, traffic: &Traffic) -> Option<Leader> {
         let Some((vj, (ux, uy))) = crosses(traffic.velocities[j], me.direction) else {
             continue;
         };
-        if j == me.me || (traffic.reserves[j] && traffic.reserves[me.me]) {
+        if j == me.me || traffic.foreseen[me.me * traffic.boxes.len() + j] {
             continue;
         }
         let cross = dx * uy - dy * ux;

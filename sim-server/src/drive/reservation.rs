@@ -12,19 +12,25 @@
 //! A vehicle's *crossing* runs from the entry of the first zone ahead of it to the exit of the
 //! last. Once it is within its request reach of the crossing (`max(10 m, 4 s · v, v²/(2b) +
 //! s0)`, so that it can still stop) it asks for a *plan* to the crossing's end, trying in turn:
-//! its ground truth's progress from where it is (as late as it now is), then from its speed to
+//! its ground truth's progress from where it is (as late as it now is; only where that starts
+//! within [`REPLAY_DV`] of its present speed, since from a standstill it would jump to the
+//! ground truth's), then from its speed to
 //! its desired speed at [`PLAN_ACCEL`], then to a quarter more (capped at its top speed); one
 //! still waiting at its start asks only for its ground truth's, departure included. A
 //! plan gives the time window in which the vehicle is in each zone (to the end of the episode
 //! for a zone it parks in); the first plan whose windows all keep [`BUFFER_S`] clear of the
-//! windows granted to each zone's other vehicle, where that one does not stand in the zone
-//! without a plan (waiting at its start, parked, collided, or having given its plan up), is
+//! windows granted to each zone's other vehicle, where that one, if it has no plan, can still
+//! stop comfortably before the zone (it does not stand in it waiting at its start, parked,
+//! collided or having given its plan up, nor run into it, a plan given up too late), is
 //! granted. A vehicle with a plan drives it exactly; one without waits before its next zone as
 //! behind a stopped leader and asks again at every step, so its windows move later until they
 //! fit. A vehicle still at its start leaves at its desired speed, as its ground truth does.
 //!
 //! Drivers and replayed agents take no part; the reactive ones yield to them by the
-//! present-speed rule of `idm.rs`, as do two reactive ones of which one has no plan. One with
+//! present-speed rule of `idm.rs`. A vehicle with a plan neither follows nor yields to a
+//! reactive one its plan has foreseen ([`Reservations::foreseen`]: one with a plan, or one
+//! without that can still stop before their zone), since it would give its plan up for a
+//! vehicle that is about to wait for it; any other it treats by the speed law. One with
 //! a plan that must brake for something it did not foresee (a driver, one ahead on its lane,
 //! one without a plan in its way) gives the plan up, with its windows not yet begun, and
 //! drives by the speed law again. Without reservations, by the present-speed rule alone, a
@@ -46,6 +52,8 @@ const MIN_CROSSING_SIN: f64 = 0.052_336;
 /// Standstill gap, metres, and comfortable deceleration, m/s² (the speed law's).
 const S0: f64 = 2.0;
 const B_COMFORT: f64 = 2.0;
+/// A ground-truth plan starts at most this far from the vehicle's speed, m/s.
+const REPLAY_DV: f64 = 1.0;
 /// A plan speeds up at this rate, m/s².
 pub(super) const PLAN_ACCEL: f64 = 1.5;
 /// The cruise speeds a plan is tried at after its ground truth's progress, as shares of the
@@ -205,6 +213,15 @@ pub(super) struct Place {
     pub waiting: bool,
 }
 
+impl Place {
+    /// Without a plan, it can still stop comfortably before arc length `enter` (one at its
+    /// start leaves only as fast as it can stop: `idm::departure_speed`).
+    fn waits_before(&self, enter: f64) -> bool {
+        let v = if self.s == 0.0 { 0.0 } else { self.v };
+        self.s + v * v / (2.0 * B_COMFORT) <= enter
+    }
+}
+
 /// A granted plan, until arc length `until`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(super) struct Plan {
@@ -240,6 +257,13 @@ impl Plan {
             How::Speed(p) => p.time_at(s),
         }
     }
+}
+
+/// A ground-truth plan from where `p` is would start at about its present speed (from a
+/// standstill it would jump to the ground truth's), or `p` leaves its start as its ground
+/// truth does.
+fn replays_smoothly(profile: &Profile, p: &Place) -> bool {
+    p.s == 0.0 || (profile.desired_speed(p.s) - p.v).abs() <= REPLAY_DV
 }
 
 /// From arc length `s0` at time `t0` and speed `v0`, change speed at [`PLAN_ACCEL`] to
@@ -361,7 +385,7 @@ impl Reservations {
             let lag = (now - profile.time_leaving(p.s)).max(0.0);
             let speeds = if p.departing { &PLAN_SPEEDS[..] } else { &[] };
             let hows = std::iter::once(How::Replay { lag })
-                .filter(|_| lag.is_finite())
+                .filter(|_| lag.is_finite() && replays_smoothly(profile, &p))
                 .chain(speeds.iter().map(|&f| {
                     How::Speed(SpeedPlan::new(
                         now,
@@ -418,12 +442,29 @@ impl Reservations {
     /// Whether a window on zone `z` fits with what its other vehicle holds or does there.
     fn fits(&self, z: &Zone, (t_in, t_out): (f64, f64), other: Option<&Place>, now: f64) -> bool {
         let stands_in = other.is_some_and(|o| {
-            o.s > z.other_enter && o.s < z.other_exit && self.plans[z.other].is_none()
+            self.plans[z.other].is_none() && o.s < z.other_exit && !o.waits_before(z.other_enter)
         });
         let clear = self.windows[z.pair].iter().all(|&(who, a, b)| {
             who != z.other || b < now || t_out + BUFFER_S < a || b + BUFFER_S < t_in
         });
         clear && !stands_in
+    }
+
+    /// For every ordered pair (`me`, `j`), flat `me * n + j`: whether `me`'s granted plan
+    /// keeps clear of `j` by itself. So it does where `j` holds a plan (the windows keep them
+    /// apart), and where `j` has none but is not yet in their zone: it will wait before the
+    /// zone, or stand where it stands.
+    pub fn foreseen(&self, zones: &Zones, places: &[Option<Place>]) -> Vec<bool> {
+        let n = self.plans.len();
+        let mut out = vec![false; n * n];
+        for me in (0..n).filter(|&i| self.plans[i].is_some()) {
+            for z in &zones.along[me] {
+                let j = z.other;
+                out[me * n + j] = self.plans[j].is_some()
+                    || places[j].is_some_and(|o| o.waits_before(z.other_enter));
+            }
+        }
+        out
     }
 
     /// Vehicle `i`'s granted plan, while it drives one.
@@ -599,6 +640,46 @@ mod tests {
         r.give_up(0, 0.2);
         r.update(&zones, &[None, at(2.0, 10.0)], &profiles, 0.2);
         assert!(r.plan(1).is_some());
+    }
+
+    /// One without a plan that can no longer stop comfortably before the zone (it gave its
+    /// plan up too late) keeps the zone as one standing in it does; one that can still stop is
+    /// foreseen by the other's plan, which then neither follows nor yields to it.
+    #[test]
+    fn one_without_a_plan_keeps_a_zone_it_cannot_stop_before() {
+        let (zones, gts) = crossing(0.0);
+        let profiles = [Some(&gts[0]), Some(&gts[1])];
+        let enter = zones.along[0][0].enter;
+        for (s, stops) in [(enter - 30.0, true), (enter - 10.0, false)] {
+            // Not departing: it asks for nothing and holds no plan.
+            let no_plan = Some(Place {
+                departing: false,
+                ..at(s, 10.0).unwrap()
+            });
+            let mut r = Reservations::new(&zones);
+            let places = [no_plan, at(0.0, 10.0)];
+            r.update(&zones, &places, &profiles, 0.0);
+            assert_eq!(r.plan(1).is_some(), stops, "{s}");
+            if stops {
+                assert!(
+                    r.foreseen(&zones, &places)[2],
+                    "vehicle 1 foresees vehicle 0"
+                );
+            }
+        }
+    }
+
+    /// Late and standing, a vehicle is not granted its ground truth's progress (it would jump
+    /// to the ground truth's speed) but a plan that speeds up from its own.
+    #[test]
+    fn a_standing_vehicle_starts_its_plan_from_its_own_speed() {
+        let (zones, gts) = crossing(0.0);
+        let profiles = [Some(&gts[0]), Some(&gts[1])];
+        let mut r = Reservations::new(&zones);
+        r.update(&zones, &[at(30.0, 0.0), None], &profiles, 5.0);
+        let plan = r.plan(0).expect("a plan");
+        let (_, v) = plan.at(&gts[0], 5.0 + DT, DT);
+        assert!(v <= PLAN_ACCEL * DT + 1e-9, "{v}");
     }
 
     /// One standing in a zone without a plan (here stopped at its start) keeps every plan out

@@ -255,15 +255,13 @@ impl World {
             .collect();
         self.reservations
             .update(&scene.zones, &places, &profiles, now);
-        // Two that drive granted plans keep out of each other's way by them; anyone else,
-        // by the present-speed rule.
-        let reserves: Vec<bool> = (0..n)
-            .map(|i| self.reservations.plan(i).is_some())
-            .collect();
+        // A vehicle whose granted plan keeps clear of another already (reservation.rs,
+        // `foreseen`) neither follows nor yields to it; anyone else, by the speed law.
+        let foreseen = self.reservations.foreseen(&scene.zones, &places);
         let traffic = idm::Traffic {
             boxes: &boxes,
             velocities: &velocities,
-            reserves: &reserves,
+            foreseen: &foreseen,
         };
         let steps: Vec<(Option<Motion>, bool)> = self
             .bodies
