@@ -9,29 +9,30 @@
 //! within 3° of parallel are one lane and have none: their vehicles follow one another by the
 //! footprint rule of `idm.rs`.
 //!
-//! A vehicle's *crossing* runs from the entry of the first zone ahead of it to the exit of the
-//! last. Once it is within its request reach of the crossing (`max(10 m, 4 s · v, v²/(2b) +
-//! s0)`, so that it can still stop) it asks for a *plan* to the crossing's end, trying in turn:
-//! its ground truth's progress from where it is (as late as it now is; only where that starts
-//! within [`REPLAY_DV`] of its present speed, since from a standstill it would jump to the
-//! ground truth's), then from its speed to
-//! its desired speed at [`PLAN_ACCEL`], then to a quarter more (capped at its top speed); one
-//! still waiting at its start asks only for its ground truth's, departure included. A
-//! plan gives the time window in which the vehicle is in each zone (to the end of the episode
-//! for a zone it parks in); the first plan whose windows all keep [`BUFFER_S`] clear of the
-//! windows granted to each zone's other vehicle, where that one, if it has no plan, can still
-//! stop comfortably before the zone (it does not stand in it waiting at its start, parked,
+//! A vehicle's *crossing* runs from the entry of the first zone ahead of it to the exit of
+//! the last. Once it is within its request reach of the crossing (`max(10 m, 4 s · v,
+//! v²/(2b) + s0)`, so that it can still stop) it asks for a *plan* to the crossing's end,
+//! trying in turn: its ground truth's progress from where it is (as late as it now is; only
+//! where that starts within [`REPLAY_DV`] of its present speed, since from a standstill it
+//! would jump to the ground truth's), then from its speed to its desired speed at
+//! [`PLAN_ACCEL`], then to a quarter more (capped at its top speed); one still waiting at
+//! its start asks only for its ground truth's, departure included. A plan gives the time
+//! window in which the vehicle is in each zone (to the end of the episode for a zone it
+//! parks in); the first plan whose windows all keep [`BUFFER_S`] clear of the windows
+//! granted to each zone's other vehicle, where that one, if it has no plan, can still stop
+//! comfortably before the zone (it does not stand in it waiting at its start, parked,
 //! collided or having given its plan up, nor run into it, a plan given up too late), is
-//! granted. A vehicle with a plan drives it exactly; one without waits before its next zone as
-//! behind a stopped leader and asks again at every step, so its windows move later until they
-//! fit. A vehicle still at its start leaves at its desired speed, as its ground truth does.
+//! granted. A vehicle with a plan drives it exactly; one without waits before its next zone
+//! as behind a stopped leader and asks again at every step, so its windows move later until
+//! they fit. A vehicle still at its start leaves at its desired speed, as its ground truth
+//! does.
 //!
 //! Drivers and replayed agents take no part; the reactive ones yield to them by the
 //! present-speed rule of `idm.rs`. A vehicle with a plan neither follows nor yields to a
 //! reactive one its plan has foreseen ([`Reservations::foreseen`]: one with a plan, or one
 //! without that can still stop before their zone), since it would give its plan up for a
-//! vehicle that is about to wait for it; any other it treats by the speed law. One with
-//! a plan that must brake for something it did not foresee (a driver, one ahead on its lane,
+//! vehicle that is about to wait for it; any other it treats by the speed law. One with a
+//! plan that must brake for something it did not foresee (a driver, one ahead on its lane,
 //! one without a plan in its way) gives the plan up, with its windows not yet begun, and
 //! drives by the speed law again. Without reservations, by the present-speed rule alone, a
 //! vehicle waiting for one crosser stood in a third one's corridor, and about 60 % of
@@ -452,8 +453,8 @@ impl Reservations {
 
     /// For every ordered pair (`me`, `j`), flat `me * n + j`: whether `me`'s granted plan
     /// keeps clear of `j` by itself. So it does where `j` holds a plan (the windows keep them
-    /// apart), and where `j` has none but is not yet in their zone: it will wait before the
-    /// zone, or stand where it stands.
+    /// apart), and where `j` has none but can still stop before their zone: it will wait
+    /// there, since its request would not fit, or stand where it stands.
     pub fn foreseen(&self, zones: &Zones, places: &[Option<Place>]) -> Vec<bool> {
         let n = self.plans.len();
         let mut out = vec![false; n * n];
